@@ -1,0 +1,19 @@
+# python -m src.data problem=burgers split=train seed=3 ntraj=128
+defaults:
+  - problem: burgers
+  - solver: indirect
+  - _self_
+
+split: train            # train | test | any name: each split has its own random streams
+seed: 0
+ntraj: 8
+n_jobs: 2               # worker processes (one BLAS thread each); -1: every core
+cache_dir: data/cache   # relative to where the command is run
+progress: true
+
+hydra:
+  run:
+    dir: outputs/data/${now:%Y-%m-%d}/${now:%H-%M-%S}
+  sweep:
+    dir: multirun/data/${now:%Y-%m-%d}/${now:%H-%M-%S}
+    subdir: ${hydra.job.num}

@@ -1,0 +1,6 @@
+# The unstable Burgers'-type PDE of the paper (SPEC 1.1). Keys are Burgers' constructor arguments.
+name: burgers
+n_states: 64
+nu: 0.02
+beta: 0.1
+n_modes: 10

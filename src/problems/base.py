@@ -1,0 +1,226 @@
+"""The optimal control problem interface (paper `eq: OCP`).
+
+Every problem is an infinite-horizon regulation problem with running cost
+``L(x, u) = q(x - x_f) + (u - u_f)^T R (u - u_f)`` (`eq: quadratic cost`). Concrete problems
+implement a handful of batched primitives; the Pontryagin quantities used by the BVP solvers
+(the Hamiltonian, the costate dynamics and the Jacobian of the Hamiltonian system) are derived
+here once for all problems.
+
+All arrays are batched: states ``x`` have shape ``(N, n)``, controls ``u`` ``(N, m)``,
+costates ``lam`` ``(N, n)``; Jacobians ``(N, rows, cols)``. Everything is float64 numpy.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import Any
+
+import numpy as np
+
+
+def as_batch(a: np.ndarray, dim: int, name: str) -> np.ndarray:
+    """Return ``a`` as a float64 array of shape ``(N, dim)``; a 1-d input becomes ``N = 1``."""
+    a = np.asarray(a, dtype=np.float64)
+    if a.ndim == 1:
+        a = a[None, :]
+    if a.ndim != 2 or a.shape[1] != dim:
+        raise ValueError(f"{name} must have shape (N, {dim}) or ({dim},), got {a.shape}")
+    return a
+
+
+class OptimalControlProblem(ABC):
+    """An infinite-horizon optimal control problem with a quadratic-type running cost.
+
+    Subclasses set ``name``, ``n_states``, ``n_controls``, ``x_f``, ``u_f``, ``R``,
+    ``u_min``/``u_max`` (``None`` when unbounded) and implement the abstract primitives.
+    """
+
+    name: str = "problem"
+    n_states: int
+    n_controls: int
+    x_f: np.ndarray
+    u_f: np.ndarray
+    R: np.ndarray
+    u_min: np.ndarray | None = None
+    u_max: np.ndarray | None = None
+    #: Horizon continuation defaults of SPEC 2 (initial and largest horizon).
+    horizon_initial: float = 30.0
+    horizon_max: float = 150.0
+    #: Default relative collocation residual of the indirect BVP solver.
+    residual_tol: float = 1e-4
+
+    # ------------------------------------------------------------------ primitives
+    @abstractmethod
+    def dynamics(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """``f(x, u)``, shape ``(N, n)``."""
+
+    @abstractmethod
+    def jac_x(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """``∂f/∂x``, shape ``(N, n, n)``."""
+
+    @abstractmethod
+    def jac_u(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """``∂f/∂u``, shape ``(N, n, m)``."""
+
+    @abstractmethod
+    def state_cost(self, x: np.ndarray) -> np.ndarray:
+        """``q(x - x_f)``, shape ``(N,)``."""
+
+    @abstractmethod
+    def state_cost_grad(self, x: np.ndarray) -> np.ndarray:
+        """``∂q/∂x``, shape ``(N, n)``."""
+
+    @abstractmethod
+    def state_cost_hess(self, x: np.ndarray) -> np.ndarray:
+        """``∂²q/∂x²``, shape ``(N, n, n)``."""
+
+    @abstractmethod
+    def costate_curvature(self, x: np.ndarray, u: np.ndarray, lam: np.ndarray) -> np.ndarray:
+        """``Σ_k λ_k ∂²f_k/∂x²``, shape ``(N, n, n)``."""
+
+    @abstractmethod
+    def sample_initial_conditions(self, rng: np.random.Generator, count: int) -> np.ndarray:
+        """Draw ``count`` initial conditions from the problem's distribution, ``(count, n)``."""
+
+    @abstractmethod
+    def config(self) -> dict[str, Any]:
+        """The parameters that define the problem (they key the dataset cache)."""
+
+    # ------------------------------------------------------------ optional overrides
+    def norm(self, x: np.ndarray) -> np.ndarray:
+        """The norm the paper writes ``‖x - x_f‖``; Euclidean unless a problem overrides it."""
+        e = as_batch(x, self.n_states, "x") - self.x_f
+        return np.sqrt(np.sum(e * e, axis=1))
+
+    def control_cross_curvature(
+        self, x: np.ndarray, u: np.ndarray, lam: np.ndarray
+    ) -> np.ndarray:
+        """``Σ_k λ_k ∂²f_k/∂x∂u``, shape ``(N, n, m)``; zero for control-affine ``B(x) = B``."""
+        return np.zeros((x.shape[0], self.n_states, self.n_controls))
+
+    @property
+    def bounded(self) -> bool:
+        """Whether the control has box bounds."""
+        return self.u_min is not None
+
+    # ----------------------------------------------------------------- the control
+    def optimal_control(self, x: np.ndarray, lam: np.ndarray) -> np.ndarray:
+        """``u*(x; λ)`` of `eq: Hamiltonian minimization condition`, shape ``(N, m)``.
+
+        For control-affine dynamics and the quadratic control cost the minimiser is
+        ``u_f - R⁻¹ (∂f/∂u)^T λ / 2``, clipped to the box bounds (exact for diagonal ``R``).
+        """
+        x = as_batch(x, self.n_states, "x")
+        lam = as_batch(lam, self.n_states, "lam")
+        fu = self.jac_u(x, np.broadcast_to(self.u_f, (x.shape[0], self.n_controls)))
+        u = self.u_f - 0.5 * np.einsum("ij,njk,nk->ni", self._R_inv, fu.transpose(0, 2, 1), lam)
+        if self.bounded:
+            u = np.clip(u, self.u_min, self.u_max)
+        return u
+
+    def optimal_control_jac(
+        self, x: np.ndarray, lam: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """``(∂u*/∂x, ∂u*/∂λ)`` of :meth:`optimal_control`, shapes ``(N, m, n)`` each.
+
+        Zero rows where a bound is active (the clipped control does not move).
+        """
+        x = as_batch(x, self.n_states, "x")
+        lam = as_batch(lam, self.n_states, "lam")
+        fu = self.jac_u(x, np.broadcast_to(self.u_f, (x.shape[0], self.n_controls)))
+        du_dlam = -0.5 * np.einsum("ij,njk->nik", self._R_inv, fu.transpose(0, 2, 1))
+        du_dx = np.zeros((x.shape[0], self.n_controls, self.n_states))
+        if self.bounded:
+            u_free = self.u_f - 0.5 * np.einsum(
+                "ij,njk,nk->ni", self._R_inv, fu.transpose(0, 2, 1), lam
+            )
+            active = (u_free < self.u_min) | (u_free > self.u_max)
+            du_dlam = np.where(active[:, :, None], 0.0, du_dlam)
+        return du_dx, du_dlam
+
+    # ------------------------------------------------------------ cost and Pontryagin
+    @property
+    def _R_inv(self) -> np.ndarray:
+        return np.linalg.inv(self.R)
+
+    def running_cost(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """``L(x, u)`` of `eq: quadratic cost`, shape ``(N,)``."""
+        x = as_batch(x, self.n_states, "x")
+        u = as_batch(u, self.n_controls, "u")
+        du = u - self.u_f
+        return self.state_cost(x) + np.einsum("ni,ij,nj->n", du, self.R, du)
+
+    def running_cost_grad(self, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(L_x, L_u)``, shapes ``(N, n)`` and ``(N, m)``."""
+        x = as_batch(x, self.n_states, "x")
+        u = as_batch(u, self.n_controls, "u")
+        return self.state_cost_grad(x), 2.0 * (u - self.u_f) @ self.R.T
+
+    def hamiltonian(self, x: np.ndarray, lam: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """``H = L + λ^T f`` (`eq: Hamiltonian`), shape ``(N,)``."""
+        x = as_batch(x, self.n_states, "x")
+        return self.running_cost(x, u) + np.sum(lam * self.dynamics(x, u), axis=1)
+
+    def costate_dynamics(self, x: np.ndarray, lam: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """``λ̇ = -H_x(x, λ, u)`` of `eq: BVP`, shape ``(N, n)``."""
+        lx, _ = self.running_cost_grad(x, u)
+        return -(lx + np.einsum("nki,nk->ni", self.jac_x(x, u), lam))
+
+    def hamiltonian_system(
+        self, x: np.ndarray, lam: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Right-hand side of `eq: BVP` augmented with the cost-to-go ``V̇ = -L``.
+
+        Returns ``(ẋ, λ̇, V̇, u*)`` evaluated at ``u = u*(x; λ)``.
+        """
+        u = self.optimal_control(x, lam)
+        return (
+            self.dynamics(x, u),
+            self.costate_dynamics(x, lam, u),
+            -self.running_cost(x, u),
+            u,
+        )
+
+    def hamiltonian_system_jac(self, x: np.ndarray, lam: np.ndarray) -> np.ndarray:
+        """Jacobian of ``[ẋ; λ̇; V̇]`` with respect to ``[x; λ; V]``, shape ``(N, 2n+1, 2n+1)``.
+
+        With ``u = u*(x; λ)``: ``∂ẋ/∂x = f_x + f_u u*_x``, ``∂ẋ/∂λ = f_u u*_λ``,
+        ``∂λ̇/∂x = -(H_xx + H_xu u*_x)``, ``∂λ̇/∂λ = -(f_x^T + H_xu u*_λ)``, and
+        ``∂V̇/∂(x, λ) = -(L_x + L_u u*_x, L_u u*_λ)``.
+        """
+        n = self.n_states
+        u = self.optimal_control(x, lam)
+        fx = self.jac_x(x, u)
+        fu = self.jac_u(x, u)
+        ux, ul = self.optimal_control_jac(x, lam)
+        lx, lu = self.running_cost_grad(x, u)
+        hxx = self.state_cost_hess(x) + self.costate_curvature(x, u, lam)
+        hxu = self.control_cross_curvature(x, u, lam)
+        jac = np.zeros((x.shape[0], 2 * n + 1, 2 * n + 1))
+        jac[:, :n, :n] = fx + fu @ ux
+        jac[:, :n, n : 2 * n] = fu @ ul
+        jac[:, n : 2 * n, :n] = -(hxx + hxu @ ux)
+        jac[:, n : 2 * n, n : 2 * n] = -(fx.transpose(0, 2, 1) + hxu @ ul)
+        jac[:, 2 * n, :n] = -(lx + np.einsum("nj,nji->ni", lu, ux))
+        jac[:, 2 * n, n : 2 * n] = -np.einsum("nj,nji->ni", lu, ul)
+        return jac
+
+    # ---------------------------------------------------------------- linearisation
+    def linearize(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(A, B, Q, R)`` of `eq: linearized dynamics` at ``(x_f, u_f)``; ``Q = ∂²q/∂x² / 2``.
+
+        The factor ½ makes ``x^T Q x`` the quadratic part of ``q`` (paper's convention:
+        ``q(e) ≈ e^T Q e``).
+        """
+        x = self.x_f[None, :]
+        u = self.u_f[None, :]
+        return (
+            self.jac_x(x, u)[0],
+            self.jac_u(x, u)[0],
+            0.5 * self.state_cost_hess(x)[0],
+            self.R.copy(),
+        )
+
+    def __repr__(self) -> str:
+        params = ", ".join(f"{k}={v!r}" for k, v in self.config().items() if k != "name")
+        return f"{type(self).__name__}({params})"

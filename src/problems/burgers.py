@@ -1,0 +1,128 @@
+"""The unstable Burgers'-type PDE of the paper (`eq: PS Burgers OCP`), SPEC 1.1.
+
+The PDE state is collocated at the ``n`` interior nodes of an ``(n+1)``-interval
+Chebyshev–Gauss–Lobatto grid (zero Dirichlet boundaries), giving
+
+    ẋ = -½ D (x∘x) + ν D₂ x + α∘x∘exp(-βx) + B u,     L = Σ_j w_j x_j² + ½|u|²,
+
+with ``D`` and ``D₂ = (D_full D_full)`` restricted to the interior and ``w`` the
+Clenshaw–Curtis weights. ``n = 64``, ``m = 2`` in the paper; ``n`` is a parameter so that
+tests can run on small grids.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from src.problems.base import OptimalControlProblem, as_batch
+from src.problems.chebyshev import (
+    chebyshev_differentiation_matrix,
+    chebyshev_nodes,
+    clenshaw_curtis_weights,
+)
+
+
+def _bump(xi: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    """``25·|(ξ - lo)(ξ - hi)|`` on ``lo ≤ ξ ≤ hi``, zero elsewhere."""
+    return np.where((xi >= lo) & (xi <= hi), 25.0 * np.abs((xi - lo) * (xi - hi)), 0.0)
+
+
+class Burgers(OptimalControlProblem):
+    """Stabilisation of the unstable Burgers'-type PDE (SPEC 1.1).
+
+    Parameters
+    ----------
+    n_states
+        Number of interior collocation nodes ``n`` (the grid has ``n + 1`` intervals).
+    nu, beta
+        Viscosity ``ν`` and the source's decay rate ``β``.
+    n_modes
+        Number of sine modes of the initial-condition distribution.
+    """
+
+    name = "burgers"
+    n_controls = 2
+    horizon_initial = 30.0
+    horizon_max = 150.0
+
+    def __init__(
+        self, n_states: int = 64, nu: float = 0.02, beta: float = 0.1, n_modes: int = 10
+    ) -> None:
+        if int(n_states) < 2:
+            raise ValueError(f"Burgers needs n_states >= 2, got {n_states}")
+        self.n_states = n = int(n_states)
+        self.nu = float(nu)
+        self.beta = float(beta)
+        self.n_modes = int(n_modes)
+        D_full = chebyshev_differentiation_matrix(n + 1)
+        self.xi = chebyshev_nodes(n + 1)[1:-1]
+        self.D = D_full[1:-1, 1:-1].copy()
+        self.D2 = (D_full @ D_full)[1:-1, 1:-1].copy()
+        self.weights = clenshaw_curtis_weights(n + 1)[1:-1].copy()
+        self.alpha = _bump(self.xi, -0.2, 0.2)
+        self.B = np.stack([_bump(self.xi, -0.8, -0.4), _bump(self.xi, 0.4, 0.8)], axis=1)
+        self.R = 0.5 * np.eye(2)
+        self.x_f = np.zeros(n)
+        self.u_f = np.zeros(2)
+        self._linear = self.nu * self.D2
+
+    def config(self) -> dict[str, Any]:
+        return {
+            "name": self.name,
+            "n_states": self.n_states,
+            "nu": self.nu,
+            "beta": self.beta,
+            "n_modes": self.n_modes,
+        }
+
+    def dynamics(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        x = as_batch(x, self.n_states, "x")
+        u = as_batch(u, self.n_controls, "u")
+        return (
+            -0.5 * (x * x) @ self.D.T
+            + x @ self._linear.T
+            + self.alpha * x * np.exp(-self.beta * x)
+            + u @ self.B.T
+        )
+
+    def jac_x(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        x = as_batch(x, self.n_states, "x")
+        jac = -self.D[None, :, :] * x[:, None, :] + self._linear
+        source = self.alpha * np.exp(-self.beta * x) * (1.0 - self.beta * x)
+        idx = np.arange(self.n_states)
+        jac[:, idx, idx] += source
+        return jac
+
+    def jac_u(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        x = as_batch(x, self.n_states, "x")
+        return np.broadcast_to(self.B, (x.shape[0], *self.B.shape)).copy()
+
+    def state_cost(self, x: np.ndarray) -> np.ndarray:
+        return np.sum(self.weights * x * x, axis=1)
+
+    def state_cost_grad(self, x: np.ndarray) -> np.ndarray:
+        return 2.0 * self.weights * x
+
+    def state_cost_hess(self, x: np.ndarray) -> np.ndarray:
+        return np.broadcast_to(2.0 * np.diag(self.weights), (x.shape[0], self.n_states, self.n_states)).copy()
+
+    def costate_curvature(self, x: np.ndarray, u: np.ndarray, lam: np.ndarray) -> np.ndarray:
+        b = self.beta
+        diag = -(lam @ self.D) + lam * self.alpha * np.exp(-b * x) * (b * b * x - 2.0 * b)
+        out = np.zeros((x.shape[0], self.n_states, self.n_states))
+        idx = np.arange(self.n_states)
+        out[:, idx, idx] = diag
+        return out
+
+    def norm(self, x: np.ndarray) -> np.ndarray:
+        """The quadrature norm ``‖x‖_w = sqrt(Σ_j w_j x_j²)`` (SPEC 1.1)."""
+        e = as_batch(x, self.n_states, "x") - self.x_f
+        return np.sqrt(np.sum(self.weights * e * e, axis=1))
+
+    def sample_initial_conditions(self, rng: np.random.Generator, count: int) -> np.ndarray:
+        """``x0(ξ) = Σ_k a_k sin(kπξ)``, ``a_k ~ U(-1, 1)/k``, ``k = 1..n_modes``."""
+        k = np.arange(1, self.n_modes + 1)
+        a = rng.uniform(-1.0, 1.0, size=(count, self.n_modes)) / k
+        return a @ np.sin(np.pi * k[:, None] * self.xi[None, :])
