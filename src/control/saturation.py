@@ -18,6 +18,9 @@ def saturation_constants(
 
 
 def saturate(u: np.ndarray, u_min: np.ndarray, u_max: np.ndarray, u_f: np.ndarray) -> np.ndarray:
-    """``σ(u) = u_min + (u_max - u_min) / (1 + c1 exp(-c2 (u - u_f)))`` (`eq: saturation function`)."""
+    """``σ(u) = u_min + (u_max - u_min) / (1 + c1 exp(-c2 (u - u_f)))``.
+
+    `eq: saturation function`, with ``c1, c2`` of `eq: c1 c2`.
+    """
     c1, c2 = saturation_constants(u_min, u_max, u_f)
     return u_min + (u_max - u_min) / (1.0 + c1 * np.exp(-c2 * (np.asarray(u) - u_f)))

@@ -164,9 +164,16 @@ class DatasetCache:
     def save_trajectory(self, solved: SolvedTrajectory) -> None:
         traj = solved.trajectory
         arrays = {
-            "x0": solved.x0, "t": traj.t, "x": traj.x, "lam": traj.lam, "u": traj.u,
-            "V": traj.V, "index": np.array(solved.index), "rejected": np.array(solved.rejected),
-            "seconds": np.array(solved.seconds), "horizon": np.array(traj.horizon),
+            "x0": solved.x0,
+            "t": traj.t,
+            "x": traj.x,
+            "lam": traj.lam,
+            "u": traj.u,
+            "V": traj.V,
+            "index": np.array(solved.index),
+            "rejected": np.array(solved.rejected),
+            "seconds": np.array(solved.seconds),
+            "horizon": np.array(traj.horizon),
             "failures": np.array(json.dumps(solved.failures)),
             "info": np.array(json.dumps(traj.info)),
         }
@@ -184,8 +191,10 @@ class DatasetCache:
             shapes_ok = (
                 int(a["index"]) == index
                 and a["x0"].shape == (n,)
-                and a["x"].shape == (M, n) and a["lam"].shape == (M, n)
-                and a["u"].shape == (M, m) and a["V"].shape == (M,)
+                and a["x"].shape == (M, n)
+                and a["lam"].shape == (M, n)
+                and a["u"].shape == (M, m)
+                and a["V"].shape == (M,)
             )
             if not shapes_ok:
                 raise CorruptCacheFile(f"{path}: arrays of the wrong shape or index")
@@ -194,11 +203,20 @@ class DatasetCache:
             path.unlink(missing_ok=True)
             return None
         traj = Trajectory(
-            t=a["t"], x=a["x"], lam=a["lam"], u=a["u"], V=a["V"],
-            horizon=float(a["horizon"]), info=json.loads(str(a["info"])),
+            t=a["t"],
+            x=a["x"],
+            lam=a["lam"],
+            u=a["u"],
+            V=a["V"],
+            horizon=float(a["horizon"]),
+            info=json.loads(str(a["info"])),
         )
         return SolvedTrajectory(
-            index, a["x0"], traj, int(a["rejected"]), float(a["seconds"]),
+            index,
+            a["x0"],
+            traj,
+            int(a["rejected"]),
+            float(a["seconds"]),
             json.loads(str(a["failures"])),
         )
 
@@ -229,12 +247,16 @@ class DatasetCache:
         start = time.perf_counter()
         if missing:
             lqr = solve_lqr(self.problem)
-            results = solve_many(self.problem, lqr, self.settings, self.seed, self.split, missing, n_jobs)
+            results = solve_many(
+                self.problem, lqr, self.settings, self.seed, self.split, missing, n_jobs
+            )
             if progress:
                 from tqdm import tqdm
 
                 results = tqdm(
-                    results, total=len(missing), unit="traj",
+                    results,
+                    total=len(missing),
+                    unit="traj",
                     desc=f"{self.problem.name}/{self.split} seed {self.seed}",
                 )
             for result in results:

@@ -7,6 +7,9 @@ import numpy as np
 from src.data.trajectory import Trajectory
 from src.problems.base import OptimalControlProblem
 
+#: Relative agreement required between V(0) and the trapezoidal ∫L dt over the samples.
+QUADRATURE_TOL = 1e-3
+
 
 def reached_steady_state(
     problem: OptimalControlProblem, x: np.ndarray, u: np.ndarray, tol: float
@@ -23,7 +26,7 @@ def trajectory_failures(
     x0: np.ndarray,
     J_lqr: float,
     hamiltonian_tol: float = 1e-4,
-    quadrature_tol: float = 1e-3,
+    quadrature_tol: float = QUADRATURE_TOL,
     lqr_slack: float = 1e-4,
 ) -> list[str]:
     """The acceptance checks a trajectory fails; an empty list means it is accepted.
@@ -47,7 +50,10 @@ def trajectory_failures(
     H = problem.hamiltonian(traj.x, traj.lam, traj.u)
     worst_H = np.abs(H).max()
     if worst_H > hamiltonian_tol * L[0]:
-        failures.append(f"|H| reaches {worst_H:.2e} > {hamiltonian_tol:g}·L(x0,u0) = {hamiltonian_tol * L[0]:.2e}")
+        failures.append(
+            f"|H| reaches {worst_H:.2e} > {hamiltonian_tol:g}·L(x0,u0) "
+            f"= {hamiltonian_tol * L[0]:.2e}"
+        )
     integral = np.trapezoid(L, traj.t)
     if abs(traj.V[0] - integral) > quadrature_tol * abs(traj.V[0]):
         failures.append(f"V(0) = {traj.V[0]:.6g} but the trapezoidal ∫L dt = {integral:.6g}")

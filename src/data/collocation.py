@@ -238,6 +238,7 @@ def solve_collocation(
     newton_tol: float = 1e-10,
     max_refinements: int = 12,
     max_halvings: int = 3,
+    quadrature_tol: float | None = None,
 ) -> CollocationResult:
     """Solve ``ẏ = F(y)``, ``x(0) = x0``, ``λ(T) = 0`` for ``y = [x; λ]`` on mesh ``t``.
 
@@ -251,6 +252,9 @@ def solve_collocation(
         Largest accepted RMS relative collocation residual per interval.
     residual_floor
         The residual is divided by ``residual_floor + |F|``; ``1`` is solve_bvp's choice.
+    quadrature_tol
+        If given, also refine until the trapezoidal rule on the nodes integrates ``L`` to
+        about this relative accuracy (the nodes are the data's samples).
     """
     t = np.asarray(t, dtype=np.float64)
     y = np.array(y, dtype=np.float64)
@@ -270,25 +274,59 @@ def solve_collocation(
             total_newton += its
         if not ok:
             return CollocationResult(
-                t, y, np.full(t.size, np.nan), False,
-                f"Newton did not converge on a mesh of {t.size} nodes", total_newton, np.inf,
+                t,
+                y,
+                np.full(t.size, np.nan),
+                False,
+                f"Newton did not converge on a mesh of {t.size} nodes",
+                total_newton,
+                np.inf,
                 refinement,
             )
         res = _residuals(t, y, fun, residual_floor)
-        if np.all(res <= tol):
+        fail = res > tol
+        if quadrature_tol is not None and not fail.any():
+            # Samples must also resolve L for the trapezoidal rule (the data's V check):
+            # refine where the trapezoid and the collocation's Simpson rule disagree.
+            f, L = fun(y)
+            _, _, Lm = _midpoints(t, y, f, fun)
+            h = np.diff(t)
+            gap = np.abs(h / 2.0 * (L[:-1] + L[1:]) - h / 6.0 * (L[:-1] + 4.0 * Lm + L[1:]))
+            V0 = np.sum(h / 6.0 * (L[:-1] + 4.0 * Lm + L[1:]))
+            if gap.sum() > 0.5 * quadrature_tol * V0:
+                fail = gap > 0.5 * quadrature_tol * V0 / gap.size
+                res = np.where(fail, 2.0 * tol, res)
+        if not fail.any():
             return CollocationResult(
-                t, y, cost_to_go(t, y, fun), True, "converged", total_newton,
-                float(res.max()), refinement,
+                t,
+                y,
+                cost_to_go(t, y, fun),
+                True,
+                "converged",
+                total_newton,
+                float(res.max()),
+                refinement,
             )
         t_new, y_new = _refine(t, y, fun, res, tol)
         if t_new.size > max_nodes:
             return CollocationResult(
-                t, y, cost_to_go(t, y, fun), False,
-                f"the mesh would exceed max_nodes={max_nodes}", total_newton,
-                float(res.max()), refinement,
+                t,
+                y,
+                cost_to_go(t, y, fun),
+                False,
+                f"the mesh would exceed max_nodes={max_nodes}",
+                total_newton,
+                float(res.max()),
+                refinement,
             )
         t, y = t_new, y_new
     return CollocationResult(
-        t, y, cost_to_go(t, y, fun), False, "too many mesh refinements", total_newton,
-        float(res.max()), max_refinements,
+        t,
+        y,
+        cost_to_go(t, y, fun),
+        False,
+        "too many mesh refinements",
+        total_newton,
+        float(res.max()),
+        max_refinements,
     )

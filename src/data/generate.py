@@ -24,7 +24,7 @@ from src.problems.base import OptimalControlProblem
 
 
 def split_id(split: str) -> int:
-    """A stable integer for a split name (``train``, ``test``, ...), independent of Python's hash."""
+    """A stable integer for a split name (``train``, ``test``, ...), unlike ``hash``."""
     return zlib.crc32(split.encode())
 
 

@@ -8,7 +8,7 @@ import numpy as np
 from scipy.integrate import solve_bvp
 
 from src.control.lqr import LQR
-from src.data.checks import reached_steady_state, trajectory_failures
+from src.data.checks import QUADRATURE_TOL, reached_steady_state, trajectory_failures
 from src.data.collocation import solve_collocation
 from src.data.solver import SolverSettings
 from src.data.trajectory import BVPFailure, Trajectory, lqr_warm_start
@@ -46,7 +46,14 @@ class IndirectSolver:
         s = self.settings
         if s.backend == "riccati":
             res = solve_collocation(
-                self._field, self._field_jac, t, y, x0, tol=self.tol, max_nodes=s.max_nodes
+                self._field,
+                self._field_jac,
+                t,
+                y,
+                x0,
+                tol=self.tol,
+                max_nodes=s.max_nodes,
+                quadrature_tol=QUADRATURE_TOL,
             )
             return res.t, res.y, res.V, res.converged, res.message, res.newton_iterations
         return self._solve_scipy(t, y, x0)
@@ -72,8 +79,14 @@ class IndirectSolver:
         V_guess = np.zeros((t.size, 1))
         z = np.hstack([y, V_guess]).T
         sol = solve_bvp(
-            fun, bc, t, z, fun_jac=fun_jac, bc_jac=lambda ya, yb: (dbc_a, dbc_b),
-            tol=self.tol, max_nodes=self.settings.max_nodes,
+            fun,
+            bc,
+            t,
+            z,
+            fun_jac=fun_jac,
+            bc_jac=lambda ya, yb: (dbc_a, dbc_b),
+            tol=self.tol,
+            max_nodes=self.settings.max_nodes,
         )
         return sol.x, sol.y[: 2 * n].T, sol.y[2 * n], sol.status == 0, sol.message, sol.niter
 
@@ -83,8 +96,9 @@ class IndirectSolver:
         p, s, n = self.problem, self.settings, self.n
         x0 = np.asarray(x0, dtype=np.float64)
         T = self.T0
-        warm, J_lqr = lqr_warm_start(p, self.lqr, x0, T, rtol=s.warm_start_rtol,
-                                     atol=1e-8 * s.warm_start_rtol)
+        warm, J_lqr = lqr_warm_start(
+            p, self.lqr, x0, T, rtol=s.warm_start_rtol, atol=1e-8 * s.warm_start_rtol
+        )
         # The LQR cost-to-go of the end state accounts for the tail beyond T.
         J_lqr += float(self.lqr.value(warm.x[-1])[0])
         t, y = warm.t, np.hstack([warm.x, warm.lam])
@@ -113,7 +127,10 @@ class IndirectSolver:
             raise BVPFailure("; ".join(failures))
         traj = traj.cut(p.running_cost(traj.x, traj.u), s.cut_tol)
         traj.info = {
-            "horizon": T, "nodes": int(t.size), "newton_iterations": int(newton),
-            "J_lqr": J_lqr, "seconds": time.perf_counter() - start,
+            "horizon": T,
+            "nodes": int(t.size),
+            "newton_iterations": int(newton),
+            "J_lqr": J_lqr,
+            "seconds": time.perf_counter() - start,
         }
         return traj

@@ -68,17 +68,20 @@ class SolverSettings:
     steady_tol: float = 1e-5
     cut_tol: float = 1e-5
     warm_start_rtol: float = 1e-4
-    intervals: int = 40
+    intervals: int = 60
     degree: int = 3
     horizon_direct: float = 60.0
-    first_interval: float = 0.4
+    first_interval: float = 1.0
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
-            raise ValueError(f"unknown solver method {self.method!r}; available: {', '.join(METHODS)}")
+            raise ValueError(
+                f"unknown solver method {self.method!r}; available: {', '.join(METHODS)}"
+            )
         if self.backend not in INDIRECT_BACKENDS:
             raise ValueError(
-                f"unknown indirect backend {self.backend!r}; available: {', '.join(INDIRECT_BACKENDS)}"
+                f"unknown indirect backend {self.backend!r}; "
+                f"available: {', '.join(INDIRECT_BACKENDS)}"
             )
         if self.tol is not None and not (1e-10 <= self.tol < 1.0):
             raise ValueError(

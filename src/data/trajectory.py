@@ -39,8 +39,13 @@ class Trajectory:
         below = np.flatnonzero(running_cost < threshold)
         end = below[0] + 1 if below.size else self.t.size
         return Trajectory(
-            self.t[:end], self.x[:end], self.lam[:end], self.u[:end], self.V[:end],
-            self.horizon, dict(self.info),
+            self.t[:end],
+            self.x[:end],
+            self.lam[:end],
+            self.u[:end],
+            self.V[:end],
+            self.horizon,
+            dict(self.info),
         )
 
 
@@ -90,8 +95,13 @@ def lqr_warm_start(
         return out
 
     sol = solve_ivp(
-        rhs, (0.0, t_final), np.concatenate([x0, [0.0]]), method="Radau", jac=jac,
-        rtol=rtol, atol=atol,
+        rhs,
+        (0.0, t_final),
+        np.concatenate([x0, [0.0]]),
+        method="Radau",
+        jac=jac,
+        rtol=rtol,
+        atol=atol,
     )
     if not sol.success:
         raise BVPFailure(f"LQR warm start failed: {sol.message}")
@@ -100,7 +110,11 @@ def lqr_warm_start(
     J_lqr = float(cost[-1])
     # The warm-start costate and value are LQR's (SPEC 2); V is the cost-to-go.
     traj = Trajectory(
-        t=t, x=x, lam=lqr.costate(x), u=lqr_closed_loop_control(problem, lqr, x),
-        V=J_lqr - cost, horizon=t_final,
+        t=t,
+        x=x,
+        lam=lqr.costate(x),
+        u=lqr_closed_loop_control(problem, lqr, x),
+        V=J_lqr - cost,
+        horizon=t_final,
     )
     return traj, J_lqr

@@ -92,11 +92,17 @@ class OptimalControlProblem(ABC):
         e = as_batch(x, self.n_states, "x") - self.x_f
         return np.sqrt(np.sum(e * e, axis=1))
 
-    def control_cross_curvature(
-        self, x: np.ndarray, u: np.ndarray, lam: np.ndarray
-    ) -> np.ndarray:
+    def control_cross_curvature(self, x: np.ndarray, u: np.ndarray, lam: np.ndarray) -> np.ndarray:
         """``Σ_k λ_k ∂²f_k/∂x∂u``, shape ``(N, n, m)``; zero for control-affine ``B(x) = B``."""
         return np.zeros((x.shape[0], self.n_states, self.n_controls))
+
+    def symbolic_dynamics(self, X, U):
+        """``f`` on CasADi matrices whose columns are points; needed by the direct method."""
+        raise NotImplementedError(f"{self.name} has no symbolic dynamics for the direct method")
+
+    def symbolic_state_cost(self, X):
+        """``q(x - x_f)`` per column of a CasADi matrix; needed by the direct method."""
+        raise NotImplementedError(f"{self.name} has no symbolic cost for the direct method")
 
     @property
     def bounded(self) -> bool:
@@ -118,9 +124,7 @@ class OptimalControlProblem(ABC):
             u = np.clip(u, self.u_min, self.u_max)
         return u
 
-    def optimal_control_jac(
-        self, x: np.ndarray, lam: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
+    def optimal_control_jac(self, x: np.ndarray, lam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(∂u*/∂x, ∂u*/∂λ)`` of :meth:`optimal_control`, shapes ``(N, m, n)`` each.
 
         Zero rows where a bound is active (the clipped control does not move).

@@ -106,7 +106,9 @@ class Burgers(OptimalControlProblem):
         return 2.0 * self.weights * x
 
     def state_cost_hess(self, x: np.ndarray) -> np.ndarray:
-        return np.broadcast_to(2.0 * np.diag(self.weights), (x.shape[0], self.n_states, self.n_states)).copy()
+        return np.broadcast_to(
+            2.0 * np.diag(self.weights), (x.shape[0], self.n_states, self.n_states)
+        ).copy()
 
     def costate_curvature(self, x: np.ndarray, u: np.ndarray, lam: np.ndarray) -> np.ndarray:
         b = self.beta
@@ -126,3 +128,22 @@ class Burgers(OptimalControlProblem):
         k = np.arange(1, self.n_modes + 1)
         a = rng.uniform(-1.0, 1.0, size=(count, self.n_modes)) / k
         return a @ np.sin(np.pi * k[:, None] * self.xi[None, :])
+
+    # ------------------------------------------------------------ symbolic (direct method)
+    def symbolic_dynamics(self, X, U):
+        """``f`` on CasADi matrices whose columns are points (``X``: n × K, ``U``: m × K)."""
+        import casadi as ca
+
+        alpha = ca.DM(self.alpha)
+        return (
+            -0.5 * ca.mtimes(ca.DM(self.D), X * X)
+            + ca.mtimes(ca.DM(self._linear), X)
+            + ca.repmat(alpha, 1, X.shape[1]) * X * ca.exp(-self.beta * X)
+            + ca.mtimes(ca.DM(self.B), U)
+        )
+
+    def symbolic_state_cost(self, X):
+        """``q(x)`` per column of a CasADi matrix (1 × K)."""
+        import casadi as ca
+
+        return ca.mtimes(ca.DM(self.weights).T, X * X)

@@ -1,6 +1,6 @@
 """Van der Pol oscillator with a saturated control (SPEC 1.2): small, fast, exercises ``σ``.
 
-    ẋ₁ = x₂,   ẋ₂ = μ(1 - x₁²)x₂ - x₁ + b u,   |u| ≤ u_max,   L = ¼x₁² + ½x₂² + 2u².
+ẋ₁ = x₂,   ẋ₂ = μ(1 - x₁²)x₂ - x₁ + b u,   |u| ≤ u_max,   L = ¼x₁² + ½x₂² + 2u².
 """
 
 from __future__ import annotations
@@ -91,3 +91,15 @@ class VanDerPol(OptimalControlProblem):
         """Uniform on ``[-3, 3] × [-4, 4]`` (the box is ``x_bounds``)."""
         hi = np.array(self.x_bounds)
         return rng.uniform(-hi, hi, size=(count, 2))
+
+    # ------------------------------------------------------------ symbolic (direct method)
+    def symbolic_dynamics(self, X, U):
+        """``f`` on CasADi matrices whose columns are points (``X``: 2 × K, ``U``: 1 × K)."""
+        import casadi as ca
+
+        x1, x2 = X[0, :], X[1, :]
+        return ca.vertcat(x2, self.mu * (1 - x1 * x1) * x2 - x1 + self.b * U[0, :])
+
+    def symbolic_state_cost(self, X):
+        """``q(x)`` per column of a CasADi matrix (1 × K)."""
+        return self._q[0] * X[0, :] * X[0, :] + self._q[1] * X[1, :] * X[1, :]

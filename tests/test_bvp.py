@@ -1,0 +1,194 @@
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from src.control import solve_lqr
+from src.data.checks import trajectory_failures
+from src.data.solver import SolverSettings, make_solver
+from src.data.trajectory import lqr_warm_start
+from src.problems import make_problem
+from src.problems.base import OptimalControlProblem
+
+REFERENCE = json.loads(
+    (
+        Path(__file__).resolve().parents[2] / "shared" / "reference" / "optimal_costs.json"
+    ).read_text()
+)
+
+
+class LinearQuadratic(OptimalControlProblem):
+    """``ẋ = Ax + Bu``, ``L = x^T Q x + u^T R u``: the BVP's closed form is LQR."""
+
+    name = "linear_quadratic"
+    n_states, n_controls = 3, 1
+    horizon_initial, horizon_max = 20.0, 80.0
+
+    def __init__(self):
+        self.A = np.array([[0.3, 1.0, 0.0], [0.0, -0.5, 1.0], [0.2, 0.0, -1.0]])
+        self.B = np.array([[0.0], [0.0], [1.0]])
+        self.Qm = np.diag([1.0, 0.5, 0.25])
+        self.R = np.array([[0.7]])
+        self.x_f, self.u_f = np.zeros(3), np.zeros(1)
+
+    def config(self):
+        return {"name": self.name}
+
+    def dynamics(self, x, u):
+        return x @ self.A.T + u @ self.B.T
+
+    def jac_x(self, x, u):
+        return np.broadcast_to(self.A, (x.shape[0], 3, 3)).copy()
+
+    def jac_u(self, x, u):
+        return np.broadcast_to(self.B, (x.shape[0], 3, 1)).copy()
+
+    def state_cost(self, x):
+        return np.einsum("ni,ij,nj->n", x, self.Qm, x)
+
+    def state_cost_grad(self, x):
+        return 2 * x @ self.Qm
+
+    def state_cost_hess(self, x):
+        return np.broadcast_to(2 * self.Qm, (x.shape[0], 3, 3)).copy()
+
+    def costate_curvature(self, x, u, lam):
+        return np.zeros((x.shape[0], 3, 3))
+
+    def sample_initial_conditions(self, rng, count):
+        return rng.uniform(-1, 1, size=(count, 3))
+
+
+@pytest.mark.parametrize("backend", ["riccati", "scipy"])
+def test_linear_quadratic_bvp_is_lqr(backend, rng):
+    p = LinearQuadratic()
+    lqr = solve_lqr(p)
+    solver = make_solver(p, lqr, SolverSettings(backend=backend, tol=1e-6))
+    for x0 in p.sample_initial_conditions(rng, 3):
+        traj = solver.solve(x0)
+        scale = np.abs(traj.lam).max()
+        np.testing.assert_allclose(traj.lam, lqr.costate(traj.x), atol=1e-5 * scale)
+        np.testing.assert_allclose(traj.V, lqr.value(traj.x), rtol=1e-5, atol=1e-7 * traj.V[0])
+        np.testing.assert_allclose(traj.u, lqr.control(traj.x), atol=1e-5 * np.abs(traj.u).max())
+
+
+def _assert_accepted(problem, traj, x0):
+    L = problem.running_cost(traj.x, traj.u)
+    H = problem.hamiltonian(traj.x, traj.lam, traj.u)
+    assert np.abs(H).max() <= 1e-4 * L[0]
+    np.testing.assert_allclose(traj.x[0], x0, atol=1e-10)
+    assert abs(traj.V[0] - np.trapezoid(L, traj.t)) <= 1e-3 * traj.V[0]
+    assert np.all(np.diff(traj.t) > 0) and np.all(np.diff(traj.V) <= 1e-12)
+
+
+@pytest.mark.parametrize(("name", "params"), [("van_der_pol", {}), ("burgers", {"n_states": 16})])
+def test_accepted_trajectories_pass_the_checks(name, params, rng):
+    p = make_problem(name, **params)
+    lqr = solve_lqr(p)
+    solver = make_solver(p, lqr, SolverSettings())
+    for x0 in p.sample_initial_conditions(rng, 4):
+        traj = solver.solve(x0)
+        _assert_accepted(p, traj, x0)
+        # the cut: only the last sample is at steady state
+        L = p.running_cost(traj.x, traj.u)
+        assert np.all(L[:-1] >= 1e-5)
+
+
+def test_van_der_pol_reproduces_reference_costs():
+    p = make_problem("van_der_pol")
+    solver = make_solver(p, solve_lqr(p), SolverSettings())
+    for case in REFERENCE["van_der_pol"]:
+        traj = solver.solve(np.array(case["x0"]))
+        assert traj.V[0] == pytest.approx(case["V0"], rel=1e-5)
+        np.testing.assert_allclose(traj.lam[0], case["lambda0"], rtol=1e-4, atol=1e-4)
+
+
+@pytest.mark.slow
+def test_burgers_reproduces_reference_costs_and_beats_lqr():
+    p = make_problem("burgers")
+    lqr = solve_lqr(p)
+    solver = make_solver(p, lqr, SolverSettings())
+    for case in REFERENCE["burgers"]:
+        x0 = np.array(case["x0"])
+        traj = solver.solve(x0)
+        _assert_accepted(p, traj, x0)
+        assert traj.V[0] == pytest.approx(case["V0"], rel=1e-6)
+        lam0 = np.array(case["lambda0"])
+        assert np.abs(traj.lam[0] - lam0).max() <= 1e-4 * np.abs(lam0).max()
+        assert traj.info["J_lqr"] == pytest.approx(case["J_lqr"], rel=1e-5)
+        assert traj.V[0] < case["J_lqr"]
+
+
+@pytest.mark.slow
+def test_direct_and_indirect_solvers_agree_on_burgers():
+    p = make_problem("burgers")
+    lqr = solve_lqr(p)
+    indirect = make_solver(p, lqr, SolverSettings())
+    direct = make_solver(p, lqr, SolverSettings(method="direct"))
+    x0 = np.array(REFERENCE["burgers"][1]["x0"])
+    a, b = indirect.solve(x0), direct.solve(x0)
+    _assert_accepted(p, b, x0)
+    assert a.V[0] == pytest.approx(b.V[0], rel=1e-6)
+    scale = np.abs(a.lam[0]).max()
+    np.testing.assert_allclose(a.lam[0], b.lam[0], atol=1e-4 * scale)
+    np.testing.assert_allclose(a.u[0], b.u[0], atol=1e-4 * np.abs(a.u[0]).max())
+    # along the trajectories: the direct samples against the indirect solution interpolated
+    for i in range(p.n_states):
+        lam_a = np.interp(b.t, a.t, a.lam[:, i])
+        keep = b.t <= a.t[-1]
+        np.testing.assert_allclose(b.lam[keep, i], lam_a[keep], atol=2e-3 * scale)
+
+
+def test_direct_and_indirect_agree_on_van_der_pol_unsaturated():
+    p = make_problem("van_der_pol")
+    lqr = solve_lqr(p)
+    x0 = np.array([0.3, 0.2])
+    a = make_solver(p, lqr, SolverSettings()).solve(x0)
+    assert np.abs(a.u).max() < 0.9  # the control stays inside its bounds
+    b = make_solver(p, lqr, SolverSettings(method="direct")).solve(x0)
+    assert a.V[0] == pytest.approx(b.V[0], rel=1e-6)
+    np.testing.assert_allclose(a.lam[0], b.lam[0], rtol=1e-4, atol=1e-6)
+    np.testing.assert_allclose(a.u[0], b.u[0], rtol=1e-4, atol=1e-6)
+
+
+def test_riccati_and_scipy_backends_agree():
+    p = make_problem("van_der_pol")
+    lqr = solve_lqr(p)
+    x0 = np.array([1.0, 2.0])
+    a = make_solver(p, lqr, SolverSettings(backend="riccati", tol=1e-6)).solve(x0)
+    b = make_solver(p, lqr, SolverSettings(backend="scipy", tol=1e-6)).solve(x0)
+    assert a.V[0] == pytest.approx(b.V[0], rel=1e-6)
+    np.testing.assert_allclose(a.lam[0], b.lam[0], rtol=1e-5)
+
+
+def test_warm_start_is_the_lqr_closed_loop():
+    p = make_problem("burgers", n_states=16)
+    lqr = solve_lqr(p)
+    x0 = p.sample_initial_conditions(np.random.default_rng(0), 1)[0]
+    warm, J = lqr_warm_start(p, lqr, x0, 30.0, rtol=1e-8, atol=1e-12)
+    np.testing.assert_allclose(warm.lam, lqr.costate(warm.x))
+    assert warm.V[0] == pytest.approx(J) and warm.V[-1] == 0.0
+    # A failing solution is reported, not accepted: corrupt V(0).
+    solver = make_solver(p, lqr, SolverSettings())
+    traj = solver.solve(x0)
+    traj.V = traj.V * 1.1
+    failures = trajectory_failures(p, traj, x0, J)
+    assert any("trapezoidal" in f for f in failures)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"tol": 1e-14}, "infeasible"),
+        ({"tol": 2.0}, "infeasible"),
+        ({"method": "shooting"}, "unknown solver method"),
+        ({"backend": "magic"}, "unknown indirect backend"),
+        ({"horizon_factor": 1.0}, "horizon_factor"),
+    ],
+)
+def test_bad_solver_settings_are_clear_errors(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        SolverSettings(**kwargs)
+    with pytest.raises(ValueError, match="unknown solver settings: colour"):
+        SolverSettings.from_dict({"colour": 1})

@@ -1,0 +1,125 @@
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import finite_difference_jacobian as fd
+
+from src.problems import PROBLEMS, make_problem
+
+REFERENCE = Path(__file__).resolve().parents[2] / "shared" / "reference" / "optimal_costs.json"
+CASES = [("burgers", {}), ("burgers", {"n_states": 8}), ("van_der_pol", {})]
+
+
+def _points(problem, rng, count=5):
+    x = problem.sample_initial_conditions(rng, count)
+    u = rng.normal(size=(count, problem.n_controls)) * 0.3
+    lam = rng.normal(size=(count, problem.n_states)) * 0.2
+    return x, u, lam
+
+
+@pytest.mark.parametrize(("name", "params"), CASES)
+def test_dynamics_jacobians_match_finite_differences(name, params, rng):
+    p = make_problem(name, **params)
+    x, u, _ = _points(p, rng)
+    np.testing.assert_allclose(
+        p.jac_x(x, u), fd(lambda z: p.dynamics(z, u), x), rtol=1e-6, atol=1e-6
+    )
+    np.testing.assert_allclose(
+        p.jac_u(x, u), fd(lambda w: p.dynamics(x, w), u), rtol=1e-6, atol=1e-7
+    )
+
+
+@pytest.mark.parametrize(("name", "params"), CASES)
+def test_cost_derivatives_match_finite_differences(name, params, rng):
+    p = make_problem(name, **params)
+    x, u, lam = _points(p, rng)
+    lx, lu = p.running_cost_grad(x, u)
+    np.testing.assert_allclose(lx, fd(lambda z: p.running_cost(z, u)[:, None], x)[:, 0], atol=1e-8)
+    np.testing.assert_allclose(lu, fd(lambda w: p.running_cost(x, w)[:, None], u)[:, 0], atol=1e-8)
+    np.testing.assert_allclose(p.state_cost_hess(x), fd(p.state_cost_grad, x), atol=1e-7)
+    # λ̇ = -H_x and the costate curvature Σ λ_k ∂²f_k/∂x² as derivatives of the Hamiltonian.
+    np.testing.assert_allclose(
+        p.costate_dynamics(x, lam, u),
+        -fd(lambda z: p.hamiltonian(z, lam, u)[:, None], x)[:, 0],
+        atol=1e-7,
+    )
+    curvature = fd(lambda z: np.einsum("nki,nk->ni", p.jac_x(z, u), lam), x)
+    np.testing.assert_allclose(p.costate_curvature(x, u, lam), curvature, atol=1e-6)
+
+
+@pytest.mark.parametrize(("name", "params"), CASES)
+def test_hamiltonian_system_jacobian_matches_finite_differences(name, params, rng):
+    p = make_problem(name, **params)
+    x, _, lam = _points(p, rng)
+    if p.bounded:  # keep away from the kink of the clipped control
+        lam = lam * 0.1
+    n = p.n_states
+    y = np.hstack([x, lam])
+
+    def field(z):
+        dx, dl, dv, _ = p.hamiltonian_system(z[:, :n], z[:, n:])
+        return np.hstack([dx, dl, dv[:, None]])
+
+    jac = p.hamiltonian_system_jac(x, lam)
+    np.testing.assert_allclose(jac[:, :, : 2 * n], fd(field, y), rtol=1e-6, atol=1e-6)
+    assert np.all(jac[:, :, 2 * n] == 0.0)
+
+
+@pytest.mark.parametrize(("name", "params"), CASES)
+def test_optimal_control_minimises_the_hamiltonian(name, params, rng):
+    p = make_problem(name, **params)
+    x, _, lam = _points(p, rng, count=20)
+    lam = lam * 30.0  # large costates drive the Van der Pol control onto its bound
+    u_star = p.optimal_control(x, lam)
+    h_star = p.hamiltonian(x, lam, u_star)
+    for _ in range(20):
+        u = u_star + rng.normal(scale=0.1, size=u_star.shape)
+        if p.bounded:
+            u = np.clip(u, p.u_min, p.u_max)
+        assert np.all(p.hamiltonian(x, lam, u) >= h_star - 1e-12)
+    ux, ul = p.optimal_control_jac(x, lam)
+    np.testing.assert_allclose(ul, fd(lambda z: p.optimal_control(x, z), lam), atol=1e-6)
+    assert np.all(ux == 0.0)
+
+
+def test_burgers_matches_spec_and_reference_norms():
+    p = make_problem("burgers")
+    A, B, Q, R = p.linearize()
+    assert A.shape == (64, 64) and B.shape == (64, 2)
+    assert np.max(np.linalg.eigvals(A).real) == pytest.approx(0.40, abs=0.005)
+    assert np.isclose(p.weights.sum() + 2 / 65**2, 2.0)  # Clenshaw–Curtis weights integrate 1
+    np.testing.assert_allclose(Q, np.diag(p.weights))
+    np.testing.assert_allclose(R, 0.5 * np.eye(2))
+    for case in json.loads(REFERENCE.read_text())["burgers"]:
+        assert p.norm(np.array(case["x0"]))[0] == pytest.approx(case["norm"], rel=1e-12)
+
+
+def test_burgers_second_derivative_operator_is_the_full_grid_square():
+    p = make_problem("burgers", n_states=16)
+    xi = p.xi
+    # D2 of the full grid differentiates polynomials vanishing at ±1 exactly.
+    v = (1 - xi**2) * xi**3
+    d2 = -20 * xi**3 + 6 * xi
+    np.testing.assert_allclose(p.D2 @ v, d2, atol=1e-9)
+    np.testing.assert_allclose(p.D @ v, 3 * xi**2 - 5 * xi**4, atol=1e-10)
+
+
+def test_initial_conditions_follow_the_distributions(rng):
+    burgers = make_problem("burgers")
+    x0 = burgers.sample_initial_conditions(rng, 50)
+    assert x0.shape == (50, 64)
+    np.testing.assert_allclose(x0, -x0[:, ::-1], atol=1e-12)  # odd sine series on a symmetric grid
+    vdp = make_problem("van_der_pol")
+    z = vdp.sample_initial_conditions(rng, 500)
+    assert np.all(np.abs(z) <= [3, 4]) and np.abs(z).max(axis=0)[1] > 3.5
+
+
+def test_unknown_problem_and_bad_parameters_are_clear_errors():
+    with pytest.raises(ValueError, match=r"unknown problem 'pendulum'.*burgers"):
+        make_problem("pendulum")
+    with pytest.raises(ValueError, match="bad parameters for problem 'burgers'"):
+        make_problem("burgers", viscosity=1.0)
+    with pytest.raises(ValueError, match="n_states >= 2"):
+        make_problem("burgers", n_states=1)
+    assert set(PROBLEMS) >= {"burgers", "van_der_pol"}
