@@ -92,6 +92,16 @@ class OptimalControlProblem(ABC):
         e = as_batch(x, self.n_states, "x") - self.x_f
         return np.sqrt(np.sum(e * e, axis=1))
 
+    def sample_at_norm(self, rng: np.random.Generator, count: int, radius: float) -> np.ndarray:
+        """Initial conditions from the problem's distribution rescaled to ``‖x0 - x_f‖ = radius``.
+
+        The Monte Carlo tests of the paper start at ``‖x0‖ = 1.2`` (`sec: numerical
+        semi-global stability`).
+        """
+        x0 = self.sample_initial_conditions(rng, count)
+        e = x0 - self.x_f
+        return self.x_f + e * (radius / self.norm(x0))[:, None]
+
     def control_cross_curvature(self, x: np.ndarray, u: np.ndarray, lam: np.ndarray) -> np.ndarray:
         """``Σ_k λ_k ∂²f_k/∂x∂u``, shape ``(N, n, m)``; zero for control-affine ``B(x) = B``."""
         return np.zeros((x.shape[0], self.n_states, self.n_controls))
