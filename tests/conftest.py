@@ -1,9 +1,20 @@
+import json
 import os
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
+
+
+def reference_costs() -> dict:
+    """``shared/reference/optimal_costs.json`` beside the checkout; ``$QRLAB_SHARED`` overrides."""
+    shared = Path(os.environ.get("QRLAB_SHARED", Path(__file__).resolve().parents[2] / "shared"))
+    path = shared / "reference" / "optimal_costs.json"
+    if not path.exists():
+        raise FileNotFoundError(f"reference costs not found at {path}; set QRLAB_SHARED")
+    return json.loads(path.read_text())
 
 
 @pytest.fixture

@@ -1,8 +1,6 @@
-import json
-from pathlib import Path
-
 import numpy as np
 import pytest
+from conftest import reference_costs
 
 from src.control import solve_lqr
 from src.data.checks import trajectory_failures
@@ -11,11 +9,7 @@ from src.data.trajectory import lqr_warm_start
 from src.problems import make_problem
 from src.problems.base import OptimalControlProblem
 
-REFERENCE = json.loads(
-    (
-        Path(__file__).resolve().parents[2] / "shared" / "reference" / "optimal_costs.json"
-    ).read_text()
-)
+REFERENCE = reference_costs()
 
 
 class LinearQuadratic(OptimalControlProblem):

@@ -1,13 +1,10 @@
-import json
-from pathlib import Path
-
 import numpy as np
 import pytest
 from conftest import finite_difference_jacobian as fd
+from conftest import reference_costs
 
 from src.problems import PROBLEMS, make_problem
 
-REFERENCE = Path(__file__).resolve().parents[2] / "shared" / "reference" / "optimal_costs.json"
 CASES = [("burgers", {}), ("burgers", {"n_states": 8}), ("van_der_pol", {})]
 
 
@@ -91,7 +88,7 @@ def test_burgers_matches_spec_and_reference_norms():
     assert np.isclose(p.weights.sum() + 2 / 65**2, 2.0)  # Clenshaw–Curtis weights integrate 1
     np.testing.assert_allclose(Q, np.diag(p.weights))
     np.testing.assert_allclose(R, 0.5 * np.eye(2))
-    for case in json.loads(REFERENCE.read_text())["burgers"]:
+    for case in reference_costs()["burgers"]:
         assert p.norm(np.array(case["x0"]))[0] == pytest.approx(case["norm"], rel=1e-12)
 
 
