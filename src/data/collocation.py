@@ -169,27 +169,37 @@ def _newton(
     return y, False, max_iter
 
 
+def _hermite(y0, f0, y1, f1, h, tau):
+    """The cubic Hermite interpolant through ``(y, f)`` at both ends, and its derivative, at
+    ``t_i + τ h``."""
+    s = (
+        (2 * tau**3 - 3 * tau**2 + 1) * y0
+        + (tau**3 - 2 * tau**2 + tau) * h * f0
+        + (-2 * tau**3 + 3 * tau**2) * y1
+        + (tau**3 - tau**2) * h * f1
+    )
+    ds = (
+        (6 * tau**2 - 6 * tau) / h * (y0 - y1)
+        + (3 * tau**2 - 4 * tau + 1) * f0
+        + (3 * tau**2 - 2 * tau) * f1
+    )
+    return s, ds
+
+
 def _residuals(t, y, fun, residual_floor):
-    """RMS collocation residual per interval, relative to ``floor + |f|`` (as solve_bvp)."""
+    """RMS collocation residual per interval, relative to ``floor + |f|`` (as solve_bvp).
+
+    Measured at the two interior nodes of the five-point Lobatto rule (the interpolant
+    satisfies the ODE at the ends and the midpoint by construction).
+    """
     h = np.diff(t)[:, None]
     f, _ = fun(y)
-    y0, y1, f0, f1 = y[:-1], y[1:], f[:-1], f[1:]
     res = np.zeros(t.size - 1)
-    for tau, w in ((0.5 - _LOBATTO5, 49.0 / 90.0), (0.5 + _LOBATTO5, 49.0 / 90.0)):
-        # Cubic Hermite interpolant and its derivative at t_i + τ h.
-        h00 = 2 * tau**3 - 3 * tau**2 + 1
-        h10 = tau**3 - 2 * tau**2 + tau
-        h01 = -2 * tau**3 + 3 * tau**2
-        h11 = tau**3 - tau**2
-        s = h00 * y0 + h10 * h * f0 + h01 * y1 + h11 * h * f1
-        d00 = (6 * tau**2 - 6 * tau) / h
-        d10 = 3 * tau**2 - 4 * tau + 1
-        d01 = (-6 * tau**2 + 6 * tau) / h
-        d11 = 3 * tau**2 - 2 * tau
-        ds = d00 * y0 + d10 * f0 + d01 * y1 + d11 * f1
+    for tau in (0.5 - _LOBATTO5, 0.5 + _LOBATTO5):
+        s, ds = _hermite(y[:-1], f[:-1], y[1:], f[1:], h, tau)
         fs, _ = fun(s)
         rel = (ds - fs) / (residual_floor + np.abs(fs))
-        res += 0.5 * w * np.sum(rel * rel, axis=1)
+        res += 0.5 * (49.0 / 90.0) * np.sum(rel * rel, axis=1)
     return np.sqrt(res)
 
 
@@ -200,29 +210,26 @@ def _refine(t, y, fun, res, tol):
     pieces_t, pieces_y = [t[:1]], [y[:1]]
     for i in range(t.size - 1):
         k = 0 if res[i] <= tol else (1 if res[i] < 100 * tol else 2)
-        if k:
-            taus = np.arange(1, k + 1) / (k + 1)
-            for tau in taus:
-                h00 = 2 * tau**3 - 3 * tau**2 + 1
-                h10 = tau**3 - 2 * tau**2 + tau
-                h01 = -2 * tau**3 + 3 * tau**2
-                h11 = tau**3 - tau**2
-                pieces_t.append(np.array([t[i] + tau * h[i]]))
-                pieces_y.append(
-                    (h00 * y[i] + h10 * h[i] * f[i] + h01 * y[i + 1] + h11 * h[i] * f[i + 1])[None]
-                )
+        for tau in np.arange(1, k + 1) / (k + 1):
+            pieces_t.append(np.array([t[i] + tau * h[i]]))
+            pieces_y.append(_hermite(y[i], f[i], y[i + 1], f[i + 1], h[i], tau)[0][None])
         pieces_t.append(t[i + 1 : i + 2])
         pieces_y.append(y[i + 1 : i + 2])
     return np.concatenate(pieces_t), np.concatenate(pieces_y)
 
 
-def cost_to_go(t: np.ndarray, y: np.ndarray, fun: VectorField) -> np.ndarray:
-    """``V(t_i) = ∫_{t_i}^T L dt`` by the Simpson rule of the collocation (``V(T) = 0``)."""
+def _interval_integrals(t, y, fun):
+    """Per-interval ``∫L dt`` by the collocation's Simpson rule and by the trapezoidal rule."""
     f, L = fun(y)
     _, _, Lm = _midpoints(t, y, f, fun)
     h = np.diff(t)
-    pieces = h / 6.0 * (L[:-1] + 4.0 * Lm + L[1:])
-    return np.concatenate([np.cumsum(pieces[::-1])[::-1], [0.0]])
+    return h / 6.0 * (L[:-1] + 4.0 * Lm + L[1:]), h / 2.0 * (L[:-1] + L[1:])
+
+
+def cost_to_go(t: np.ndarray, y: np.ndarray, fun: VectorField) -> np.ndarray:
+    """``V(t_i) = ∫_{t_i}^T L dt`` by the Simpson rule of the collocation (``V(T) = 0``)."""
+    simpson, _ = _interval_integrals(t, y, fun)
+    return np.concatenate([np.cumsum(simpson[::-1])[::-1], [0.0]])
 
 
 def solve_collocation(
@@ -260,6 +267,11 @@ def solve_collocation(
     y = np.array(y, dtype=np.float64)
     total_newton = 0
     halvings = 0
+
+    def result(converged, message, residual, refinements, V=None):
+        V = cost_to_go(t, y, fun) if V is None else V
+        return CollocationResult(t, y, V, converged, message, total_newton, residual, refinements)
+
     for refinement in range(max_refinements + 1):
         guess = y
         y, ok, its = _newton(t, y, x0, fun, jac, max_newton, newton_tol)
@@ -273,60 +285,24 @@ def solve_collocation(
             y, ok, its = _newton(t, y, x0, fun, jac, max_newton, newton_tol)
             total_newton += its
         if not ok:
-            return CollocationResult(
-                t,
-                y,
-                np.full(t.size, np.nan),
-                False,
-                f"Newton did not converge on a mesh of {t.size} nodes",
-                total_newton,
-                np.inf,
-                refinement,
-            )
+            message = f"Newton did not converge on a mesh of {t.size} nodes"
+            return result(False, message, np.inf, refinement, V=np.full(t.size, np.nan))
         res = _residuals(t, y, fun, residual_floor)
         fail = res > tol
         if quadrature_tol is not None and not fail.any():
             # Samples must also resolve L for the trapezoidal rule (the data's V check):
             # refine where the trapezoid and the collocation's Simpson rule disagree.
-            f, L = fun(y)
-            _, _, Lm = _midpoints(t, y, f, fun)
-            h = np.diff(t)
-            gap = np.abs(h / 2.0 * (L[:-1] + L[1:]) - h / 6.0 * (L[:-1] + 4.0 * Lm + L[1:]))
-            V0 = np.sum(h / 6.0 * (L[:-1] + 4.0 * Lm + L[1:]))
+            simpson, trapezoid = _interval_integrals(t, y, fun)
+            gap = np.abs(trapezoid - simpson)
+            V0 = simpson.sum()
             if gap.sum() > 0.5 * quadrature_tol * V0:
                 fail = gap > 0.5 * quadrature_tol * V0 / gap.size
                 res = np.where(fail, 2.0 * tol, res)
         if not fail.any():
-            return CollocationResult(
-                t,
-                y,
-                cost_to_go(t, y, fun),
-                True,
-                "converged",
-                total_newton,
-                float(res.max()),
-                refinement,
-            )
+            return result(True, "converged", float(res.max()), refinement)
         t_new, y_new = _refine(t, y, fun, res, tol)
         if t_new.size > max_nodes:
-            return CollocationResult(
-                t,
-                y,
-                cost_to_go(t, y, fun),
-                False,
-                f"the mesh would exceed max_nodes={max_nodes}",
-                total_newton,
-                float(res.max()),
-                refinement,
-            )
+            message = f"the mesh would exceed max_nodes={max_nodes}"
+            return result(False, message, float(res.max()), refinement)
         t, y = t_new, y_new
-    return CollocationResult(
-        t,
-        y,
-        cost_to_go(t, y, fun),
-        False,
-        "too many mesh refinements",
-        total_newton,
-        float(res.max()),
-        max_refinements,
-    )
+    return result(False, "too many mesh refinements", float(res.max()), max_refinements)
