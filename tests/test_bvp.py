@@ -162,7 +162,7 @@ def test_warm_start_is_the_lqr_closed_loop():
     x0 = p.sample_initial_conditions(np.random.default_rng(0), 1)[0]
     warm, J = lqr_warm_start(p, lqr, x0, 30.0, rtol=1e-8, atol=1e-12)
     np.testing.assert_allclose(warm.lam, lqr.costate(warm.x))
-    assert warm.V[0] == pytest.approx(J) and warm.V[-1] == 0.0
+    assert J == warm.V[0] + lqr.value(warm.x[-1])[0] and warm.V[-1] == 0.0
     # A failing solution is reported, not accepted: corrupt V(0).
     solver = make_solver(p, lqr, SolverSettings())
     traj = solver.solve(x0)

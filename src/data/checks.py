@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from src.data.trajectory import Trajectory
+from src.data.trajectory import BVPFailure, Trajectory
 from src.problems.base import OptimalControlProblem
 
 #: Relative agreement required between V(0) and the trapezoidal ∫L dt over the samples.
@@ -18,6 +18,16 @@ def reached_steady_state(
     L = problem.running_cost(x, u)[0]
     f = np.linalg.norm(problem.dynamics(x, u)[0])
     return bool(L <= tol and f <= tol)
+
+
+def accept(
+    problem: OptimalControlProblem, traj: Trajectory, x0: np.ndarray, J_lqr: float, cut_tol: float
+) -> Trajectory:
+    """Raise :class:`BVPFailure` if ``traj`` fails a check, else return it cut at steady state."""
+    failures = trajectory_failures(problem, traj, x0, J_lqr)
+    if failures:
+        raise BVPFailure("; ".join(failures))
+    return traj.cut(problem.running_cost(traj.x, traj.u), cut_tol)
 
 
 def trajectory_failures(

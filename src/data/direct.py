@@ -22,7 +22,7 @@ import scipy.sparse
 from scipy.optimize import brentq
 
 from src.control.lqr import LQR
-from src.data.checks import reached_steady_state, trajectory_failures
+from src.data.checks import accept, reached_steady_state
 from src.data.solver import SolverSettings
 from src.data.trajectory import BVPFailure, Trajectory, lqr_warm_start
 from src.problems.base import OptimalControlProblem
@@ -140,7 +140,6 @@ class DirectSolver:
         K = N * d
         x0 = np.asarray(x0, dtype=np.float64)
         warm, J_lqr = lqr_warm_start(p, self.lqr, x0, s.horizon_direct, rtol=1e-6, atol=1e-12)
-        J_lqr += float(self.lqr.value(warm.x[-1])[0])
         Xg = np.stack([np.interp(self.t_stage, warm.t, warm.x[:, i]) for i in range(n)])
         Ug = self.lqr.control(Xg.T).T
         if p.bounded:
@@ -185,10 +184,7 @@ class DirectSolver:
         )
         if not reached_steady_state(p, traj.x[-1:], traj.u[-1:], s.steady_tol):
             raise BVPFailure(f"no steady state reached by T={s.horizon_direct:g}")
-        failures = trajectory_failures(p, traj, x0, J_lqr)
-        if failures:
-            raise BVPFailure("; ".join(failures))
-        traj = traj.cut(p.running_cost(traj.x, traj.u), s.cut_tol)
+        traj = accept(p, traj, x0, J_lqr, s.cut_tol)
         traj.info = {
             "horizon": s.horizon_direct,
             "nodes": int(traj.t.size),

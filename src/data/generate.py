@@ -9,6 +9,7 @@ worker processes.
 
 from __future__ import annotations
 
+import json
 import os
 import time
 import zlib
@@ -18,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from src.control.lqr import LQR
-from src.data.solver import SolverSettings, make_solver
+from src.data.solver import SolverSettings, TrajectorySolver, make_solver
 from src.data.trajectory import BVPFailure, Trajectory
 from src.problems.base import OptimalControlProblem
 
@@ -49,6 +50,17 @@ class TooManyRejections(RuntimeError):
     """Every redraw of an initial condition failed."""
 
 
+_SOLVERS: dict[tuple[str, SolverSettings], TrajectorySolver] = {}
+
+
+def _solver(problem: OptimalControlProblem, lqr: LQR, settings: SolverSettings) -> TrajectorySolver:
+    """One solver per process and configuration: the direct method's NLP is built once."""
+    key = (json.dumps(problem.config(), sort_keys=True), settings)
+    if key not in _SOLVERS:
+        _SOLVERS[key] = make_solver(problem, lqr, settings)
+    return _SOLVERS[key]
+
+
 def solve_one(
     problem: OptimalControlProblem,
     lqr: LQR,
@@ -60,7 +72,7 @@ def solve_one(
 ) -> SolvedTrajectory:
     """Draw and solve trajectory ``index``, redrawing after each failed solve."""
     start = time.perf_counter()
-    solver = make_solver(problem, lqr, settings)
+    solver = _solver(problem, lqr, settings)
     rng = trajectory_rng(seed, split, index)
     failures: list[str] = []
     for attempt in range(max_attempts):

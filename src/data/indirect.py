@@ -8,7 +8,7 @@ import numpy as np
 from scipy.integrate import solve_bvp
 
 from src.control.lqr import LQR
-from src.data.checks import QUADRATURE_TOL, reached_steady_state, trajectory_failures
+from src.data.checks import QUADRATURE_TOL, accept, reached_steady_state
 from src.data.collocation import solve_collocation
 from src.data.solver import SolverSettings
 from src.data.trajectory import BVPFailure, Trajectory, lqr_warm_start
@@ -99,8 +99,6 @@ class IndirectSolver:
         warm, J_lqr = lqr_warm_start(
             p, self.lqr, x0, T, rtol=s.warm_start_rtol, atol=1e-8 * s.warm_start_rtol
         )
-        # The LQR cost-to-go of the end state accounts for the tail beyond T.
-        J_lqr += float(self.lqr.value(warm.x[-1])[0])
         t, y = warm.t, np.hstack([warm.x, warm.lam])
         newton = 0
         while True:
@@ -122,10 +120,7 @@ class IndirectSolver:
             T = T_new
         x, lam = y[:, :n], y[:, n:]
         traj = Trajectory(t=t, x=x, lam=lam, u=p.optimal_control(x, lam), V=V, horizon=T)
-        failures = trajectory_failures(p, traj, x0, J_lqr)
-        if failures:
-            raise BVPFailure("; ".join(failures))
-        traj = traj.cut(p.running_cost(traj.x, traj.u), s.cut_tol)
+        traj = accept(p, traj, x0, J_lqr, s.cut_tol)
         traj.info = {
             "horizon": T,
             "nodes": int(t.size),

@@ -68,9 +68,9 @@ def lqr_warm_start(
     """Simulate the LQR closed loop from ``x0`` on ``[0, t_final]`` (SPEC 2, LQR warm start).
 
     Returns the trajectory, with ``λ = 2Pe`` and ``V`` the accumulated cost-to-go, and the
-    LQR cost ``J_lqr = ∫ L dt`` over the horizon. The closed loop is integrated with an
-    implicit method and the exact Jacobian ``f_x - f_u K`` because the Burgers closed loop
-    is stiff.
+    LQR cost ``J_lqr = ∫_0^T L dt + V^LQR(x(T))`` (the last term prices the tail). The
+    closed loop is integrated with an implicit method and the exact Jacobian
+    ``f_x - f_u K`` because the Burgers closed loop is stiff.
     """
     n = problem.n_states
     x0 = np.asarray(x0, dtype=np.float64)
@@ -107,14 +107,15 @@ def lqr_warm_start(
         raise BVPFailure(f"LQR warm start failed: {sol.message}")
     t, z = sol.t, sol.y.T
     x, cost = z[:, :n], z[:, n]
-    J_lqr = float(cost[-1])
+    # The LQR cost-to-go of the end state accounts for the tail beyond t_final.
+    J_lqr = float(cost[-1]) + float(lqr.value(x[-1])[0])
     # The warm-start costate and value are LQR's (SPEC 2); V is the cost-to-go.
     traj = Trajectory(
         t=t,
         x=x,
         lam=lqr.costate(x),
         u=lqr_closed_loop_control(problem, lqr, x),
-        V=J_lqr - cost,
+        V=cost[-1] - cost,
         horizon=t_final,
     )
     return traj, J_lqr
