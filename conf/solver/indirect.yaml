@@ -9,3 +9,5 @@ horizon_factor: 1.2
 steady_tol: 1.0e-5
 cut_tol: 1.0e-5
 warm_start_rtol: 1.0e-4
+initial_layer_step: null  # null: the problem's (1e-6 Burgers: damps stiff modes; none VdP)
+initial_layer_growth: 1.5

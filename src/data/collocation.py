@@ -24,6 +24,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg.lapack import dgetrf as _getrf
+from scipy.linalg.lapack import dgetrs as _getrs
 
 #: f(y) -> (ẏ, L) for y of shape (N, 2n): the Hamiltonian vector field and the running cost.
 VectorField = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
@@ -31,6 +33,13 @@ VectorField = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
 VectorFieldJacobian = Callable[[np.ndarray], np.ndarray]
 
 _LOBATTO5 = 0.5 * np.sqrt(3.0 / 7.0)
+#: Error orders in h of the residual of the cubic interpolant and of the trapezoidal rule
+#: per interval, used to choose how many nodes to insert.
+_RESIDUAL_ORDER = 4.0
+_TRAPEZOID_ORDER = 3.0
+_MAX_INSERTS = 4
+#: Intervals linearised at a time.
+_CHUNK = 16
 
 
 @dataclass
@@ -55,55 +64,112 @@ def _midpoints(t, y, f, fun):
 
 
 class _Linearization:
-    """Newton matrices of one mesh: transitions ``Φ_i``, ``(right_i)⁻¹`` and the Riccati sweep.
+    """The Newton matrices of one mesh, factored by a backward Riccati sweep.
 
-    Kept between iterations so that chord (simplified Newton) steps cost only matrix-vector
-    products.
+    Interval ``i`` of the linearised collocation equations reads
+    ``right_i Δy_{i+1} = left_i Δy_i - r_i``. With ``Δλ_{i+1} = S_{i+1} Δx_{i+1} + s_{i+1}``
+    (``S_M = 0`` from ``λ(T) = 0``) it is a square system for ``(Δx_{i+1}, Δλ_i)``::
+
+        [right_x + right_λ S_{i+1} | -left_λ] [Δx_{i+1}; Δλ_i] = left_x Δx_i - r_i - right_λ s_{i+1}
+
+    whose LU factors give ``Δx_{i+1} = T_i Δx_i + q_i`` and ``Δλ_i = S_i Δx_i + s_i``. Only
+    ``n``-column blocks are solved for and no transition matrix is inverted. The factors are
+    kept between iterations so that chord (simplified Newton) steps cost one triangular solve
+    per interval.
     """
 
     def __init__(self, t: np.ndarray, y: np.ndarray, fun: VectorField, jac: VectorFieldJacobian):
         n2 = y.shape[1]
         n = n2 // 2
+        M = t.size - 1
         h = np.diff(t)
-        eye = np.eye(n2)
         f, _ = fun(y)
         ym, _, _ = _midpoints(t, y, f, fun)
-        J = jac(y)
-        Jm = (2.0 * h / 3.0)[:, None, None] * jac(ym)
-        h8 = (h / 8.0)[:, None, None]
-        h6 = (h / 6.0)[:, None, None]
-        left = eye + h6 * J[:-1] + Jm @ (0.5 * eye + h8 * J[:-1])
-        right = eye - h6 * J[1:] - Jm @ (0.5 * eye - h8 * J[1:])
-        self.right_inv = np.linalg.inv(right)
-        Phi = self.right_inv @ left
-        self.Pxx, self.Pxl = Phi[:, :n, :n], Phi[:, :n, n:]
-        self.Plx, self.Pll = Phi[:, n:, :n], Phi[:, n:, n:]
-        M = t.size - 1
-        # Backward Riccati sweep Δλ_i = S_i Δx_i + s_i with S_M = 0 (λ(T) = 0 is linear).
+        self.n = n
+        self.right_lam = np.empty((M, n2, n))
         self.S = np.zeros((M + 1, n, n))
-        self.W_inv = np.empty((M, n, n))
-        for i in range(M - 1, -1, -1):
-            self.W_inv[i] = np.linalg.inv(self.Pll[i] - self.S[i + 1] @ self.Pxl[i])
-            self.S[i] = self.W_inv[i] @ (self.S[i + 1] @ self.Pxx[i] - self.Plx[i])
+        self.T = np.empty((M, n, n))
+        self.factors: list[tuple[np.ndarray, np.ndarray]] = [None] * M  # type: ignore[list-item]
+        K = np.empty((n2, n2), order="F")
+        diag = np.arange(n2)
+        # Chunks of intervals keep the (chunk, 2n, 2n) temporaries in cache.
+        for end in range(M, 0, -_CHUNK):
+            start = max(0, end - _CHUNK)
+            J = jac(y[start : end + 1])
+            Jm = jac(ym[start:end])
+            hc = h[start:end, None, None]
+            Jm *= 2.0 * hc / 3.0
+            # left = -∂r_i/∂y_i and right = ∂r_i/∂y_{i+1} for the residual r_i of the class doc
+            left = Jm @ J[:-1]
+            left *= hc / 8.0
+            left += hc / 6.0 * J[:-1]
+            left += 0.5 * Jm
+            left[:, diag, diag] += 1.0
+            right = Jm @ J[1:]
+            right *= hc / 8.0
+            right -= hc / 6.0 * J[1:]
+            right -= 0.5 * Jm
+            right[:, diag, diag] += 1.0
+            self.right_lam[start:end] = right[:, :, n:]
+            for i in range(end - 1, start - 1, -1):
+                k = i - start
+                np.matmul(right[k, :, n:], self.S[i + 1], out=K[:, :n])
+                K[:, :n] += right[k, :, :n]
+                np.negative(left[k, :, n:], out=K[:, n:])
+                lu, piv, info = _getrf(K)
+                if info != 0:
+                    raise np.linalg.LinAlgError(f"singular Riccati step at interval {i}")
+                X, _ = _getrs(lu, piv, left[k, :, :n])
+                self.factors[i] = (lu, piv)
+                self.T[i], self.S[i] = X[:n], X[n:]
 
     def step(self, r: np.ndarray, lam_T: np.ndarray, dx0: np.ndarray) -> np.ndarray:
         """Newton step for collocation residuals ``r``, terminal ``λ_M`` and ``Δx_0``."""
-        n = dx0.size
-        phi = np.einsum("mij,mj->mi", self.right_inv, -r)
-        phx, phl = phi[:, :n], phi[:, n:]
+        n = self.n
         M = r.shape[0]
         s = np.empty((M + 1, n))
+        q = np.empty((M, n))
         s[M] = -lam_T
         for i in range(M - 1, -1, -1):
-            s[i] = self.W_inv[i] @ (self.S[i + 1] @ phx[i] + s[i + 1] - phl[i])
+            z, _ = _getrs(*self.factors[i], -r[i] - self.right_lam[i] @ s[i + 1])
+            q[i], s[i] = z[:n], z[n:]
         dy = np.empty((M + 1, 2 * n))
         dx = dx0
         for i in range(M + 1):
-            dl = self.S[i] @ dx + s[i]
-            dy[i, :n], dy[i, n:] = dx, dl
+            dy[i, :n] = dx
+            dy[i, n:] = self.S[i] @ dx + s[i]
             if i < M:
-                dx = self.Pxx[i] @ dx + self.Pxl[i] @ dl + phx[i]
+                dx = self.T[i] @ dx + q[i]
         return dy
+
+
+def initial_layer(
+    t: np.ndarray, y: np.ndarray, first_step: float, growth: float = 1.5
+) -> tuple[np.ndarray, np.ndarray]:
+    """Replace the start of mesh ``t`` by steps ``first_step·growth^k`` until they reach its
+    spacing; ``y`` is interpolated linearly onto the new nodes.
+
+    Lobatto IIIA is A-stable but not L-stable: a mode with ``hμ → -∞`` has amplification
+    ``R(hμ) → 1`` per interval, so stiff content of ``x0`` survives the whole horizon in the
+    discrete solution. It is harmless at the nodes (~1e-9 on Burgers) but the cubic
+    interpolant amplifies it by about ``hμ²`` in the residual, which then asks for a fine
+    mesh everywhere. A geometric layer passes every stiff mode through steps with
+    ``h|μ| ≈ 1``, where the scheme damps it.
+    """
+    spacing = np.diff(t)
+    steps = first_step * growth ** np.arange(200)
+    nodes = np.cumsum(steps)
+    local = np.interp(nodes, t[:-1], spacing)
+    inside = np.flatnonzero(steps >= local)
+    nodes = nodes[: inside[0] if inside.size else nodes.size]
+    nodes = nodes[nodes < t[-1]]
+    if nodes.size == 0:
+        return t, y
+    end = nodes[-1] + 0.5 * np.interp(nodes[-1], t[:-1], spacing)
+    keep = t > end
+    new_t = np.concatenate([t[:1], nodes, t[keep]])
+    layer = np.stack([np.interp(nodes, t, column) for column in y.T], axis=1)
+    return new_t, np.vstack([y[:1], layer, y[keep]])
 
 
 def _collocation_residual(t, y, fun):
@@ -203,19 +269,25 @@ def _residuals(t, y, fun, residual_floor):
     return np.sqrt(res)
 
 
-def _refine(t, y, fun, res, tol):
-    """Insert one node (two where the residual is ≥ 100·tol) in each failing interval."""
+def _refine(t, y, fun, inserts):
+    """Insert ``inserts[i]`` equally spaced nodes into interval ``i`` (Hermite-interpolated)."""
     f, _ = fun(y)
     h = np.diff(t)
     pieces_t, pieces_y = [t[:1]], [y[:1]]
     for i in range(t.size - 1):
-        k = 0 if res[i] <= tol else (1 if res[i] < 100 * tol else 2)
-        for tau in np.arange(1, k + 1) / (k + 1):
+        for tau in np.arange(1, inserts[i] + 1) / (inserts[i] + 1):
             pieces_t.append(np.array([t[i] + tau * h[i]]))
             pieces_y.append(_hermite(y[i], f[i], y[i + 1], f[i + 1], h[i], tau)[0][None])
         pieces_t.append(t[i + 1 : i + 2])
         pieces_y.append(y[i + 1 : i + 2])
     return np.concatenate(pieces_t), np.concatenate(pieces_y)
+
+
+def _inserts(ratio: np.ndarray, order: float) -> np.ndarray:
+    """Nodes to insert per interval so that an error ``∝ h^order`` at ``ratio × target``
+    falls to half the target (at least one where ``ratio > 1``, at most four)."""
+    need = np.ceil((2.0 * np.maximum(ratio, 0.0)) ** (1.0 / order)) - 1.0
+    return np.where(ratio > 1.0, np.clip(need, 1, _MAX_INSERTS), 0).astype(int)
 
 
 def _interval_integrals(t, y, fun):
@@ -246,6 +318,7 @@ def solve_collocation(
     max_refinements: int = 12,
     max_halvings: int = 3,
     quadrature_tol: float | None = None,
+    extend: Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray] | None] | None = None,
 ) -> CollocationResult:
     """Solve ``ẏ = F(y)``, ``x(0) = x0``, ``λ(T) = 0`` for ``y = [x; λ]`` on mesh ``t``.
 
@@ -262,6 +335,10 @@ def solve_collocation(
     quadrature_tol
         If given, also refine until the trapezoidal rule on the nodes integrates ``L`` to
         about this relative accuracy (the nodes are the data's samples).
+    extend
+        Called with ``(t, y)`` whenever Newton has converged on a mesh not yet refined; it
+        may return a longer mesh and guess to solve instead, or ``None``. Horizon
+        continuation through it runs on the coarse mesh, where Newton is cheapest.
     """
     t = np.asarray(t, dtype=np.float64)
     y = np.array(y, dtype=np.float64)
@@ -272,7 +349,8 @@ def solve_collocation(
         V = cost_to_go(t, y, fun) if V is None else V
         return CollocationResult(t, y, V, converged, message, total_newton, residual, refinements)
 
-    for refinement in range(max_refinements + 1):
+    refinement = 0
+    while refinement <= max_refinements:
         guess = y
         y, ok, its = _newton(t, y, x0, fun, jac, max_newton, newton_tol)
         total_newton += its
@@ -280,29 +358,34 @@ def solve_collocation(
             # Newton can stall on a coarse mesh (a kink of a saturated u*): halve every
             # interval and start again from the guess.
             halvings += 1
-            t, y = _refine(t, guess, fun, np.full(t.size - 1, 2 * tol), tol)
+            t, y = _refine(t, guess, fun, np.ones(t.size - 1, dtype=int))
             guess = y
             y, ok, its = _newton(t, y, x0, fun, jac, max_newton, newton_tol)
             total_newton += its
         if not ok:
             message = f"Newton did not converge on a mesh of {t.size} nodes"
             return result(False, message, np.inf, refinement, V=np.full(t.size, np.nan))
+        longer = extend(t, y) if extend is not None and refinement == 0 else None
+        if longer is not None:
+            t, y = longer
+            continue
         res = _residuals(t, y, fun, residual_floor)
-        fail = res > tol
-        if quadrature_tol is not None and not fail.any():
-            # Samples must also resolve L for the trapezoidal rule (the data's V check):
+        inserts = _inserts(res / tol, _RESIDUAL_ORDER)
+        if quadrature_tol is not None:
+            # The samples must also resolve L for the trapezoidal rule (the data's V check):
             # refine where the trapezoid and the collocation's Simpson rule disagree.
             simpson, trapezoid = _interval_integrals(t, y, fun)
             gap = np.abs(trapezoid - simpson)
-            V0 = simpson.sum()
-            if gap.sum() > 0.5 * quadrature_tol * V0:
-                fail = gap > 0.5 * quadrature_tol * V0 / gap.size
-                res = np.where(fail, 2.0 * tol, res)
-        if not fail.any():
+            budget = 0.5 * quadrature_tol * simpson.sum()
+            if gap.sum() > budget:
+                quadrature = _inserts(gap / (budget / gap.size), _TRAPEZOID_ORDER)
+                inserts = np.maximum(inserts, quadrature)
+        if not inserts.any():
             return result(True, "converged", float(res.max()), refinement)
-        t_new, y_new = _refine(t, y, fun, res, tol)
+        t_new, y_new = _refine(t, y, fun, inserts)
         if t_new.size > max_nodes:
             message = f"the mesh would exceed max_nodes={max_nodes}"
             return result(False, message, float(res.max()), refinement)
         t, y = t_new, y_new
+        refinement += 1
     return result(False, "too many mesh refinements", float(res.max()), max_refinements)

@@ -53,6 +53,10 @@ class SolverSettings:
         Samples are kept up to the first point whose running cost is below this.
     warm_start_rtol
         Relative tolerance of the LQR warm-start simulation; its steps make the first mesh.
+    initial_layer_step, initial_layer_growth
+        Indirect only: the geometric mesh layer at ``t = 0`` that damps stiff modes
+        (:func:`~src.data.collocation.initial_layer`); ``None`` takes the problem's
+        ``initial_layer_step`` (1e-6 Burgers, none for Van der Pol), ``0`` turns it off.
     intervals, degree, horizon_direct, first_interval
         Direct only: mesh intervals ``N``, Radau degree, the fixed horizon, and the first
         interval of the geometric mesh as a multiple of ``1/N``.
@@ -68,6 +72,8 @@ class SolverSettings:
     steady_tol: float = 1e-5
     cut_tol: float = 1e-5
     warm_start_rtol: float = 1e-4
+    initial_layer_step: float | None = None
+    initial_layer_growth: float = 1.5
     intervals: int = 60
     degree: int = 3
     horizon_direct: float = 60.0
@@ -92,6 +98,10 @@ class SolverSettings:
             raise ValueError(f"max_nodes must be at least 10, got {self.max_nodes}")
         if self.horizon_factor <= 1.0:
             raise ValueError(f"horizon_factor must exceed 1, got {self.horizon_factor}")
+        if self.initial_layer_step is not None and self.initial_layer_step < 0:
+            raise ValueError(f"initial_layer_step must be >= 0, got {self.initial_layer_step}")
+        if self.initial_layer_growth <= 1.0:
+            raise ValueError(f"initial_layer_growth must exceed 1, got {self.initial_layer_growth}")
         if self.intervals < 1 or self.degree < 1:
             raise ValueError("direct collocation needs intervals >= 1 and degree >= 1")
 

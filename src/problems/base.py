@@ -48,6 +48,10 @@ class OptimalControlProblem(ABC):
     horizon_max: float = 150.0
     #: Default relative collocation residual of the indirect BVP solver.
     residual_tol: float = 1e-4
+    #: First step of the geometric mesh layer at ``t = 0`` of the indirect solver, ``None`` for
+    #: none. Stiff problems need one: the collocation does not damp stiff modes (see
+    #: :func:`src.data.collocation.initial_layer`).
+    initial_layer_step: float | None = None
 
     # ------------------------------------------------------------------ primitives
     @abstractmethod
@@ -101,6 +105,10 @@ class OptimalControlProblem(ABC):
         x0 = self.sample_initial_conditions(rng, count)
         e = x0 - self.x_f
         return self.x_f + e * (radius / self.norm(x0))[:, None]
+
+    def dynamics_vjp(self, x: np.ndarray, u: np.ndarray, lam: np.ndarray) -> np.ndarray:
+        """``(∂f/∂x)^T λ``, shape ``(N, n)``; override to avoid forming ``∂f/∂x``."""
+        return np.einsum("nki,nk->ni", self.jac_x(x, u), lam)
 
     def control_cross_curvature(self, x: np.ndarray, u: np.ndarray, lam: np.ndarray) -> np.ndarray:
         """``Σ_k λ_k ∂²f_k/∂x∂u``, shape ``(N, n, m)``; zero for control-affine ``B(x) = B``."""
@@ -178,7 +186,7 @@ class OptimalControlProblem(ABC):
     def costate_dynamics(self, x: np.ndarray, lam: np.ndarray, u: np.ndarray) -> np.ndarray:
         """``λ̇ = -H_x(x, λ, u)`` of `eq: BVP`, shape ``(N, n)``."""
         lx, _ = self.running_cost_grad(x, u)
-        return -(lx + np.einsum("nki,nk->ni", self.jac_x(x, u), lam))
+        return -(lx + self.dynamics_vjp(x, u, lam))
 
     def hamiltonian_system(
         self, x: np.ndarray, lam: np.ndarray
@@ -195,26 +203,37 @@ class OptimalControlProblem(ABC):
             u,
         )
 
-    def hamiltonian_system_jac(self, x: np.ndarray, lam: np.ndarray) -> np.ndarray:
-        """Jacobian of ``[ẋ; λ̇; V̇]`` with respect to ``[x; λ; V]``, shape ``(N, 2n+1, 2n+1)``.
+    def hamiltonian_jac(self, x: np.ndarray, lam: np.ndarray) -> np.ndarray:
+        """Jacobian of ``[ẋ; λ̇]`` with respect to ``[x; λ]``, shape ``(N, 2n, 2n)``.
 
         With ``u = u*(x; λ)``: ``∂ẋ/∂x = f_x + f_u u*_x``, ``∂ẋ/∂λ = f_u u*_λ``,
-        ``∂λ̇/∂x = -(H_xx + H_xu u*_x)``, ``∂λ̇/∂λ = -(f_x^T + H_xu u*_λ)``, and
-        ``∂V̇/∂(x, λ) = -(L_x + L_u u*_x, L_u u*_λ)``.
+        ``∂λ̇/∂x = -(H_xx + H_xu u*_x)``, ``∂λ̇/∂λ = -(f_x^T + H_xu u*_λ)``.
         """
         n = self.n_states
         u = self.optimal_control(x, lam)
         fx = self.jac_x(x, u)
         fu = self.jac_u(x, u)
         ux, ul = self.optimal_control_jac(x, lam)
-        lx, lu = self.running_cost_grad(x, u)
         hxx = self.state_cost_hess(x) + self.costate_curvature(x, u, lam)
         hxu = self.control_cross_curvature(x, u, lam)
-        jac = np.zeros((x.shape[0], 2 * n + 1, 2 * n + 1))
+        jac = np.empty((x.shape[0], 2 * n, 2 * n))
         jac[:, :n, :n] = fx + fu @ ux
-        jac[:, :n, n : 2 * n] = fu @ ul
-        jac[:, n : 2 * n, :n] = -(hxx + hxu @ ux)
-        jac[:, n : 2 * n, n : 2 * n] = -(fx.transpose(0, 2, 1) + hxu @ ul)
+        jac[:, :n, n:] = fu @ ul
+        jac[:, n:, :n] = -(hxx + hxu @ ux)
+        jac[:, n:, n:] = -(fx.transpose(0, 2, 1) + hxu @ ul)
+        return jac
+
+    def hamiltonian_system_jac(self, x: np.ndarray, lam: np.ndarray) -> np.ndarray:
+        """Jacobian of ``[ẋ; λ̇; V̇]`` with respect to ``[x; λ; V]``, shape ``(N, 2n+1, 2n+1)``.
+
+        :meth:`hamiltonian_jac` bordered by ``∂V̇/∂(x, λ) = -(L_x + L_u u*_x, L_u u*_λ)``.
+        """
+        n = self.n_states
+        u = self.optimal_control(x, lam)
+        ux, ul = self.optimal_control_jac(x, lam)
+        lx, lu = self.running_cost_grad(x, u)
+        jac = np.zeros((x.shape[0], 2 * n + 1, 2 * n + 1))
+        jac[:, : 2 * n, : 2 * n] = self.hamiltonian_jac(x, lam)
         jac[:, 2 * n, :n] = -(lx + np.einsum("nj,nji->ni", lu, ux))
         jac[:, 2 * n, n : 2 * n] = -np.einsum("nj,nji->ni", lu, ul)
         return jac

@@ -46,6 +46,8 @@ class Burgers(OptimalControlProblem):
     n_controls = 2
     horizon_initial = 30.0
     horizon_max = 150.0
+    # νD2 makes the closed loop stiff (eigenvalues down to about -1.7e4).
+    initial_layer_step = 1e-6
 
     def __init__(
         self, n_states: int = 64, nu: float = 0.02, beta: float = 0.1, n_modes: int = 10
@@ -94,6 +96,11 @@ class Burgers(OptimalControlProblem):
         idx = np.arange(self.n_states)
         jac[:, idx, idx] += source
         return jac
+
+    def dynamics_vjp(self, x: np.ndarray, u: np.ndarray, lam: np.ndarray) -> np.ndarray:
+        x = as_batch(x, self.n_states, "x")
+        source = self.alpha * np.exp(-self.beta * x) * (1.0 - self.beta * x)
+        return -x * (lam @ self.D) + lam @ self._linear + source * lam
 
     def jac_u(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         x = as_batch(x, self.n_states, "x")
