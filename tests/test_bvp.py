@@ -4,6 +4,7 @@ from conftest import reference_costs
 
 from src.control import solve_lqr
 from src.data.checks import trajectory_failures
+from src.data.collocation import initial_layer, solve_collocation
 from src.data.solver import SolverSettings, make_solver
 from src.data.trajectory import lqr_warm_start
 from src.problems import make_problem
@@ -171,9 +172,51 @@ def test_warm_start_is_the_lqr_closed_loop():
     assert any("trapezoidal" in f for f in failures)
 
 
+def test_initial_layer_is_geometric_and_joins_the_mesh():
+    t = np.concatenate([[0.0], np.linspace(0.01, 10.0, 40)])
+    y = np.stack([np.cos(t), np.sin(t)], axis=1)
+    new_t, new_y = initial_layer(t, y, 1e-6, 1.5)
+    steps = np.diff(new_t)
+    layer = np.flatnonzero(new_t < 0.01)[-1]
+    assert steps[0] == pytest.approx(1e-6)
+    np.testing.assert_allclose(steps[1:layer] / steps[: layer - 1], 1.5)
+    assert steps.min() > 0 and steps.max() <= np.diff(t).max()
+    kept = np.isin(new_t, t)
+    np.testing.assert_array_equal(new_y[kept], y[np.isin(t, new_t)])
+    assert new_t[-1] == t[-1] and np.all(new_y[0] == y[0])
+
+
+@pytest.mark.slow
+def test_initial_layer_damps_stiff_modes_on_burgers():
+    """Without the layer the undamped stiff modes of x0 force a fine mesh all along."""
+    p = make_problem("burgers")
+    lqr = solve_lqr(p)
+    n = p.n_states
+    x0 = np.array(REFERENCE["burgers"][0]["x0"])
+
+    def field(y):
+        dx, dl, dv, _ = p.hamiltonian_system(y[:, :n], y[:, n:])
+        return np.hstack([dx, dl]), -dv
+
+    def jac(y):
+        return p.hamiltonian_jac(y[:, :n], y[:, n:])
+
+    warm, _ = lqr_warm_start(p, lqr, x0, 30.0, rtol=1e-4, atol=1e-12)
+    t, y = warm.t, np.hstack([warm.x, warm.lam])
+    plain = solve_collocation(field, jac, t, y, x0, tol=1e-4)
+    layered = solve_collocation(field, jac, *initial_layer(t, y, 1e-6), x0, tol=1e-4)
+    assert plain.converged and layered.converged
+    assert layered.V[0] == pytest.approx(plain.V[0], rel=1e-6)
+    tail = plain.t > 15.0
+    assert np.count_nonzero(layered.t > 15.0) < 0.5 * np.count_nonzero(tail)
+    assert layered.t.size < 0.7 * plain.t.size
+
+
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [
+        ({"initial_layer_step": -1.0}, "initial_layer_step"),
+        ({"initial_layer_growth": 1.0}, "initial_layer_growth"),
         ({"tol": 1e-14}, "infeasible"),
         ({"tol": 2.0}, "infeasible"),
         ({"method": "shooting"}, "unknown solver method"),

@@ -28,6 +28,14 @@ def test_dynamics_jacobians_match_finite_differences(name, params, rng):
 
 
 @pytest.mark.parametrize(("name", "params"), CASES)
+def test_dynamics_vjp_is_the_transposed_jacobian(name, params, rng):
+    p = make_problem(name, **params)
+    x, u, lam = _points(p, rng)
+    expected = np.einsum("nki,nk->ni", p.jac_x(x, u), lam)
+    np.testing.assert_allclose(p.dynamics_vjp(x, u, lam), expected, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize(("name", "params"), CASES)
 def test_cost_derivatives_match_finite_differences(name, params, rng):
     p = make_problem(name, **params)
     x, u, lam = _points(p, rng)

@@ -4,16 +4,14 @@ The BVP ``ẋ = f(x, u*(x; λ))``, ``λ̇ = -H_x``, ``x(0) = x0``, ``λ(T) = 0``
 three-stage Lobatto IIIA collocation (the fourth-order Hermite–Simpson scheme that scipy's
 ``solve_bvp`` also uses) and solved by Newton's method. The Newton system is block banded
 with separated boundary conditions, so instead of a generic sparse LU it is solved in
-``O(M n³)`` by
-
-1. forming every interval's linearised transition ``Δy_{i+1} = Φ_i Δy_i + φ_i`` in one
-   batched dense solve over all intervals, and
-2. a backward Riccati sweep ``Δλ_i = S_i Δx_i + s_i`` (``S_M = 0`` from ``λ(T) = 0``)
-   followed by a forward pass of the (stable) closed-loop recursion for ``Δx``.
+``O(M n³)`` by a backward Riccati sweep ``Δλ_i = S_i Δx_i + s_i`` (``S_M = 0`` from
+``λ(T) = 0``), one LU-factored ``2n × 2n`` system per interval (:class:`_Linearization`),
+followed by a forward pass of the (stable) closed-loop recursion for ``Δx``.
 
 The mesh is refined where the collocation residual of the cubic interpolant, measured at the
-interior five-point Lobatto nodes of each interval, exceeds the tolerance. The cost-to-go
-``V`` is the Simpson quadrature of ``L`` that the same collocation applies to ``V̇ = -L``.
+interior five-point Lobatto nodes of each interval, exceeds the tolerance, with as many new
+nodes as an ``h³`` error model asks for. The cost-to-go ``V`` is the Simpson quadrature of
+``L`` that the same collocation applies to ``V̇ = -L``.
 
 This module is plain numpy; it knows the problem only through two callables.
 """
@@ -34,8 +32,9 @@ VectorFieldJacobian = Callable[[np.ndarray], np.ndarray]
 
 _LOBATTO5 = 0.5 * np.sqrt(3.0 / 7.0)
 #: Error orders in h of the residual of the cubic interpolant and of the trapezoidal rule
-#: per interval, used to choose how many nodes to insert.
-_RESIDUAL_ORDER = 4.0
+#: per interval, used to choose how many nodes to insert. The residual is nominally O(h⁴),
+#: but 3 (more nodes at once) saves a round on Burgers, where stiff modes reduce the order.
+_RESIDUAL_ORDER = 3.0
 _TRAPEZOID_ORDER = 3.0
 _MAX_INSERTS = 4
 #: Intervals linearised at a time.
