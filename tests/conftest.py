@@ -30,3 +30,29 @@ def finite_difference_jacobian(fun, x: np.ndarray, eps: float = 1e-6) -> np.ndar
         step[:, j] = eps
         cols.append((fun(x + step) - fun(x - step)) / (2 * eps))
     return np.stack(cols, axis=-1)
+
+
+def _datasets(tmp_path_factory, problem_name: str, n_train: int, n_test: int, **params):
+    from src.data.cache import DatasetCache
+    from src.data.solver import SolverSettings
+    from src.problems import make_problem
+
+    root = tmp_path_factory.mktemp(f"data-{problem_name}")
+    problem = make_problem(problem_name, **params)
+    get = {}
+    for split, count in (("train", n_train), ("test", n_test)):
+        cache = DatasetCache(root, problem, split, 0, SolverSettings())
+        get[split], _ = cache.get(count, n_jobs=1, progress=False)
+    return problem, get["train"], get["test"]
+
+
+@pytest.fixture(scope="session")
+def van_der_pol_data(tmp_path_factory):
+    """Van der Pol: (problem, 8 training trajectories, 4 test trajectories)."""
+    return _datasets(tmp_path_factory, "van_der_pol", 8, 4)
+
+
+@pytest.fixture(scope="session")
+def burgers_data(tmp_path_factory):
+    """Burgers 64: (problem, 4 training trajectories, 4 test trajectories)."""
+    return _datasets(tmp_path_factory, "burgers", 4, 4)

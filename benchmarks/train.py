@@ -1,0 +1,104 @@
+"""Training benchmark on Burgers 64, one torch thread (issue 3).
+
+Per architecture and training-set size (trajectories of seed 0 from the dataset cache, solved
+if missing): milliseconds per loss-and-gradient evaluation, L-BFGS iterations and evaluations,
+seconds to train, final loss and stop reason, as a table; then the paper's claim that models
+which output λ or u train faster than the value models, as a ratio of median seconds.
+
+    python benchmarks/train.py [--sizes 8 32 128] [--archs u_qrnet v_nn ...] [--max-iter 2000]
+        [--evals-only] [--cache-dir data/cache]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+import torch
+
+from src.control import solve_lqr
+from src.data.cache import DatasetCache
+from src.data.solver import SolverSettings
+from src.models import ARCHITECTURES, Scaling, make_controller
+from src.problems import make_problem
+from src.training import TrainSettings, loss_and_gradient, train, training_tensors
+
+FAMILY_OF = {"value": "value models", "costate": "λ/u models", "control": "λ/u models"}
+
+
+def ms_per_evaluation(model, tensors, repeats: int = 5) -> float:
+    """Median milliseconds of one loss-and-gradient evaluation."""
+    params = [p for p in model.parameters() if p.requires_grad]
+    times = []
+    for _ in range(repeats + 1):
+        start = time.perf_counter()
+        loss_and_gradient(model, tensors, params)
+        times.append(time.perf_counter() - start)
+    return 1e3 * float(np.median(times[1:]))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sizes", type=int, nargs="+", default=[8, 32, 128])
+    parser.add_argument("--archs", nargs="+", default=sorted(set(ARCHITECTURES) - {"lqr"}))
+    parser.add_argument("--max-iter", type=int, default=2000)
+    parser.add_argument("--evals-only", action="store_true", help="skip the training runs")
+    parser.add_argument("--cache-dir", default="data/cache")
+    parser.add_argument("--n-jobs", type=int, default=2, help="workers to solve missing data")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+
+    problem = make_problem("burgers")
+    lqr = solve_lqr(problem)
+    cache = DatasetCache(args.cache_dir, problem, "train", 0, SolverSettings())
+    rows = []
+    print(f"Burgers 64, training sets of seed 0, one torch thread, max_iter={args.max_iter}")
+    header = (
+        f"{'arch':18s} {'traj':>5s} {'points':>7s} {'ms/eval':>8s} {'iters':>6s} "
+        f"{'evals':>6s} {'seconds':>8s} {'final loss':>11s}  stop"
+    )
+    print(header)
+    for size in args.sizes:
+        data, _ = cache.get(size, n_jobs=args.n_jobs, progress=True)
+        scaling = Scaling.from_data(data.x, data.lam, data.u, data.V)
+        for arch in args.archs:
+            model = make_controller(arch, problem, lqr, scaling, seed=0)
+            ms = ms_per_evaluation(model, training_tensors(model, data))
+            row = {"arch": arch, "size": size, "ms": ms, "family": model.family}
+            if not args.evals_only:
+                result = train(model, data, TrainSettings(max_iter=args.max_iter))
+                row.update(
+                    iters=result.iterations,
+                    evals=result.evaluations,
+                    seconds=result.seconds,
+                    loss=result.final_loss,
+                    stop=result.stop_reason,
+                )
+            rows.append(row)
+            print(
+                f"{arch:18s} {size:5d} {data.n_points:7d} {ms:8.1f} "
+                f"{row.get('iters', 0):6d} {row.get('evals', 0):6d} "
+                f"{row.get('seconds', np.nan):8.1f} {row.get('loss', np.nan):11.3e}  "
+                f"{row.get('stop', '')}",
+                flush=True,
+            )
+    for size in args.sizes:
+        of_size = [r for r in rows if r["size"] == size]
+        for key, label in (("ms", "ms per evaluation"), ("seconds", "seconds to train")):
+            groups = {}
+            for r in of_size:
+                if key in r:
+                    groups.setdefault(FAMILY_OF[r["family"]], []).append(r[key])
+            if len(groups) == 2:
+                value, direct = (np.median(groups[k]) for k in ("value models", "λ/u models"))
+                verdict = "holds" if direct < value else "does not hold"
+                print(
+                    f"{size:4d} traj, median {label}: value models {value:.1f}, "
+                    f"λ/u models {direct:.1f} -> ratio {value / direct:.2f} "
+                    f"(the paper's 'λ/u models train faster' {verdict})"
+                )
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,2 @@
+# LQR: u = u_f - K e (no training).
+name: lqr

@@ -1,0 +1,68 @@
+"""Controllers behind one interface (:class:`~src.models.base.Controller`), and their registry.
+
+Adding an architecture: a subclass of one family (``value``, ``costate``, ``control``) or of
+:class:`~src.models.base.Controller` in a module here, one line in ``ARCHITECTURES`` and a
+``conf/arch/<name>.yaml`` whose keys (besides ``name``) are its constructor's arguments.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+import torch
+
+from src.control.lqr import LQR
+from src.models.base import Controller, Prediction
+from src.models.scaling import Scaling
+from src.problems.base import OptimalControlProblem
+
+#: name -> "module:Class" (SPEC 3 plus the two jac variants).
+ARCHITECTURES: dict[str, str] = {
+    "lqr": "src.models.lqr:LQRController",
+    "v_nn": "src.models.value:ValueNN",
+    "qrnet": "src.models.value:QRnet",
+    "sqrnet": "src.models.value:SQRnet",
+    "lambda_nn": "src.models.costate:CostateNN",
+    "lambda_qrnet": "src.models.costate:LambdaQRnet",
+    "lambda_jac_qrnet": "src.models.costate:LambdaJacQRnet",
+    "u_nn": "src.models.control:ControlNN",
+    "u_qrnet": "src.models.control:UQRnet",
+    "u_jac_qrnet": "src.models.control:UJacQRnet",
+}
+
+
+def controller_class(arch: str) -> type[Controller]:
+    """The class registered as ``arch``."""
+    if arch not in ARCHITECTURES:
+        raise ValueError(
+            f"unknown architecture {arch!r}; available: {', '.join(sorted(ARCHITECTURES))}"
+        )
+    module, cls = ARCHITECTURES[arch].split(":")
+    return getattr(importlib.import_module(module), cls)
+
+
+def make_controller(
+    arch: str,
+    problem: OptimalControlProblem,
+    lqr: LQR,
+    scaling: Scaling | None = None,
+    seed: int = 0,
+    **params: Any,
+) -> Controller:
+    """Build architecture ``arch`` for ``problem`` with weights drawn from ``seed``.
+
+    ``scaling`` defaults to none (fit one with :meth:`Scaling.from_data` before training);
+    ``params`` are the architecture's hyperparameters (``conf/arch/<arch>.yaml``).
+    """
+    cls = controller_class(arch)
+    scaling = scaling or Scaling.identity(problem.n_states, problem.n_controls)
+    if cls.family != "lqr":
+        params["generator"] = torch.Generator().manual_seed(int(seed))
+    try:
+        return cls(problem, lqr, scaling, **params)
+    except TypeError as exc:
+        raise ValueError(f"bad parameters for architecture {arch!r}: {exc}") from exc
+
+
+__all__ = ["ARCHITECTURES", "Controller", "Prediction", "Scaling", "make_controller"]

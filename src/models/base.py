@@ -1,0 +1,203 @@
+"""The controller interface shared by every architecture (SPEC 3).
+
+A controller is a ``torch.nn.Module`` in float64 that maps states to a prediction
+``(û, λ̂, V̂)`` — ``λ̂`` and ``V̂`` where the architecture has them — from which the
+training loss of `eq: NN optimization` is formed. Callers outside torch use the numpy methods
+:meth:`Controller.control`, :meth:`~Controller.costate`, :meth:`~Controller.value` and
+:meth:`~Controller.control_jacobian` (batched, ``(N, n)`` in).
+
+Everything a controller needs from its problem is copied into buffers at construction (the
+goal ``(x_f, u_f)``, LQR's ``P`` and ``K``, the input matrix for ``u*``, the control bounds
+and the data scaling), so a saved state dict reproduces it without the problem's code paths.
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar, NamedTuple
+
+import numpy as np
+import torch
+from torch import nn
+
+from src.control.lqr import LQR
+from src.control.saturation import saturation_constants
+from src.models.scaling import Scaling
+from src.problems.base import OptimalControlProblem, as_batch
+
+
+class Prediction(NamedTuple):
+    """``u`` ``(N, m)``; ``lam`` ``(N, n)`` and ``V`` ``(N,)`` or ``None`` if not modelled."""
+
+    u: torch.Tensor
+    lam: torch.Tensor | None
+    V: torch.Tensor | None
+
+
+def _constant_input_matrix(problem: OptimalControlProblem) -> np.ndarray:
+    """``∂f/∂u``, checked to be the same at ``x_f`` and at sampled states."""
+    u = problem.u_f[None, :]
+    B = problem.jac_u(problem.x_f[None, :], u)[0]
+    x = problem.sample_initial_conditions(np.random.default_rng(0), 4)
+    if not np.allclose(problem.jac_u(x, np.repeat(u, 4, axis=0)), B, rtol=1e-12, atol=1e-12):
+        raise ValueError(
+            f"{problem.name}: the controllers' u*(x; λ) assumes a constant input matrix ∂f/∂u"
+        )
+    return B
+
+
+class Controller(nn.Module):
+    """Base class: buffers of the problem, LQR and scaling; numpy evaluation; the loss.
+
+    Subclasses set ``name`` and ``family`` and implement :meth:`predict`.
+
+    Parameters
+    ----------
+    problem, lqr
+        The problem and its LQR (``P``, ``K`` at ``(x_f, u_f)``).
+    scaling
+        Input/target scaling fitted to the training data.
+    value_weight, costate_weight
+        Weights of the value loss and of ``loss_λ`` added to the control loss where the
+        model predicts ``V`` / ``λ``.
+    """
+
+    name: ClassVar[str] = "controller"
+    #: ``lqr``, ``value`` (V̂ → ∇V̂ → u*), ``costate`` (λ̂ → u*) or ``control`` (û directly).
+    family: ClassVar[str] = ""
+
+    def __init__(
+        self,
+        problem: OptimalControlProblem,
+        lqr: LQR,
+        scaling: Scaling,
+        value_weight: float = 0.0,
+        costate_weight: float = 0.0,
+    ) -> None:
+        super().__init__()
+        if value_weight < 0 or costate_weight < 0:
+            raise ValueError("loss weights must be non-negative")
+        self.n_states, self.n_controls = problem.n_states, problem.n_controls
+        self.problem_config = problem.config()
+        self.value_weight, self.costate_weight = float(value_weight), float(costate_weight)
+        self.bounded = problem.bounded
+
+        def buffer(name: str, value: Any) -> None:
+            self.register_buffer(name, torch.as_tensor(np.asarray(value), dtype=torch.float64))
+
+        buffer("x_f", problem.x_f)
+        buffer("u_f", problem.u_f)
+        buffer("P", lqr.P)
+        buffer("K", lqr.K)
+        # u*(x; λ) = u_f - ½ R⁻¹ Bᵀ λ  (eq: Hamiltonian minimization condition), as λ @ G.
+        B = _constant_input_matrix(problem)
+        buffer("costate_to_control", 0.5 * np.linalg.solve(problem.R, B.T).T)
+        if self.bounded:
+            c1, c2 = saturation_constants(problem.u_min, problem.u_max, problem.u_f)
+            buffer("u_min", problem.u_min)
+            buffer("u_max", problem.u_max)
+            buffer("c1", c1)
+            buffer("c2", c2)
+        self.scaling = scaling
+        for key, value in vars(scaling).items():
+            buffer(f"scale_{key}", value)
+
+    # ------------------------------------------------------------------ building blocks
+    def hyperparameters(self) -> dict[str, Any]:
+        """Constructor arguments besides problem, LQR and scaling (saved with the model)."""
+        return {"value_weight": self.value_weight, "costate_weight": self.costate_weight}
+
+    def scale_input(self, x: torch.Tensor) -> torch.Tensor:
+        return (x - self.scale_x_center) / self.scale_x_half_range
+
+    def error(self, x: torch.Tensor) -> torch.Tensor:
+        """``e = x - x_f``."""
+        return x - self.x_f
+
+    def lqr_value(self, x: torch.Tensor) -> torch.Tensor:
+        """``V^LQR = eᵀPe`` (`eq: LQR value`)."""
+        e = self.error(x)
+        return torch.sum((e @ self.P) * e, dim=1)
+
+    def lqr_control(self, x: torch.Tensor) -> torch.Tensor:
+        """``u_f - K e`` (unsaturated), as ``x Kᵀ`` so no copy of ``e`` is made."""
+        return (self.u_f + self.x_f @ self.K.T) - x @ self.K.T
+
+    def optimal_control(self, lam: torch.Tensor) -> torch.Tensor:
+        """``u*(x; λ)``, clipped to the bounds where the problem has them."""
+        u = self.u_f - lam @ self.costate_to_control
+        if self.bounded:
+            u = torch.clamp(u, self.u_min, self.u_max)
+        return u
+
+    def saturate(self, v: torch.Tensor) -> torch.Tensor:
+        """``σ`` of `eq: saturation function` where the control is bounded, else identity."""
+        if not self.bounded:
+            return v
+        return self.u_min + (self.u_max - self.u_min) / (
+            1.0 + self.c1 * torch.exp(-self.c2 * (v - self.u_f))
+        )
+
+    def predict(self, x: torch.Tensor, create_graph: bool = False) -> Prediction:
+        """``(û, λ̂, V̂)`` at states ``x`` ``(N, n)``; ``create_graph`` keeps the graph of
+        input derivatives (value models) for a further derivative."""
+        raise NotImplementedError
+
+    # ------------------------------------------------------------------------ training
+    def loss(
+        self,
+        x: torch.Tensor,
+        u: torch.Tensor,
+        lam: torch.Tensor | None = None,
+        V: torch.Tensor | None = None,
+    ) -> torch.Tensor:
+        """Control loss of `eq: NN optimization` in scaled units, plus the weighted value
+        loss and ``loss_λ`` where the model predicts them."""
+        pred = self.predict(x, create_graph=True)
+        total = torch.mean(torch.sum(((pred.u - u) / self.scale_u_half_range) ** 2, dim=1))
+        if self.value_weight and pred.V is not None and V is not None:
+            total = total + self.value_weight * torch.mean(
+                ((pred.V - V) * (2.0 / self.scale_V_max)) ** 2
+            )
+        if self.costate_weight and pred.lam is not None and lam is not None:
+            total = total + self.costate_weight * torch.mean(
+                torch.sum(((pred.lam - lam) / self.scale_lam_half_range) ** 2, dim=1)
+            )
+        return total
+
+    # ---------------------------------------------------------------- numpy interface
+    def _states(self, x: np.ndarray) -> torch.Tensor:
+        return torch.as_tensor(as_batch(x, self.n_states, "x"), device=self.x_f.device)
+
+    def control(self, x: np.ndarray) -> np.ndarray:
+        """``û(x)``, shape ``(N, m)``."""
+        with torch.no_grad():
+            return self.predict(self._states(x)).u.detach().cpu().numpy()
+
+    def costate(self, x: np.ndarray) -> np.ndarray:
+        """``λ̂(x)``, shape ``(N, n)``; only for models that predict it."""
+        with torch.no_grad():
+            lam = self.predict(self._states(x)).lam
+        if lam is None:
+            raise ValueError(f"{self.name} does not model the costate")
+        return lam.detach().cpu().numpy()
+
+    def value(self, x: np.ndarray) -> np.ndarray:
+        """``V̂(x)``, shape ``(N,)``; only for models that predict it."""
+        with torch.no_grad():
+            V = self.predict(self._states(x)).V
+        if V is None:
+            raise ValueError(f"{self.name} does not model the value function")
+        return V.detach().cpu().numpy()
+
+    def control_jacobian(self, x: np.ndarray) -> np.ndarray:
+        """``∂û/∂x``, shape ``(N, m, n)``, by autograd (one backward pass per control)."""
+        xt = self._states(x).clone().requires_grad_(True)
+        with torch.enable_grad():
+            u = self.predict(xt, create_graph=True).u
+            rows = []
+            for k in range(u.shape[1]):
+                (row,) = torch.autograd.grad(
+                    u[:, k].sum(), xt, retain_graph=k + 1 < u.shape[1], allow_unused=True
+                )
+                rows.append(torch.zeros_like(xt) if row is None else row)
+        return torch.stack(rows, dim=1).detach().cpu().numpy()

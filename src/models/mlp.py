@@ -1,0 +1,66 @@
+"""The multilayer perceptron ``N(x; θ)`` of every network controller (SPEC 3)."""
+
+from __future__ import annotations
+
+from itertools import pairwise
+
+import torch
+from torch import nn
+
+
+class MLP(nn.Module):
+    """``hidden_layers`` tanh layers of ``neurons`` units and a linear output, float64.
+
+    Weights are Glorot-normal and biases zero (SPEC 3), drawn from ``generator``.
+    """
+
+    def __init__(
+        self,
+        n_in: int,
+        n_out: int,
+        hidden_layers: int = 5,
+        neurons: int = 32,
+        generator: torch.Generator | None = None,
+    ) -> None:
+        super().__init__()
+        if min(n_in, n_out, hidden_layers, neurons) < 1:
+            raise ValueError(
+                f"MLP sizes must be positive: n_in={n_in}, n_out={n_out}, "
+                f"hidden_layers={hidden_layers}, neurons={neurons}"
+            )
+        sizes = [n_in] + [neurons] * hidden_layers + [n_out]
+        self.layers = nn.ModuleList(
+            nn.Linear(a, b, dtype=torch.float64) for a, b in pairwise(sizes)
+        )
+        for layer in self.layers:
+            nn.init.xavier_normal_(layer.weight, generator=generator)
+            nn.init.zeros_(layer.bias)
+
+    def forward(
+        self,
+        x: torch.Tensor,
+        center: torch.Tensor | None = None,
+        half_range: torch.Tensor | None = None,
+    ) -> torch.Tensor:
+        """``N((x - center) / half_range)``; the input scaling is folded into the first
+        layer's weights so that no scaled copy of a large batch is made."""
+        first = self.layers[0]
+        if center is None:
+            h = torch.tanh(first(x))
+        else:
+            weight = first.weight / half_range
+            h = torch.tanh(torch.addmm(first.bias - weight @ center, x, weight.T))
+        for layer in self.layers[1:-1]:
+            h = torch.tanh(layer(h))
+        return self.layers[-1](h)
+
+    def jacobian_at(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(N(x), ∂N/∂x(x))`` at one point ``x`` of shape ``(n_in,)``, by forward propagation
+        of the identity (differentiable in ``θ``; used by the jac variants at ``x_f``)."""
+        h = x
+        jac = torch.eye(x.numel(), dtype=x.dtype, device=x.device)
+        for layer in self.layers[:-1]:
+            h = torch.tanh(layer(h))
+            jac = (1.0 - h * h)[:, None] * (layer.weight @ jac)
+        last = self.layers[-1]
+        return last(h), last.weight @ jac

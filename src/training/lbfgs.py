@@ -1,0 +1,177 @@
+"""Full-batch L-BFGS training (`sec: model training`) in float64.
+
+The optimiser is scipy's L-BFGS-B driven by torch's loss and gradient, the optimiser the
+paper's experiments ran, so its stopping rule is scipy's: the loss change relative to
+``max(|f_k|, |f_{k+1}|, 1)`` below ``ftol`` (default ``2.2e-9``, SPEC 3), or the iteration cap.
+``gtol`` defaults to a value that keeps the projected-gradient test out of the way.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import scipy.optimize
+import torch
+from torch.nn.utils import parameters_to_vector, vector_to_parameters
+from tqdm.auto import tqdm
+
+from src.models.base import Controller
+
+
+@dataclass(frozen=True)
+class TrainSettings:
+    """L-BFGS options; ``threads`` torch threads while training (sweeps run one per core)."""
+
+    max_iter: int = 2000
+    ftol: float = 2.220446049250313e-09
+    gtol: float = 1e-12
+    history: int = 10
+    threads: int = 1
+    progress: bool = False
+
+    def __post_init__(self) -> None:
+        if self.max_iter < 1:
+            raise ValueError(f"max_iter must be at least 1, got {self.max_iter}")
+        if self.ftol <= 0 or self.gtol < 0:
+            raise ValueError("ftol must be positive and gtol non-negative")
+        if self.threads < 1 or self.history < 1:
+            raise ValueError("threads and history must be at least 1")
+
+    @classmethod
+    def from_dict(cls, params: dict[str, Any]) -> TrainSettings:
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(params) - names
+        if unknown:
+            raise ValueError(f"unknown training settings: {', '.join(sorted(unknown))}")
+        return cls(**params)
+
+
+@dataclass
+class TrainResult:
+    """What a training run did: time, iterations, loss evaluations, losses, why it stopped."""
+
+    seconds: float
+    iterations: int
+    evaluations: int
+    initial_loss: float
+    final_loss: float
+    stop_reason: str
+    converged: bool
+    loss_history: list[float] = field(default_factory=list)
+
+
+def training_tensors(model: Controller, data: Any) -> dict[str, torch.Tensor]:
+    """``x, u, lam, V`` of a data set (anything with those arrays) as float64 tensors,
+    checked against the model's dimensions."""
+    x, u = np.asarray(data.x), np.asarray(data.u)
+    if x.ndim != 2 or x.shape[0] == 0:
+        raise ValueError("the training data are empty")
+    if x.shape[1] != model.n_states:
+        raise ValueError(
+            f"the data have {x.shape[1]} states but the model expects {model.n_states}"
+        )
+    if u.shape != (x.shape[0], model.n_controls):
+        raise ValueError(f"controls of shape {u.shape} do not match {x.shape[0]} states")
+    device = model.x_f.device
+    out = {
+        "x": torch.as_tensor(x, dtype=torch.float64, device=device),
+        "u": torch.as_tensor(u, dtype=torch.float64, device=device),
+    }
+    for key, shape in (("lam", x.shape), ("V", (x.shape[0],))):
+        value = getattr(data, key, None)
+        if value is not None:
+            value = np.asarray(value)
+            if value.shape != shape:
+                raise ValueError(f"{key} of shape {value.shape} does not match {shape}")
+            out[key] = torch.as_tensor(value, dtype=torch.float64, device=device)
+    return out
+
+
+def loss_and_gradient(
+    model: Controller, tensors: dict[str, torch.Tensor], params: list[torch.nn.Parameter]
+) -> torch.Tensor:
+    """Evaluate the loss and put its gradient into ``params``' ``.grad``.
+
+    ``backward(inputs=params)`` keeps autograd from also differentiating with respect to
+    the states, which value models mark as requiring gradients.
+    """
+    for p in params:
+        p.grad = None
+    loss = model.loss(**tensors)
+    loss.backward(inputs=params)
+    return loss
+
+
+def train(model: Controller, data: Any, settings: TrainSettings | None = None) -> TrainResult:
+    """Fit ``model`` to ``data`` (``x, u`` and, for the optional losses, ``lam, V``)."""
+    settings = settings or TrainSettings()
+    tensors = training_tensors(model, data)
+    params = [p for p in model.parameters() if p.requires_grad]
+    if not params:
+        with torch.no_grad():
+            loss = float(model.loss(**tensors))
+        return TrainResult(0.0, 0, 1, loss, loss, "no trainable parameters", True, [loss])
+
+    previous_threads = torch.get_num_threads()
+    torch.set_num_threads(settings.threads)
+    history: list[float] = []
+    evaluations = 0
+
+    def loss_and_grad(theta: np.ndarray) -> tuple[float, np.ndarray]:
+        nonlocal evaluations
+        evaluations += 1
+        with torch.no_grad():
+            vector_to_parameters(torch.from_numpy(theta), params)
+        loss = loss_and_gradient(model, tensors, params)
+        grad = torch.cat([p.grad.reshape(-1) for p in params])
+        return float(loss.detach()), grad.cpu().numpy().astype(np.float64, copy=False)
+
+    bar = tqdm(total=settings.max_iter, desc=f"train {model.name}", disable=not settings.progress)
+
+    def callback(intermediate_result: scipy.optimize.OptimizeResult) -> None:
+        history.append(float(intermediate_result.fun))
+        bar.update(1)
+        bar.set_postfix(loss=f"{intermediate_result.fun:.3e}")
+
+    model.train()
+    start = time.perf_counter()
+    try:
+        theta0 = parameters_to_vector(params).detach().cpu().numpy().copy()
+        initial = loss_and_grad(theta0)[0]
+        result = scipy.optimize.minimize(
+            loss_and_grad,
+            theta0,
+            jac=True,
+            method="L-BFGS-B",
+            callback=callback,
+            options={
+                "maxiter": settings.max_iter,
+                "maxfun": 10 * settings.max_iter,
+                "ftol": settings.ftol,
+                "gtol": settings.gtol,
+                "maxcor": settings.history,
+            },
+        )
+        with torch.no_grad():
+            vector_to_parameters(torch.from_numpy(result.x), params)
+    finally:
+        bar.close()
+        torch.set_num_threads(previous_threads)
+        model.eval()
+    seconds = time.perf_counter() - start
+    for p in params:
+        p.grad = None
+    return TrainResult(
+        seconds=seconds,
+        iterations=int(result.nit),
+        evaluations=evaluations,
+        initial_loss=initial,
+        final_loss=float(result.fun),
+        stop_reason=str(result.message),
+        converged=bool(result.success),
+        loss_history=history,
+    )

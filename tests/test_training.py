@@ -1,0 +1,80 @@
+import numpy as np
+import pytest
+
+from src.control import solve_lqr
+from src.models import ARCHITECTURES, Scaling, make_controller
+from src.training import TrainSettings, train
+
+NETWORKS = sorted(set(ARCHITECTURES) - {"lqr"})
+
+
+def _relative_error(model, data):
+    """Mean ``‖û - u*‖₂`` over the set divided by the largest ``‖u*‖₂`` (SPEC 4.1)."""
+    err = np.linalg.norm(model.control(data.x) - data.u, axis=1)
+    return err.mean() / np.linalg.norm(data.u, axis=1).max()
+
+
+def _fit(arch, problem, train_set, seed=0, **params):
+    scaling = Scaling.from_data(train_set.x, train_set.lam, train_set.u, train_set.V)
+    return make_controller(arch, problem, solve_lqr(problem), scaling, seed=seed, **params)
+
+
+@pytest.mark.parametrize("arch", NETWORKS)
+def test_training_lowers_the_loss_and_beats_the_untrained_network(arch, van_der_pol_data):
+    problem, train_set, test_set = van_der_pol_data
+    model = _fit(arch, problem, train_set)
+    untrained = _relative_error(model, test_set)
+    result = train(model, train_set, TrainSettings(max_iter=150))
+    assert result.iterations > 0 and result.evaluations >= result.iterations
+    assert result.final_loss < 0.5 * result.initial_loss
+    assert result.loss_history[-1] == pytest.approx(result.final_loss)
+    trained = _relative_error(model, test_set)
+    assert trained < untrained
+    assert result.seconds > 0 and result.stop_reason
+
+
+def test_training_is_reproducible_and_stops_on_the_cap(van_der_pol_data):
+    problem, train_set, _ = van_der_pol_data
+    results, controls = [], []
+    for _ in range(2):
+        model = _fit("u_qrnet", problem, train_set, seed=3)
+        results.append(train(model, train_set, TrainSettings(max_iter=5)))
+        controls.append(model.control(train_set.x[:50]))
+    np.testing.assert_array_equal(controls[0], controls[1])
+    assert results[0].final_loss == results[1].final_loss
+    assert results[0].iterations == 5 and not results[0].converged
+    assert "LIMIT" in results[0].stop_reason.upper()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("arch", ["u_qrnet", "lambda_qrnet"])
+def test_small_burgers_training_beats_lqr(arch, burgers_data):
+    problem, train_set, test_set = burgers_data
+    lqr_error = _relative_error(make_controller("lqr", problem, solve_lqr(problem)), test_set)
+    model = _fit(arch, problem, train_set)
+    train(model, train_set, TrainSettings(max_iter=300))
+    assert _relative_error(model, test_set) < lqr_error
+
+
+def test_bad_training_inputs_are_clear_errors(van_der_pol_data, burgers_data):
+    problem, train_set, _ = van_der_pol_data
+    model = _fit("u_qrnet", problem, train_set)
+
+    class Empty:
+        x = np.zeros((0, 2))
+        u = np.zeros((0, 1))
+
+    with pytest.raises(ValueError, match="empty"):
+        train(model, Empty())
+    with pytest.raises(ValueError, match="the data have 64 states but the model expects 2"):
+        train(model, burgers_data[1])
+    with pytest.raises(ValueError, match="unknown training settings: lr"):
+        TrainSettings.from_dict({"lr": 0.1})
+    with pytest.raises(ValueError, match="max_iter"):
+        TrainSettings(max_iter=0)
+
+
+def test_lqr_has_nothing_to_train(van_der_pol_data):
+    problem, train_set, _ = van_der_pol_data
+    result = train(make_controller("lqr", problem, solve_lqr(problem)), train_set)
+    assert result.iterations == 0 and result.stop_reason == "no trainable parameters"
