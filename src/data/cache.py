@@ -18,8 +18,6 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
-import os
-import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -31,6 +29,7 @@ from src.control.lqr import solve_lqr
 from src.data.generate import SolvedTrajectory, solve_many
 from src.data.solver import SolverSettings
 from src.data.trajectory import Trajectory
+from src.files import atomic_write
 from src.problems.base import OptimalControlProblem
 
 log = logging.getLogger(__name__)
@@ -87,28 +86,14 @@ def key_digest(key: dict[str, Any]) -> str:
 
 
 # ------------------------------------------------------------------ atomic file helpers
-def _atomic_write(path: Path, write) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def save_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
     """Write ``arrays`` to ``path`` atomically."""
-    _atomic_write(path, lambda f: np.savez(f, **arrays))
+    atomic_write(path, lambda f: np.savez(f, **arrays))
 
 
 def save_json(path: Path, payload: dict[str, Any]) -> None:
     """Write ``payload`` to ``path`` atomically."""
-    _atomic_write(path, lambda f: f.write(json.dumps(payload, indent=2, sort_keys=True).encode()))
+    atomic_write(path, lambda f: f.write(json.dumps(payload, indent=2, sort_keys=True).encode()))
 
 
 def load_npz(path: Path, required: tuple[str, ...]) -> dict[str, np.ndarray]:

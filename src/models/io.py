@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-import io
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -12,6 +9,7 @@ import numpy as np
 import torch
 
 from src.control.lqr import solve_lqr
+from src.files import atomic_write
 from src.models import make_controller
 from src.models.base import Controller
 from src.models.scaling import Scaling
@@ -25,7 +23,6 @@ def save_controller(
 ) -> Path:
     """Write ``model`` (state dict, scaling, architecture, problem identity) atomically."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     payload = {
         "format_version": FORMAT_VERSION,
         "arch": model.name,
@@ -35,18 +32,7 @@ def save_controller(
         "state_dict": model.state_dict(),
         "extra": extra or {},
     }
-    buffer = io.BytesIO()
-    torch.save(payload, buffer)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(buffer.getvalue())
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    atomic_write(path, lambda f: torch.save(payload, f))
     return path
 
 
