@@ -69,16 +69,23 @@ class Dataset:
 
 
 def cache_key(
-    problem: OptimalControlProblem, split: str, seed: int, settings: SolverSettings
+    problem: OptimalControlProblem,
+    split: str,
+    seed: int,
+    settings: SolverSettings,
+    radius: float | None = None,
 ) -> dict[str, Any]:
     """Everything that determines a set's trajectories (the number of them excepted)."""
-    return {
+    key = {
         "format_version": FORMAT_VERSION,
         "problem": problem.config(),
         "split": split,
         "seed": int(seed),
         "solver": settings.to_dict(),
     }
+    if radius is not None:  # only then, so that the keys of ordinary sets stay as they were
+        key["radius"] = float(radius)
+    return key
 
 
 def key_digest(key: dict[str, Any]) -> str:
@@ -119,7 +126,11 @@ def _digest_arrays(arrays: dict[str, np.ndarray]) -> str:
 
 # --------------------------------------------------------------------------- the cache
 class DatasetCache:
-    """Solved trajectories of one ``(problem, split, seed, solver settings)`` on disk."""
+    """Solved trajectories of one ``(problem, split, seed, solver settings)`` on disk.
+
+    ``radius`` draws the initial conditions at ``‖x0 - x_f‖ = radius`` (the Monte Carlo set)
+    instead of from the problem's distribution.
+    """
 
     def __init__(
         self,
@@ -128,12 +139,16 @@ class DatasetCache:
         split: str,
         seed: int,
         settings: SolverSettings,
+        radius: float | None = None,
     ) -> None:
+        if radius is not None and not radius > 0:
+            raise ValueError(f"radius must be positive, got {radius}")
         self.problem = problem
         self.split = split
         self.seed = int(seed)
         self.settings = settings
-        self.key = cache_key(problem, split, seed, settings)
+        self.radius = None if radius is None else float(radius)
+        self.key = cache_key(problem, split, seed, settings, self.radius)
         self.directory = (
             Path(root) / problem.name / split / f"seed{self.seed}-{key_digest(self.key)}"
         )
@@ -233,7 +248,14 @@ class DatasetCache:
         if missing:
             lqr = solve_lqr(self.problem)
             results = solve_many(
-                self.problem, lqr, self.settings, self.seed, self.split, missing, n_jobs
+                self.problem,
+                lqr,
+                self.settings,
+                self.seed,
+                self.split,
+                missing,
+                n_jobs,
+                radius=self.radius,
             )
             if progress:
                 from tqdm import tqdm

@@ -69,14 +69,21 @@ def solve_one(
     split: str,
     index: int,
     max_attempts: int = 20,
+    radius: float | None = None,
 ) -> SolvedTrajectory:
-    """Draw and solve trajectory ``index``, redrawing after each failed solve."""
+    """Draw and solve trajectory ``index``, redrawing after each failed solve.
+
+    ``radius`` rescales each draw to ``‖x0 - x_f‖ = radius`` (the Monte Carlo set).
+    """
     start = time.perf_counter()
     solver = _solver(problem, lqr, settings)
     rng = trajectory_rng(seed, split, index)
     failures: list[str] = []
     for attempt in range(max_attempts):
-        x0 = problem.sample_initial_conditions(rng, 1)[0]
+        if radius is None:
+            x0 = problem.sample_initial_conditions(rng, 1)[0]
+        else:
+            x0 = problem.sample_at_norm(rng, 1, radius)[0]
         try:
             traj = solver.solve(x0)
         except BVPFailure as exc:
@@ -97,9 +104,9 @@ def _limit_threads() -> None:
     os.environ["OMP_NUM_THREADS"] = "1"
 
 
-def _solve_in_worker(*args) -> SolvedTrajectory:
+def _solve_in_worker(*args, **kwargs) -> SolvedTrajectory:
     _limit_threads()
-    return solve_one(*args)
+    return solve_one(*args, **kwargs)
 
 
 def solve_many(
@@ -110,6 +117,7 @@ def solve_many(
     split: str,
     indices: list[int],
     n_jobs: int = 1,
+    radius: float | None = None,
 ) -> Iterator[SolvedTrajectory]:
     """Solve trajectories ``indices``, yielding them as they finish (order not guaranteed).
 
@@ -117,11 +125,12 @@ def solve_many(
     """
     if n_jobs == 1 or len(indices) <= 1:
         for i in indices:
-            yield solve_one(problem, lqr, settings, seed, split, i)
+            yield solve_one(problem, lqr, settings, seed, split, i, radius=radius)
         return
     from joblib import Parallel, delayed
 
     parallel = Parallel(n_jobs=n_jobs, return_as="generator_unordered")
     yield from parallel(
-        delayed(_solve_in_worker)(problem, lqr, settings, seed, split, i) for i in indices
+        delayed(_solve_in_worker)(problem, lqr, settings, seed, split, i, radius=radius)
+        for i in indices
     )

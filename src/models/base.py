@@ -168,6 +168,12 @@ class Controller(nn.Module):
     def _states(self, x: np.ndarray) -> torch.Tensor:
         return torch.as_tensor(as_batch(x, self.n_states, "x"), device=self.x_f.device)
 
+    def predict_arrays(self, x: np.ndarray) -> Prediction:
+        """``(û, λ̂, V̂)`` as numpy arrays from one forward pass (``None`` where not modelled)."""
+        with torch.no_grad():
+            pred = self.predict(self._states(x))
+        return Prediction(*(None if a is None else a.detach().cpu().numpy() for a in pred))
+
     def control(self, x: np.ndarray) -> np.ndarray:
         """``û(x)``, shape ``(N, m)``."""
         with torch.no_grad():

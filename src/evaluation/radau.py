@@ -1,0 +1,382 @@
+"""A batched Radau IIA integrator (order 5): many independent stiff ODEs advanced together.
+
+The Monte Carlo tests integrate one closed loop from a hundred initial conditions, and the
+Burgers closed loop is stiff (``νD₂``, eigenvalues down to about ``-1.7e4``). Integrating them
+one at a time spends nearly all its time in per-call overhead: a network evaluated on one
+point, a 65 × 65 factorisation, Python bookkeeping. Here every trajectory keeps its own time,
+step size, Jacobian and factorisations, exactly as a scalar Radau code would, but each sweep
+advances *all* active trajectories by one step attempt: the right-hand side is evaluated once
+on every stage of every trajectory (one batched network call), the Newton systems are solved
+by batched LU (torch), and the step-size logic is vectorised with masks.
+
+The method is the 3-stage Radau IIA collocation (order 5, stiffly accurate, L-stable) with the
+simplified Newton iteration in the eigenbasis of ``A⁻¹`` (one real and one complex linear
+system per iteration), the embedded order-3 error estimate filtered by ``(I - hγ₀J)⁻¹``,
+Gustafsson's step-size predictor and Jacobian reuse while Newton converges fast (Hairer &
+Wanner, *Solving ODEs II*, IV.8). The tableau is derived here from the collocation nodes,
+not tabulated.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+#: Batched right-hand side ``(t (A,), y (A, d)) -> (A, d)`` and Jacobian ``-> (A, d, d)``.
+BatchedFunction = Callable[[np.ndarray, np.ndarray], np.ndarray]
+
+NEWTON_MAXITER = 6
+MIN_FACTOR = 0.2
+MAX_FACTOR = 10.0
+
+
+@dataclass(frozen=True)
+class RadauTableau:
+    """Radau IIA (3 stages) and the constants of its implementation, derived from the nodes.
+
+    ``T`` maps the transformed Newton variables to the stage increments ``Z = T W``; ``A⁻¹``
+    is ``T diag(μ_r, [[α, β], [-β, α]]) T⁻¹``, so the complex system uses ``μ_c = α - iβ``.
+    ``E`` gives the error estimate ``(μ_r/h - J)⁻¹ (f(y_n) + Zᵀ E / h)``; ``P`` the dense
+    output ``y(t_n + s h) = y_n + Σ_k (Pᵀ Z)_k s^(k+1)``.
+    """
+
+    c: np.ndarray
+    A: np.ndarray
+    T: np.ndarray
+    TI: np.ndarray
+    mu_real: float
+    mu_complex: complex
+    E: np.ndarray
+    P: np.ndarray
+
+
+def radau_tableau() -> RadauTableau:
+    """The Radau IIA(5) collocation: nodes ``(4 ∓ √6)/10, 1``, ``A_ij = ∫₀^{c_i} ℓ_j``."""
+    c = np.array([(4.0 - np.sqrt(6.0)) / 10.0, (4.0 + np.sqrt(6.0)) / 10.0, 1.0])
+    A = np.empty((3, 3))
+    for j in range(3):
+        others = np.delete(c, j)
+        lagrange = np.poly1d(np.poly(others)) / np.prod(c[j] - others)
+        integral = lagrange.integ()
+        A[:, j] = integral(c) - integral(0.0)
+    eigenvalues, vectors = np.linalg.eig(np.linalg.inv(A))
+    real = int(np.argmin(np.abs(eigenvalues.imag)))
+    pair = int(np.argmax(eigenvalues.imag))
+    mu_real = float(eigenvalues[real].real)
+    alpha, beta = eigenvalues[pair].real, eigenvalues[pair].imag
+    T = np.column_stack([vectors[:, real].real, vectors[:, pair].real, vectors[:, pair].imag])
+    # Embedded quadrature of order 3 with weight γ₀ = 1/μ_r on f(y_n):
+    # Σ b̂_i c_i^(k-1) = 1/k - γ₀ δ_k1; its difference from y_{n+1} is γ₀ h f_n + (b̂ - b)ᵀ A⁻¹ Z.
+    gamma0 = 1.0 / mu_real
+    b_hat = np.linalg.solve(np.vstack([np.ones(3), c, c**2]), [1.0 - gamma0, 0.5, 1.0 / 3.0])
+    E = mu_real * np.linalg.solve(A.T, b_hat - A[2])
+    powers = np.column_stack([c, c**2, c**3])  # y(c_i) - y_n = Σ_k q_k c_i^k
+    return RadauTableau(
+        c=c,
+        A=A,
+        T=T,
+        TI=np.linalg.inv(T),
+        mu_real=mu_real,
+        mu_complex=complex(alpha, -beta),
+        E=E,
+        P=np.linalg.inv(powers),
+    )
+
+
+TABLEAU = radau_tableau()
+
+
+def _rms(a: np.ndarray) -> np.ndarray:
+    """Root mean square over every axis but the first."""
+    return np.sqrt(np.mean(a.reshape(a.shape[0], -1) ** 2, axis=1))
+
+
+class BatchedRadau:
+    """Integrate ``y' = fun(t, y)`` for a batch of initial values, each with its own steps.
+
+    Parameters
+    ----------
+    fun, jac
+        Batched right-hand side and its Jacobian (see :data:`BatchedFunction`); they are
+        called on the active trajectories only.
+    t0, y0
+        Common start time and the initial values ``(B, d)``.
+    t_bound
+        Final time; no step goes past it.
+    rtol, atol
+        Error tolerances per component (scipy's meaning: ``atol + rtol·|y|``, RMS norm).
+    first_step
+        Initial step; by default chosen from ``f(t0, y0)`` as scipy does.
+
+    After each :meth:`step`, ``t``, ``y``, ``f`` hold the active trajectories' current points
+    (``index`` their positions in the original batch) and :meth:`dense` interpolates inside
+    the last accepted step. :meth:`remove` drops finished trajectories.
+    """
+
+    def __init__(
+        self,
+        fun: BatchedFunction,
+        jac: BatchedFunction,
+        t0: float,
+        y0: np.ndarray,
+        t_bound: float,
+        rtol: float = 1e-8,
+        atol: float = 1e-10,
+        first_step: float | None = None,
+        max_steps: int = 100_000,
+    ) -> None:
+        if not 100 * np.finfo(float).eps <= rtol < 1 or atol <= 0:
+            raise ValueError(f"bad tolerances rtol={rtol}, atol={atol}")
+        self.fun, self.jac = fun, jac
+        self.rtol, self.atol, self.t_bound = float(rtol), float(atol), float(t_bound)
+        self.max_steps = int(max_steps)
+        self.newton_tol = max(10 * np.finfo(float).eps / rtol, min(0.03, rtol**0.5))
+        y0 = np.array(y0, dtype=np.float64, ndmin=2)
+        B, d = y0.shape
+        self.index = np.arange(B)
+        self.t = np.full(B, float(t0))
+        self.y = y0
+        self.f = fun(self.t, self.y)
+        self.h = np.full(B, float(first_step)) if first_step else self._initial_step(self.y, self.f)
+        self.h_old = np.full(B, np.nan)
+        self.err_old = np.full(B, np.nan)
+        self.J = jac(self.t, self.y)
+        self.jac_current = np.ones(B, dtype=bool)
+        self.lu_h = np.full(B, np.nan)  # the step size the stored factorisations are for
+        self.lu_real = torch.empty((B, d, d), dtype=torch.float64)
+        self.piv_real = torch.empty((B, d), dtype=torch.int32)
+        self.lu_complex = torch.empty((B, d, d), dtype=torch.complex128)
+        self.piv_complex = torch.empty((B, d), dtype=torch.int32)
+        self.rejected = np.zeros(B, dtype=bool)
+        self.n_steps = np.zeros(B, dtype=np.int64)
+        self.n_rejected = np.zeros(B, dtype=np.int64)
+        # The last accepted step, for dense output and the Newton predictor.
+        self.has_step = np.zeros(B, dtype=bool)
+        self.t_old = self.t.copy()
+        self.h_step = np.zeros(B)
+        self.y_old = self.y.copy()
+        self.Z = np.zeros((B, 3, d))
+
+    # ------------------------------------------------------------------ bookkeeping
+    @property
+    def n_active(self) -> int:
+        return int(self.index.size)
+
+    def remove(self, drop: np.ndarray) -> None:
+        """Stop integrating the trajectories where ``drop`` (shape ``(A,)``) is true."""
+        keep = ~np.asarray(drop, dtype=bool)
+        if keep.all():
+            return
+        for name in (
+            "index t y f h h_old err_old J jac_current lu_h rejected n_steps n_rejected "
+            "has_step t_old h_step y_old Z"
+        ).split():
+            setattr(self, name, getattr(self, name)[keep])
+        keep_t = torch.from_numpy(keep)
+        for name in ("lu_real", "piv_real", "lu_complex", "piv_complex"):
+            setattr(self, name, getattr(self, name)[keep_t])
+
+    def _initial_step(self, y: np.ndarray, f: np.ndarray) -> np.ndarray:
+        """Hairer's first step: ``0.01·‖y‖/‖f‖`` refined by one Euler step (error order 3)."""
+        scale = self.atol + np.abs(y) * self.rtol
+        d0, d1 = _rms(y / scale), _rms(f / scale)
+        h0 = np.where((d0 < 1e-5) | (d1 < 1e-5), 1e-6, 0.01 * d0 / np.maximum(d1, 1e-300))
+        h0 = np.minimum(h0, self.t_bound - self.t)
+        f1 = self.fun(self.t + h0, y + h0[:, None] * f)
+        d2 = _rms((f1 - f) / scale) / h0
+        small = (d1 <= 1e-15) & (d2 <= 1e-15)
+        h1 = np.where(
+            small,
+            np.maximum(1e-6, h0 * 1e-3),
+            (0.01 / np.maximum(np.maximum(d1, d2), 1e-300)) ** 0.25,
+        )
+        return np.minimum(100 * h0, h1)
+
+    # -------------------------------------------------------------- linear algebra
+    def _factorize(self, which: np.ndarray, h: np.ndarray) -> None:
+        """LU of ``μ_r/h - J`` and ``μ_c/h - J`` for the trajectories ``which``."""
+        if not which.any():
+            return
+        J = torch.from_numpy(self.J[which])
+        eye = torch.eye(J.shape[-1], dtype=torch.float64)
+        inv_h = torch.from_numpy(1.0 / h[which])[:, None, None]
+        sel = torch.from_numpy(which)
+        # LAPACK's factors are column-major; they are stored transposed (row-major contiguous)
+        # so that handing them back as ``.mT`` costs no copy in every solve.
+        lu, piv = torch.linalg.lu_factor(TABLEAU.mu_real * inv_h * eye - J)
+        self.lu_real[sel], self.piv_real[sel] = lu.mT, piv
+        lu, piv = torch.linalg.lu_factor(TABLEAU.mu_complex * inv_h * eye - J.to(torch.complex128))
+        self.lu_complex[sel], self.piv_complex[sel] = lu.mT, piv
+        self.lu_h[which] = h[which]
+
+    def _solve(self, real: bool, rhs: np.ndarray, which: np.ndarray | None) -> np.ndarray:
+        lu, piv = (self.lu_real, self.piv_real) if real else (self.lu_complex, self.piv_complex)
+        if which is not None and not which.all():
+            sel = torch.from_numpy(which)
+            lu, piv = lu[sel], piv[sel]
+        out = torch.linalg.lu_solve(lu.mT, piv, torch.from_numpy(rhs)[..., None])
+        return out[..., 0].numpy()
+
+    # -------------------------------------------------------------------- one sweep
+    def step(self) -> tuple[np.ndarray, np.ndarray]:
+        """Attempt one step on every active trajectory.
+
+        Returns ``(accepted, failed)`` masks over the active trajectories: ``accepted`` ones
+        moved to a new point (``t``, ``y``, ``f`` updated, :meth:`dense` valid on the step);
+        ``failed`` ones cannot go on (step size underflow, step limit, non-finite values) and
+        should be removed by the caller. The others retry with a smaller step next sweep.
+        """
+        tab = TABLEAU
+        A, d = self.y.shape
+        t, y = self.t, self.y
+        h = np.minimum(self.h, self.t_bound - t)
+        self._factorize(~(self.lu_h == h), h)
+
+        # Newton predictor: the previous step's collocation polynomial extrapolated.
+        Z = np.zeros((A, 3, d))
+        if self.has_step.any():
+            s = 1.0 + np.outer(h / np.where(self.h_step > 0, self.h_step, 1.0), tab.c)
+            q = np.einsum("ki,aid->akd", tab.P, self.Z)
+            powers = np.stack([s, s**2, s**3], axis=-1)  # (A, 3, 3): stage, power
+            extrap = np.einsum("aik,akd->aid", powers, q) - q.sum(axis=1)[:, None, :]
+            Z = np.where(self.has_step[:, None, None], extrap, 0.0)
+        W = np.einsum("ij,ajd->aid", tab.TI, Z)
+
+        scale = self.atol + np.abs(y) * self.rtol
+        iterating = np.ones(A, dtype=bool)
+        converged = np.zeros(A, dtype=bool)
+        n_iter = np.zeros(A, dtype=np.int64)
+        rate = np.full(A, np.nan)
+        dW_norm_old = np.full(A, np.nan)
+        ti_complex = tab.TI[1] + 1j * tab.TI[2]
+        for k in range(NEWTON_MAXITER):
+            it = np.flatnonzero(iterating)
+            if it.size == 0:
+                break
+            mask = iterating if it.size < A else None
+            stage_t = (t[it, None] + h[it, None] * tab.c).reshape(-1)
+            F = self.fun(stage_t, (y[it, None, :] + Z[it]).reshape(-1, d)).reshape(-1, 3, d)
+            finite = np.isfinite(F).all(axis=(1, 2))
+            F = np.where(finite[:, None, None], F, 0.0)
+            inv_h = (1.0 / h[it])[:, None]
+            f_real = np.einsum("j,ajd->ad", tab.TI[0], F) - tab.mu_real * inv_h * W[it, 0]
+            f_complex = np.einsum("j,ajd->ad", ti_complex, F) - tab.mu_complex * inv_h * (
+                W[it, 1] + 1j * W[it, 2]
+            )
+            dW_real = self._solve(True, f_real, mask)
+            dW_complex = self._solve(False, f_complex, mask)
+            dW = np.stack([dW_real, dW_complex.real, dW_complex.imag], axis=1)
+            dW_norm = _rms(dW / scale[it, None, :])
+            with np.errstate(divide="ignore", invalid="ignore"):
+                r = dW_norm / dW_norm_old[it]
+                slow = np.isfinite(r) & (
+                    (r >= 1) | (r ** (NEWTON_MAXITER - k) / (1 - r) * dW_norm > self.newton_tol)
+                )
+                done = (dW_norm == 0) | (np.isfinite(r) & (r / (1 - r) * dW_norm < self.newton_tol))
+            fail = ~finite | ~np.isfinite(dW_norm) | slow
+            go = ~fail
+            W[it[go]] += dW[go]
+            Z[it[go]] = np.einsum("ij,ajd->aid", tab.T, W[it[go]])
+            n_iter[it] = k + 1
+            rate[it] = r
+            dW_norm_old[it] = dW_norm
+            newly = go & done
+            converged[it[newly]] = True
+            iterating[it[newly | fail]] = False
+
+        not_converged = ~converged
+        # Newton failed: a fresh Jacobian first, then halve the step.
+        stale = not_converged & ~self.jac_current
+        if stale.any():
+            self.J[stale] = self.jac(t[stale], y[stale])
+            self.jac_current[stale] = True
+        halve = not_converged & ~stale
+        self.h = np.where(halve, 0.5 * h, h)
+        self.lu_h[not_converged] = np.nan
+
+        accepted = np.zeros(A, dtype=bool)
+        ok = np.flatnonzero(converged)
+        if ok.size:
+            self._finish(ok, h, Z, n_iter, rate, accepted)
+        failed = self._failures(accepted)
+        return accepted, failed
+
+    def _finish(self, ok, h, Z, n_iter, rate, accepted) -> None:
+        """Error estimate, acceptance and the next step size for converged trajectories."""
+        tab = TABLEAU
+        mask = np.zeros(self.n_active, dtype=bool)
+        mask[ok] = True
+        which = None if ok.size == self.n_active else mask
+        t, y, hk = self.t[ok], self.y[ok], h[ok]
+        Zk = Z[ok]
+        y_new = y + Zk[:, 2]
+        ZE = np.einsum("ajd,j->ad", Zk, tab.E) / hk[:, None]
+        err = self._solve(True, self.f[ok] + ZE, which)
+        scale = self.atol + np.maximum(np.abs(y), np.abs(y_new)) * self.rtol
+        err_norm = _rms(err / scale)
+        # After a rejection the estimate is refined once (Hairer's second filter).
+        again = self.rejected[ok] & (err_norm > 1)
+        if again.any():
+            sub = mask.copy()
+            sub[ok[~again]] = False
+            err2 = self._solve(True, self.fun(t[again], y[again] + err[again]) + ZE[again], sub)
+            err_norm[again] = _rms(err2 / scale[again])
+        err_norm = np.where(np.isfinite(err_norm), err_norm, np.inf)
+        safety = 0.9 * (2 * NEWTON_MAXITER + 1) / (2 * NEWTON_MAXITER + n_iter[ok])
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            known = np.isfinite(self.h_old[ok]) & np.isfinite(self.err_old[ok]) & (err_norm > 0)
+            multiplier = np.where(
+                known, hk / self.h_old[ok] * (self.err_old[ok] / err_norm) ** 0.25, 1.0
+            )
+            factor = np.minimum(1.0, multiplier) * err_norm**-0.25
+        factor = np.where(np.isfinite(factor), factor, MAX_FACTOR)
+
+        reject = err_norm > 1
+        bad, good = ok[reject], ok[~reject]
+        self.h[bad] = hk[reject] * np.maximum(MIN_FACTOR, safety[reject] * factor[reject])
+        self.lu_h[bad] = np.nan
+        self.rejected[bad] = True
+        self.n_rejected[bad] += 1
+        if good.size == 0:
+            return
+        g = ~reject
+        accepted[good] = True
+        self.has_step[good] = True
+        self.t_old[good], self.y_old[good], self.h_step[good] = t[g], y[g], hk[g]
+        self.Z[good] = Zk[g]
+        self.t[good] = t[g] + hk[g]
+        self.y[good] = y_new[g]
+        self.h_old[good], self.err_old[good] = hk[g], err_norm[g]
+        self.rejected[good] = False
+        self.n_steps[good] += 1
+        self.f[good] = self.fun(self.t[good], self.y[good])
+
+        with np.errstate(invalid="ignore"):
+            recompute = (n_iter[good] > 2) & (rate[good] > 1e-3)
+        grow = np.minimum(MAX_FACTOR, safety[g] * factor[g])
+        keep = ~recompute & (grow < 1.2)
+        self.h[good] = hk[g] * np.where(keep, 1.0, grow)
+        if recompute.any():
+            fresh = good[recompute]
+            self.J[fresh] = self.jac(self.t[fresh], self.y[fresh])
+        self.jac_current[good] = recompute
+        self.lu_h[good[~keep]] = np.nan
+
+    def _failures(self, accepted: np.ndarray) -> np.ndarray:
+        """Trajectories that cannot continue: step underflow, step limit, non-finite state."""
+        tiny = self.h < 10 * np.finfo(float).eps * np.maximum(np.abs(self.t), 1.0)
+        too_many = (self.n_steps + self.n_rejected) >= self.max_steps
+        non_finite = ~np.isfinite(self.y).all(axis=1)
+        return (tiny | too_many | non_finite) & ~(accepted & (self.t >= self.t_bound))
+
+    # ----------------------------------------------------------------- dense output
+    def dense(self, which: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """``y(t)`` inside the last accepted step of the active trajectories ``which``."""
+        which = np.asarray(which)
+        s = (np.asarray(t, dtype=np.float64) - self.t_old[which]) / self.h_step[which]
+        q = np.einsum("ki,aid->akd", TABLEAU.P, self.Z[which])
+        powers = np.stack([s, s**2, s**3], axis=-1)
+        return self.y_old[which] + np.einsum("ak,akd->ad", powers, q)

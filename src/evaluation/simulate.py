@@ -1,0 +1,309 @@
+"""Closed-loop simulation from a batch of initial conditions (SPEC 4.3).
+
+Each trajectory runs until the closed loop reaches a steady state, ``‖f(x, û(x))‖₂ < f_tol``
+(default ``1e-5``; the Euclidean norm of the vector field), or ``t = t_final`` (150), or its
+state leaves the ball ``‖x - x_f‖ ≤ divergence_norm`` (default 100, about 80 times the Monte
+Carlo radius; the problem's norm), whichever comes first. The steady-state time is located
+inside the step where it happens (dense output and a root finder), so the final state and the
+accumulated cost do not depend on the integrator's step sizes and two integrators can be
+compared on them.
+
+:func:`simulate` is the batched integrator (:class:`~src.evaluation.radau.BatchedRadau` over all
+initial conditions at once); :func:`simulate_reference` is the validation path, scipy's
+``solve_ivp`` (Radau, tight tolerances, events) one trajectory at a time. Both return a
+:class:`Simulation` and never raise on an unstable controller: a blow-up is a result.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from src.evaluation.closed_loop import ClosedLoop
+from src.evaluation.radau import BatchedRadau
+
+CONVERGED, TIME_LIMIT, DIVERGED, FAILED = "converged", "time_limit", "diverged", "failed"
+
+
+@dataclass(frozen=True)
+class SimulationSettings:
+    """Stopping rules (SPEC 4.3) and integrator tolerances of the batched simulator."""
+
+    t_final: float = 150.0
+    f_tol: float = 1e-5
+    divergence_norm: float = 100.0
+    rtol: float = 1e-8
+    atol: float = 1e-10
+    max_steps: int = 100_000
+
+    def __post_init__(self) -> None:
+        if self.t_final <= 0 or self.f_tol <= 0 or self.divergence_norm <= 0:
+            raise ValueError("t_final, f_tol and divergence_norm must be positive")
+
+
+#: The reference path's tolerances: tight, the figure the batched simulator is checked against.
+REFERENCE_RTOL, REFERENCE_ATOL = 1e-10, 1e-12
+
+
+@dataclass
+class SimulatedTrajectory:
+    """A recorded closed-loop trajectory: accepted steps ``t``, states ``x``, controls ``u``."""
+
+    t: np.ndarray
+    x: np.ndarray
+    u: np.ndarray
+    cost: np.ndarray
+
+
+@dataclass
+class Simulation:
+    """Per initial condition: where and when it stopped, why, and what it cost."""
+
+    x0: np.ndarray
+    x_final: np.ndarray
+    t_final: np.ndarray
+    cost: np.ndarray
+    final_norm: np.ndarray
+    status: np.ndarray
+    n_steps: np.ndarray
+    seconds: float
+    trajectories: list[SimulatedTrajectory] | None = None
+
+    @property
+    def converged(self) -> np.ndarray:
+        """Reached ``‖f‖ < f_tol`` (a steady state, not necessarily ``x_f``)."""
+        return self.status == CONVERGED
+
+    @property
+    def diverged(self) -> np.ndarray:
+        """Left the divergence ball, or the integration broke down on non-finite values."""
+        return self.status == DIVERGED
+
+
+def _initial_states(closed_loop: ClosedLoop, x0: np.ndarray) -> np.ndarray:
+    x0 = np.array(x0, dtype=np.float64, ndmin=2)
+    if x0.ndim != 2 or x0.shape[1] != closed_loop.n_states or x0.shape[0] == 0:
+        raise ValueError(
+            f"initial conditions must have shape (N, {closed_loop.n_states}) with N >= 1, "
+            f"got {x0.shape}"
+        )
+    if not np.isfinite(x0).all():
+        raise ValueError("initial conditions must be finite")
+    return x0
+
+
+def _field_norm(closed_loop: ClosedLoop, t: np.ndarray, x: np.ndarray) -> np.ndarray:
+    with np.errstate(all="ignore"):
+        return np.linalg.norm(closed_loop.dynamics(t, x), axis=1)
+
+
+def _locate(integrator: BatchedRadau, closed_loop: ClosedLoop, which, g_old, g_new, f_tol):
+    """Times inside the last step where ``‖f‖`` falls to ``f_tol`` (Illinois regula falsi)."""
+    n = closed_loop.n_states
+    a, b = integrator.t_old[which].copy(), integrator.t[which].copy()
+    ga, gb = g_old - f_tol, g_new - f_tol
+    side = np.zeros(which.size, dtype=int)
+    for _ in range(40):
+        width = b - a
+        if np.all(width <= 1e-13 * np.maximum(np.abs(b), 1.0)):
+            break
+        m = b - gb * width / (gb - ga)
+        m = np.where(np.isfinite(m) & (m > a) & (m < b), m, 0.5 * (a + b))
+        gm = _field_norm(closed_loop, m, integrator.dense(which, m)[:, :n]) - f_tol
+        left = gm * ga > 0  # same sign as a: the root is right of m
+        a, ga = np.where(left, m, a), np.where(left, gm, ga)
+        b, gb = np.where(left, b, m), np.where(left, gb, gm)
+        # Illinois: halve the stale end's value when the same end survives twice.
+        gb = np.where(left & (side == 1), 0.5 * gb, gb)
+        ga = np.where(~left & (side == -1), 0.5 * ga, ga)
+        side = np.where(left, 1, -1)
+        if np.all(np.abs(gm) <= 1e-9 * f_tol):
+            break
+    return b
+
+
+def simulate(
+    closed_loop: ClosedLoop,
+    x0: np.ndarray,
+    settings: SimulationSettings | None = None,
+    record: bool = False,
+) -> Simulation:
+    """Simulate the closed loop from every row of ``x0`` at once (batched Radau IIA).
+
+    ``record`` keeps each trajectory's accepted steps (for plots).
+    """
+    s = settings or SimulationSettings()
+    start = time.perf_counter()
+    x0 = _initial_states(closed_loop, x0)
+    problem, n = closed_loop.problem, closed_loop.n_states
+    B = x0.shape[0]
+    z0 = np.hstack([x0, np.zeros((B, 1))])
+    z_final, t_final = z0.copy(), np.zeros(B)
+    status = np.full(B, FAILED, dtype=object)
+    n_steps = np.zeros(B, dtype=np.int64)
+    records = [[(0.0, z0[i])] for i in range(B)] if record else None
+
+    g = _field_norm(closed_loop, np.zeros(B), x0)
+    status[g < s.f_tol] = CONVERGED
+    todo = g >= s.f_tol
+    if todo.any():
+        integrator = BatchedRadau(
+            closed_loop.augmented,
+            closed_loop.augmented_jacobian,
+            0.0,
+            z0[todo],
+            s.t_final,
+            rtol=s.rtol,
+            atol=s.atol,
+            max_steps=s.max_steps,
+        )
+        g_last = g.copy()
+        while integrator.n_active:
+            accepted, failed = integrator.step()
+            idx = integrator.index
+            done = failed.copy()
+            status[idx[failed]] = FAILED
+            acc = np.flatnonzero(accepted)
+            if acc.size:
+                z = integrator.y[acc]
+                x = z[:, :n]
+                with np.errstate(all="ignore"):
+                    g_new = np.linalg.norm(integrator.f[acc, :n], axis=1)
+                    blown = ~np.isfinite(z).all(axis=1) | ~np.isfinite(g_new)
+                    norm = problem.norm(np.where(np.isfinite(x), x, np.inf))
+                    blown |= ~(norm <= s.divergence_norm)
+                steady = ~blown & (g_new < s.f_tol)
+                at_end = ~blown & ~steady & (integrator.t[acc] >= s.t_final)
+                if records is not None:
+                    for k in np.flatnonzero(~steady):
+                        records[idx[acc[k]]].append((integrator.t[acc[k]], z[k]))
+                if steady.any():
+                    which = acc[steady]
+                    t_hit = _locate(
+                        integrator, closed_loop, which, g_last[idx[which]], g_new[steady], s.f_tol
+                    )
+                    z_hit = integrator.dense(which, t_hit)
+                    z_final[idx[which]], t_final[idx[which]] = z_hit, t_hit
+                    status[idx[which]] = CONVERGED
+                    if records is not None:
+                        for k, i in enumerate(idx[which]):
+                            records[i].append((t_hit[k], z_hit[k]))
+                for mask, label in ((blown, DIVERGED), (at_end, TIME_LIMIT)):
+                    which = acc[mask]
+                    z_final[idx[which]], t_final[idx[which]] = z[mask], integrator.t[which]
+                    status[idx[which]] = label
+                g_last[idx[acc]] = g_new
+                done[acc[blown | steady | at_end]] = True
+            for i in np.flatnonzero(failed):
+                z_final[idx[i]], t_final[idx[i]] = integrator.y[i], integrator.t[i]
+            n_steps[idx] = integrator.n_steps
+            integrator.remove(done)
+    return _result(
+        closed_loop, x0, z_final, t_final, status, n_steps, time.perf_counter() - start, records
+    )
+
+
+def _result(closed_loop, x0, z_final, t_final, status, n_steps, seconds, records) -> Simulation:
+    n = closed_loop.n_states
+    x_final = z_final[:, :n]
+    with np.errstate(all="ignore"):
+        final_norm = closed_loop.problem.norm(x_final)
+    final_norm = np.where(np.isfinite(final_norm), final_norm, np.inf)
+    trajectories = None
+    if records is not None:
+        trajectories = []
+        for rec in records:
+            t = np.array([r[0] for r in rec])
+            z = np.array([r[1] for r in rec])
+            x = z[:, :n]
+            with np.errstate(all="ignore"):
+                u = closed_loop.control(t, x)
+            trajectories.append(SimulatedTrajectory(t, x, u, z[:, n]))
+    return Simulation(
+        x0=x0,
+        x_final=x_final,
+        t_final=t_final,
+        cost=z_final[:, n],
+        final_norm=final_norm,
+        status=status.astype(str),
+        n_steps=n_steps,
+        seconds=seconds,
+        trajectories=trajectories,
+    )
+
+
+def simulate_reference(
+    closed_loop: ClosedLoop,
+    x0: np.ndarray,
+    settings: SimulationSettings | None = None,
+    rtol: float = REFERENCE_RTOL,
+    atol: float = REFERENCE_ATOL,
+    record: bool = False,
+) -> Simulation:
+    """The validation path: ``solve_ivp`` (Radau, exact Jacobian) per initial condition, the
+    stopping rules as terminal events. Same stopping rules as :func:`simulate`;
+    ``settings.rtol/atol`` are ignored in favour of ``rtol``, ``atol``."""
+    s = settings or SimulationSettings()
+    start = time.perf_counter()
+    x0 = _initial_states(closed_loop, x0)
+    problem, n = closed_loop.problem, closed_loop.n_states
+    B = x0.shape[0]
+    z_final = np.hstack([x0, np.zeros((B, 1))])
+    t_final = np.zeros(B)
+    status = np.full(B, FAILED, dtype=object)
+    n_steps = np.zeros(B, dtype=np.int64)
+    records = [] if record else None
+
+    def rhs(t, z):
+        return closed_loop.augmented(np.array([t]), z[None, :])[0]
+
+    def jac(t, z):
+        return closed_loop.augmented_jacobian(np.array([t]), z[None, :])[0]
+
+    def steady(t, z):
+        return _field_norm(closed_loop, np.array([t]), z[None, :n])[0] - s.f_tol
+
+    def leaves(t, z):
+        with np.errstate(all="ignore"):
+            norm = problem.norm(z[None, :n])[0]
+        return s.divergence_norm - (norm if np.isfinite(norm) else np.inf)
+
+    steady.terminal, steady.direction = True, -1
+    leaves.terminal, leaves.direction = True, -1
+    for i in range(B):
+        z0 = z_final[i].copy()
+        if steady(0.0, z0) < 0:
+            status[i] = CONVERGED
+            if records is not None:
+                records.append([(0.0, z0)])
+            continue
+        with np.errstate(all="ignore"):
+            sol = solve_ivp(
+                rhs,
+                (0.0, s.t_final),
+                z0,
+                method="Radau",
+                jac=jac,
+                rtol=rtol,
+                atol=atol,
+                events=(steady, leaves),
+            )
+        n_steps[i] = sol.t.size - 1
+        if sol.status == 1 and sol.t_events[0].size:
+            status[i], t_final[i], z_final[i] = CONVERGED, sol.t_events[0][0], sol.y_events[0][0]
+        elif sol.status == 1:
+            status[i], t_final[i], z_final[i] = DIVERGED, sol.t_events[1][0], sol.y_events[1][0]
+        elif sol.status == 0:
+            status[i], t_final[i], z_final[i] = TIME_LIMIT, sol.t[-1], sol.y[:, -1]
+        else:
+            last = sol.y[:, -1]
+            status[i] = DIVERGED if not np.isfinite(last).all() else FAILED
+            t_final[i], z_final[i] = sol.t[-1], last
+        if records is not None:
+            records.append(list(zip(sol.t, sol.y.T, strict=True)))
+    return _result(
+        closed_loop, x0, z_final, t_final, status, n_steps, time.perf_counter() - start, records
+    )

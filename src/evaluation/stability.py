@@ -1,0 +1,86 @@
+"""Linear stability at the closed-loop equilibrium (`sec: local stability`, SPEC 4.2).
+
+The equilibrium ``x̄`` of ``ẋ = f(x, û(x))`` is found by root finding from ``x_f`` with the
+exact closed-loop Jacobian ``𝒜 = f_x + f_u ∂û/∂x`` (`eq: general linearized closed loop
+model`); the controller is locally stable iff the search converged and ``𝒜(x̄)`` is Hurwitz.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.optimize
+
+from src.evaluation.closed_loop import ClosedLoop, FeedbackController
+from src.problems.base import OptimalControlProblem
+
+
+@dataclass
+class LinearStability:
+    """The closed-loop equilibrium and the spectrum of the closed-loop Jacobian there.
+
+    ``converged`` is false when the root search failed (then ``stable`` is false too, and
+    ``eigenvalues`` are those at the last iterate). ``eigenvalues`` are sorted by decreasing
+    real part; ``max_real`` is the first one's real part.
+    """
+
+    equilibrium: np.ndarray
+    distance: float
+    residual: float
+    converged: bool
+    eigenvalues: np.ndarray
+    max_real: float
+    stable: bool
+    message: str
+
+
+def linear_stability(
+    problem: OptimalControlProblem,
+    controller: FeedbackController,
+    residual_tol: float = 1e-9,
+    xtol: float = 1e-13,
+) -> LinearStability:
+    """Solve ``f(x, û(x)) = 0`` from ``x_f`` (Powell's hybrid method, exact Jacobian) and
+    test ``𝒜(x̄)`` for Hurwitz stability.
+
+    The search counts as converged when it ends at a finite point with
+    ``‖f(x̄, û(x̄))‖₂ ≤ residual_tol``, whatever the solver's own status says.
+    ``distance`` is ``‖x̄ - x_f‖`` in the problem's norm.
+    """
+    closed_loop = ClosedLoop.feedback(problem, controller)
+    t = np.zeros(1)
+
+    def residual_and_jacobian(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return closed_loop.dynamics(t, x[None])[0], closed_loop.jacobian(t, x[None])[0]
+
+    with np.errstate(all="ignore"):
+        try:
+            sol = scipy.optimize.root(
+                residual_and_jacobian, problem.x_f, jac=True, method="hybr", options={"xtol": xtol}
+            )
+            x_bar, message = sol.x, str(sol.message)
+        except (ValueError, np.linalg.LinAlgError, FloatingPointError) as exc:
+            x_bar, message = problem.x_f.copy(), f"root search failed: {exc}"
+        finite = bool(np.isfinite(x_bar).all())
+        f_bar, jac = residual_and_jacobian(x_bar) if finite else (np.full(1, np.inf), None)
+    residual = float(np.linalg.norm(f_bar)) if np.isfinite(f_bar).all() else np.inf
+    converged = finite and residual <= residual_tol
+    if jac is not None and np.isfinite(jac).all():
+        eigenvalues = np.linalg.eigvals(jac)
+        eigenvalues = eigenvalues[np.argsort(-eigenvalues.real, kind="stable")]
+        max_real = float(eigenvalues[0].real)
+    else:
+        eigenvalues, max_real = np.full(problem.n_states, np.nan + 0j), np.nan
+    if not converged:
+        message = f"no equilibrium found (residual {residual:.3g}): {message}"
+    return LinearStability(
+        equilibrium=x_bar,
+        distance=float(problem.norm(x_bar)[0]) if finite else np.inf,
+        residual=residual,
+        converged=converged,
+        eigenvalues=eigenvalues,
+        max_real=max_real,
+        stable=bool(converged and max_real < 0.0),
+        message=message,
+    )

@@ -1,0 +1,82 @@
+"""All four closed-loop tests of SPEC 4 on one controller, timed, as one report."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from src.evaluation.accuracy import Accuracy, accuracy
+from src.evaluation.closed_loop import ClosedLoop
+from src.evaluation.monte_carlo import (
+    MonteCarloOptimality,
+    MonteCarloSet,
+    MonteCarloStability,
+    monte_carlo_optimality,
+    monte_carlo_stability,
+)
+from src.evaluation.simulate import Simulation, SimulationSettings, simulate
+from src.evaluation.stability import LinearStability, linear_stability
+from src.models.base import Controller
+from src.problems.base import OptimalControlProblem
+
+
+@dataclass
+class EvaluationReport:
+    """What the paper measures on a controller (`sec: numerical results`)."""
+
+    accuracy: Accuracy
+    linear: LinearStability
+    simulation: Simulation
+    stability: MonteCarloStability
+    optimality: MonteCarloOptimality
+    seconds: dict[str, float] = field(default_factory=dict)
+
+    def metrics(self) -> dict[str, float]:
+        """Flat scalar metrics, named for logging (NaN where a test does not apply)."""
+        lin, mc, opt = self.linear, self.stability, self.optimality
+        return {
+            **self.accuracy.to_dict(),
+            "equilibrium_distance": lin.distance,
+            "equilibrium_residual": lin.residual,
+            "equilibrium_converged": float(lin.converged),
+            "max_real_eigenvalue": lin.max_real,
+            "locally_stable": float(lin.stable),
+            "worst_final_norm": mc.worst_final_norm,
+            "n_failed": float(mc.n_failed),
+            "fraction_failed": mc.fraction_failed,
+            "n_diverged": float(mc.n_diverged),
+            "mc_stable": float(mc.stable),
+            "mean_percent_extra_cost": opt.mean,
+            "median_percent_extra_cost": opt.median,
+            **{f"seconds_{name}": value for name, value in self.seconds.items()},
+        }
+
+
+def evaluate(
+    problem: OptimalControlProblem,
+    controller: Controller,
+    test_set,
+    monte_carlo: MonteCarloSet,
+    settings: SimulationSettings | None = None,
+    record: bool = False,
+) -> EvaluationReport:
+    """Test accuracy, linear stability, Monte Carlo stability and optimality of ``controller``.
+
+    ``record`` keeps the Monte Carlo trajectories (for plots).
+    """
+    seconds: dict[str, float] = {}
+    start = time.perf_counter()
+    acc = accuracy(controller, test_set)
+    seconds["accuracy"] = time.perf_counter() - start
+    start = time.perf_counter()
+    lin = linear_stability(problem, controller)
+    seconds["linear_stability"] = time.perf_counter() - start
+    start = time.perf_counter()
+    sim = simulate(ClosedLoop.feedback(problem, controller), monte_carlo.x0, settings, record)
+    seconds["monte_carlo"] = time.perf_counter() - start
+    stab = monte_carlo_stability(sim)
+    opt = monte_carlo_optimality(sim, monte_carlo.V0, stab.stable)
+    seconds["total"] = float(np.sum(list(seconds.values())))
+    return EvaluationReport(acc, lin, sim, stab, opt, seconds)

@@ -1,0 +1,353 @@
+"""The closed-loop tests (SPEC 4): integrator, simulator vs reference, stability, Monte Carlo."""
+
+import numpy as np
+import pytest
+from scipy.interpolate import CubicSpline
+from scipy.linalg import expm
+
+from src.control import solve_lqr
+from src.data.cache import load_dataset
+from src.evaluation import (
+    ClosedLoop,
+    SimulationSettings,
+    accuracy,
+    evaluate,
+    linear_stability,
+    monte_carlo_optimality,
+    monte_carlo_set,
+    monte_carlo_stability,
+    simulate,
+    simulate_reference,
+)
+from src.evaluation.radau import TABLEAU, BatchedRadau
+from src.models import Scaling, make_controller
+from src.problems import make_problem
+from src.training import TrainSettings, train
+
+
+def _trained(arch, problem, data, max_iter):
+    scaling = Scaling.from_data(data.x, data.lam, data.u, data.V)
+    model = make_controller(arch, problem, solve_lqr(problem), scaling, seed=0)
+    train(model, data, TrainSettings(max_iter=max_iter))
+    return model
+
+
+@pytest.fixture(scope="module")
+def burgers16(tmp_path_factory):
+    """Burgers with 16 states: problem, Monte Carlo set (4 ICs), a trained u-QRnet."""
+    from src.data.cache import DatasetCache
+    from src.data.solver import SolverSettings
+
+    root = tmp_path_factory.mktemp("burgers16")
+    problem = make_problem("burgers", n_states=16)
+    mc = monte_carlo_set(problem, root, seed=0, count=4, progress=False)
+    data, _ = DatasetCache(root, problem, "train", 0, SolverSettings()).get(4, progress=False)
+    return problem, mc, data, _trained("u_qrnet", problem, data, 200)
+
+
+@pytest.fixture(scope="module")
+def van_der_pol(van_der_pol_data, tmp_path_factory):
+    """Van der Pol: problem, Monte Carlo set (4 ICs), test set, a trained λ-QRnet."""
+    problem, train_set, test_set = van_der_pol_data
+    mc = monte_carlo_set(problem, tmp_path_factory.mktemp("vdp-mc"), count=4, progress=False)
+    return problem, mc, test_set, _trained("lambda_qrnet", problem, train_set, 200)
+
+
+def _lqr(problem):
+    return make_controller("lqr", problem, solve_lqr(problem))
+
+
+def _relative(a, b):
+    return np.linalg.norm(a - b, axis=-1) / np.linalg.norm(b, axis=-1)
+
+
+# ------------------------------------------------------------------------- the integrator
+def test_radau_tableau_is_the_collocation_method():
+    c, A = TABLEAU.c, TABLEAU.A
+    for k in range(1, 4):  # the collocation conditions C(3): Σ_j a_ij c_j^(k-1) = c_i^k / k
+        np.testing.assert_allclose(A @ c ** (k - 1), c**k / k, rtol=1e-14)
+    # Hairer & Wanner's closed form of the error weights
+    s6 = np.sqrt(6.0)
+    np.testing.assert_allclose(TABLEAU.E, np.array([-13 - 7 * s6, -13 + 7 * s6, -1]) / 3, 1e-13)
+    alpha, beta = TABLEAU.mu_complex.real, -TABLEAU.mu_complex.imag
+    block = np.array([[TABLEAU.mu_real, 0, 0], [0, alpha, beta], [0, -beta, alpha]])
+    np.testing.assert_allclose(TABLEAU.T @ block @ TABLEAU.TI, np.linalg.inv(A), atol=1e-12)
+
+
+def test_batched_radau_solves_a_stiff_linear_system_to_its_tolerance():
+    # Eigenvalues -1e4 .. -0.1 (and a rotation): each initial value takes its own steps and
+    # ends at exp(M t) y0; the dense output inside the last step is as accurate.
+    rng = np.random.default_rng(0)
+    d = 6
+    Q, _ = np.linalg.qr(rng.standard_normal((d, d)))
+    y0 = rng.standard_normal((5, d)) * np.logspace(0, 2, 5)[:, None]
+    D = np.diag(-np.logspace(-1, 4, d))
+    D[0, 1], D[1, 0] = 1.0, -1.0
+    M = Q @ D @ Q.T
+    lam, V = np.linalg.eig(M)
+    coef = np.linalg.solve(V, y0.T).T  # y(t) = V diag(exp(λt)) V⁻¹ y0
+
+    def exact(t, which):
+        return (np.exp(np.outer(t, lam)) * coef[which]) @ V.T
+
+    integ = BatchedRadau(
+        lambda t, y: y @ M.T,
+        lambda t, y: np.broadcast_to(M, (len(y), d, d)).copy(),
+        0.0,
+        y0,
+        3.0,
+        rtol=1e-9,
+        atol=1e-12,
+    )
+    ends, steps = {}, {}
+    while integ.n_active:
+        accepted, failed = integ.step()
+        assert not failed.any()
+        mid = 0.5 * (integ.t_old + integ.t)
+        acc = np.flatnonzero(accepted)
+        np.testing.assert_allclose(
+            integ.dense(acc, mid[acc]), exact(mid[acc], integ.index[acc]).real, rtol=1e-6, atol=1e-8
+        )
+        done = integ.t >= 3.0
+        for k in np.flatnonzero(done):
+            ends[integ.index[k]], steps[integ.index[k]] = integ.y[k].copy(), integ.n_steps[k]
+        integ.remove(done)
+    got = np.array([ends[i] for i in range(5)])
+    assert np.max(_relative(got, exact(np.full(5, 3.0), np.arange(5)).real)) < 1e-7
+    np.testing.assert_allclose(expm(3.0 * M) @ y0[0], exact(np.array([3.0]), [0])[0].real)
+    assert len(set(steps.values())) > 1  # the step sizes really are per trajectory
+
+
+# ---------------------------------------------------------- simulator against the reference
+@pytest.mark.parametrize("case", ["burgers16", "van_der_pol"])
+@pytest.mark.parametrize("which", ["lqr", "trained"])
+def test_batched_simulator_matches_the_reference_integrator(case, which, request):
+    problem, mc, _, model = request.getfixturevalue(case)[:4]
+    controller = _lqr(problem) if which == "lqr" else model
+    loop = ClosedLoop.feedback(problem, controller)
+    x0 = mc.x0[:2]
+    fast = simulate(loop, x0)
+    ref = simulate_reference(loop, x0)
+    assert list(fast.status) == list(ref.status) == ["converged"] * 2
+    # the steady state is located inside the step, so the final states are comparable
+    assert np.max(_relative(fast.x_final, ref.x_final)) < 1e-6
+    np.testing.assert_allclose(fast.cost, ref.cost, rtol=1e-8)
+    np.testing.assert_allclose(fast.t_final, ref.t_final, rtol=1e-5)
+    f_end = np.linalg.norm(loop.dynamics(fast.t_final, fast.x_final), axis=1)
+    np.testing.assert_allclose(f_end, 1e-5, rtol=1e-6)
+
+
+# ------------------------------------------------------------------------ linear stability
+@pytest.mark.parametrize("name,params", [("burgers", {"n_states": 16}), ("van_der_pol", {})])
+def test_lqr_equilibrium_is_the_goal_with_the_lqr_spectrum(name, params):
+    problem = make_problem(name, **params)
+    lqr = solve_lqr(problem)
+    result = linear_stability(problem, _lqr(problem))
+    assert result.converged and result.stable
+    assert result.distance < 1e-12
+    np.testing.assert_allclose(result.equilibrium, problem.x_f, atol=1e-12)
+    expected = np.linalg.eigvals(lqr.closed_loop_matrix)
+    expected = expected[np.argsort(-expected.real, kind="stable")]
+    np.testing.assert_allclose(
+        np.sort_complex(result.eigenvalues), np.sort_complex(expected), rtol=1e-10, atol=1e-10
+    )
+    assert result.max_real == pytest.approx(expected[0].real, rel=1e-10)
+    assert result.max_real < 0
+
+
+def test_an_offset_moves_the_equilibrium_by_the_right_amount():
+    # Van der Pol under u = d - K x: at rest x2 = 0 and -x1 + b(d - K1 x1) = 0, so
+    # x̄ = (b d / (1 + b K1), 0) exactly.
+    problem = make_problem("van_der_pol")
+    controller = _lqr(problem)
+    d = 0.3
+    controller.u_f.fill_(d)
+    b, K1 = problem.b, solve_lqr(problem).K[0, 0]
+    x_bar = np.array([b * d / (1 + b * K1), 0.0])
+    result = linear_stability(problem, controller)
+    assert result.converged
+    np.testing.assert_allclose(result.equilibrium, x_bar, rtol=1e-12, atol=1e-14)
+    assert result.distance == pytest.approx(np.linalg.norm(x_bar), rel=1e-12)
+    assert result.distance > 0.05
+
+
+def test_a_destabilising_controller_is_unstable_and_diverges_without_crashing():
+    problem = make_problem("burgers", n_states=16)
+    controller = _lqr(problem)
+    controller.K.mul_(-1.0)  # positive feedback
+    linear = linear_stability(problem, controller)
+    assert linear.converged and not linear.stable and linear.max_real > 0
+    x0 = problem.sample_at_norm(np.random.default_rng(0), 3, 1.2)
+    sim = simulate(ClosedLoop.feedback(problem, controller), x0, SimulationSettings(t_final=50))
+    assert sim.diverged.all() and not sim.converged.any()
+    assert np.all(sim.final_norm > 100) and np.all(sim.t_final < 50)
+    stability = monte_carlo_stability(sim)
+    assert not stability.stable and stability.n_failed == 3 and stability.n_diverged == 3
+    optimality = monte_carlo_optimality(sim, np.ones(3), stability.stable)
+    assert np.isnan(optimality.mean) and np.isnan(optimality.median)
+
+
+def test_a_controller_that_returns_nan_fails_cleanly():
+    problem = make_problem("van_der_pol")
+
+    class Broken:  # NaN once x1 > 0.5; -x1 feedback does not stabilise, so both get there
+        def control(self, x):
+            return np.where(x[:, :1] > 0.5, np.nan, -x[:, :1])
+
+        def control_jacobian(self, x):
+            return np.zeros((len(x), 1, 2))
+
+    sim = simulate(ClosedLoop.feedback(problem, Broken()), np.array([[1.0, 0.0], [0.2, 0.0]]))
+    assert set(sim.status) <= {"failed", "diverged"}
+    assert not monte_carlo_stability(sim).stable
+
+
+def test_a_failed_root_search_is_reported_not_stable():
+    # u = 1 + x1/b cancels the spring: ẋ2 = μ(1 - x1²)x2 + b has no zero, so no equilibrium.
+    problem = make_problem("van_der_pol")
+
+    class NoEquilibrium:
+        def control(self, x):
+            return 1.0 + x[:, :1] / problem.b
+
+        def control_jacobian(self, x):
+            jac = np.zeros((len(x), 1, 2))
+            jac[:, 0, 0] = 1.0 / problem.b
+            return jac
+
+    result = linear_stability(problem, NoEquilibrium())
+    assert not result.converged and not result.stable
+    assert result.residual > 1e-3 and "no equilibrium" in result.message
+
+
+# ------------------------------------------------------------------------------ Monte Carlo
+def test_monte_carlo_set_is_fixed_by_its_seed(burgers16, tmp_path):
+    problem, mc = burgers16[:2]
+    again = monte_carlo_set(problem, mc.path.parents[3], seed=0, count=4, progress=False)
+    np.testing.assert_array_equal(again.x0, mc.x0)
+    np.testing.assert_array_equal(again.V0, mc.V0)
+    # the same draw solved from scratch in another cache is bit-identical too
+    fresh = monte_carlo_set(problem, tmp_path, seed=0, count=2, progress=False)
+    np.testing.assert_array_equal(fresh.x0, mc.x0[:2])
+    np.testing.assert_array_equal(fresh.V0, mc.V0[:2])
+    other = monte_carlo_set(problem, tmp_path, seed=1, count=2, progress=False)
+    assert not np.allclose(other.x0, mc.x0[:2])
+    np.testing.assert_allclose(problem.norm(mc.x0), 1.2, rtol=1e-12)
+    assert np.all(mc.V0 > 0)
+    # V(x0) is the optimal cost: below what LQR pays from the same states
+    lqr_cost = simulate(ClosedLoop.feedback(problem, _lqr(problem)), mc.x0).cost
+    assert np.all(mc.V0 < lqr_cost)
+
+
+def test_replayed_optimal_control_has_no_extra_cost(burgers16):
+    # The BVP's optimal control u*(t), replayed open loop (interpolated in time) until the
+    # data end, then LQR for the last ~1e-5 of the cost: ≈ 0 % extra over V(x0).
+    problem, mc = burgers16[:2]
+    data = load_dataset(mc.path)
+    K = solve_lqr(problem).K
+
+    def replay(i):
+        rows = data.traj == i
+        spline, end = CubicSpline(data.t[rows], data.u[rows]), data.t[rows][-1]
+
+        def control(t, x):
+            return np.where((t <= end)[:, None], spline(np.minimum(t, end)), -x @ K.T)
+
+        def control_jacobian(t, x):
+            return np.where((t <= end)[:, None, None], 0.0, -K[None])
+
+        return ClosedLoop(problem, control, control_jacobian)
+
+    percent = []
+    for i in range(len(mc.x0)):
+        sim = simulate(replay(i), mc.x0[i : i + 1])
+        assert sim.converged.all()
+        percent.append(monte_carlo_optimality(sim, mc.V0[i : i + 1], True).mean)
+    assert np.max(np.abs(percent)) < 1e-3, percent  # measured: ~2e-6 %
+    # and a suboptimal controller pays more: LQR's extra cost is clearly positive
+    lqr = simulate(ClosedLoop.feedback(problem, _lqr(problem)), mc.x0)
+    assert monte_carlo_optimality(lqr, mc.V0, True).mean > 100 * np.max(np.abs(percent))
+
+
+def test_monte_carlo_verdicts_follow_the_final_norms():
+    sim = simulate(
+        ClosedLoop.feedback(make_problem("van_der_pol"), _lqr(make_problem("van_der_pol"))),
+        np.array([[1.0, 0.5], [-0.5, 1.0]]),
+    )
+    assert sim.converged.all() and np.all(sim.final_norm < 1e-4)
+    assert monte_carlo_stability(sim).stable
+    # one state that stops far from the goal makes the controller unstable
+    sim.final_norm = np.array([1e-5, 2e-3])
+    verdict = monte_carlo_stability(sim)
+    assert not verdict.stable and verdict.n_failed == 1 and verdict.fraction_failed == 0.5
+    assert verdict.worst_final_norm == 2e-3
+    percent = monte_carlo_optimality(sim, sim.cost / 1.1, stable=True)
+    np.testing.assert_allclose(percent.percent_extra_cost, 10.0)
+    assert percent.mean == pytest.approx(10.0) and percent.median == pytest.approx(10.0)
+    with pytest.raises(ValueError, match="optimal costs"):
+        monte_carlo_optimality(sim, np.ones(3), True)
+
+
+def test_time_limit_is_reported_as_such():
+    problem = make_problem("van_der_pol")
+    sim = simulate(
+        ClosedLoop.feedback(problem, _lqr(problem)),
+        np.array([[2.0, 0.0]]),
+        SimulationSettings(t_final=1.0),
+    )
+    assert list(sim.status) == ["time_limit"] and sim.t_final[0] == 1.0
+    assert not sim.converged[0] and not sim.diverged[0]
+
+
+def test_simulations_record_trajectories_for_plots(burgers16):
+    problem, mc = burgers16[:2]
+    sim = simulate(ClosedLoop.feedback(problem, _lqr(problem)), mc.x0[:2], record=True)
+    for k, traj in enumerate(sim.trajectories):
+        assert traj.t[0] == 0 and traj.t[-1] == pytest.approx(sim.t_final[k])
+        np.testing.assert_array_equal(traj.x[0], mc.x0[k])
+        np.testing.assert_allclose(traj.x[-1], sim.x_final[k])
+        assert np.all(np.diff(traj.t) > 0) and np.all(np.diff(traj.cost) >= 0)
+        assert traj.u.shape == (len(traj.t), problem.n_controls)
+
+
+def test_bad_simulation_inputs_are_clear_errors():
+    problem = make_problem("van_der_pol")
+    loop = ClosedLoop.feedback(problem, _lqr(problem))
+    with pytest.raises(ValueError, match="shape"):
+        simulate(loop, np.zeros((2, 3)))
+    with pytest.raises(ValueError, match="finite"):
+        simulate(loop, np.array([[np.nan, 0.0]]))
+    with pytest.raises(ValueError, match="positive"):
+        SimulationSettings(t_final=0)
+    with pytest.raises(ValueError, match="radius"):
+        monte_carlo_set(problem, "/nonexistent", radius=-1.0)
+
+
+# -------------------------------------------------------------------------------- accuracy
+def test_accuracy_metrics_are_the_papers_definitions(van_der_pol):
+    problem, _, test_set, model = van_der_pol
+    acc = accuracy(model, test_set, chunk=7)  # chunks do not change the figures
+    err = np.linalg.norm(model.control(test_set.x) - test_set.u, axis=1)
+    assert acc.n_points == len(test_set.x)
+    assert acc.u.mean == pytest.approx(err.mean()) and acc.u.max == pytest.approx(err.max())
+    assert acc.u.relative == pytest.approx(err.mean() / np.linalg.norm(test_set.u, axis=1).max())
+    lam_err = np.linalg.norm(model.costate(test_set.x) - test_set.lam, axis=1)
+    assert acc.lam.mean == pytest.approx(lam_err.mean())
+    assert acc.V is None  # λ-QRnet has no value function
+    lqr = accuracy(_lqr(problem), test_set)
+    assert lqr.V is not None and lqr.u.relative > acc.u.relative
+    metrics = acc.to_dict()
+    assert {"u_mean_l2", "u_max_l2", "u_relative_mean_l2", "lam_mean_l2"} <= set(metrics)
+
+
+# ------------------------------------------------------------------------ the whole suite
+def test_evaluate_runs_all_four_tests(burgers16):
+    problem, mc, data, model = burgers16
+    report = evaluate(problem, model, data, mc)
+    metrics = report.metrics()
+    assert report.linear.stable and report.stability.stable
+    assert metrics["locally_stable"] == 1.0 and metrics["mc_stable"] == 1.0
+    assert metrics["equilibrium_distance"] < 1e-10  # u-QRnet: x_f is the equilibrium
+    assert metrics["worst_final_norm"] < 1e-3
+    assert np.isfinite(metrics["mean_percent_extra_cost"])
+    assert set(report.seconds) == {"accuracy", "linear_stability", "monte_carlo", "total"}
