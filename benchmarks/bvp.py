@@ -101,7 +101,10 @@ def main() -> None:
     )
     indirect = make_solver(problem, lqr, SolverSettings())
     direct = make_solver(problem, lqr, SolverSettings(method="direct"))
-    direct.solve(x0s[0])  # builds the NLP once; building is not per-trajectory cost
+    # One untimed solve each: building the NLP (direct) and first-call costs (imports, caches)
+    # are not per-trajectory costs.
+    direct.solve(x0s[0])
+    indirect.solve(x0s[0])
 
     def solve_with(solver):
         def solve(x0):

@@ -229,3 +229,44 @@ def test_bad_solver_settings_are_clear_errors(kwargs, match):
         SolverSettings(**kwargs)
     with pytest.raises(ValueError, match="unknown solver settings: colour"):
         SolverSettings.from_dict({"colour": 1})
+
+
+@pytest.mark.parametrize("n", [8, 64])
+def test_hamiltonian_blocks_are_the_dense_jacobian(n, rng):
+    from src.data.collocation import HamiltonianBlocks
+
+    p = make_problem("burgers", n_states=n)
+    x = p.sample_initial_conditions(rng, 4)
+    blocks = [
+        HamiltonianBlocks(*p.hamiltonian_jac_blocks(x, rng.standard_normal((4, n))))
+        for _ in range(2)
+    ]
+    dense = [b.dense() for b in blocks]
+    lam = rng.standard_normal((4, n))
+    np.testing.assert_allclose(
+        HamiltonianBlocks(*p.hamiltonian_jac_blocks(x, lam)).dense(),
+        p.hamiltonian_jac(x, lam),
+        rtol=0,
+        atol=1e-13,
+    )
+    a, b, c = (rng.random((4, 1, 1)) for _ in range(3))
+    expected = np.eye(2 * n) + a * dense[0] + b * dense[1] + c * dense[0] @ dense[1]
+    got = blocks[0].affine_product(blocks[1], a, b, c)
+    assert np.abs(got - expected).max() <= 1e-14 * np.abs(expected).max()
+    assert make_problem("van_der_pol").hamiltonian_jac_blocks(x[:, :2], lam[:, :2]) is None
+
+
+def test_structured_and_dense_jacobians_give_the_same_trajectory():
+    class DenseBurgers(type(make_problem("burgers"))):
+        def hamiltonian_jac_blocks(self, x, lam):
+            return None
+
+    x0 = make_problem("burgers", n_states=16).sample_initial_conditions(
+        np.random.default_rng(5), 1
+    )[0]
+    trajs = []
+    for p in (make_problem("burgers", n_states=16), DenseBurgers(n_states=16)):
+        trajs.append(make_solver(p, solve_lqr(p), SolverSettings()).solve(x0))
+    assert trajs[0].t.shape == trajs[1].t.shape
+    np.testing.assert_allclose(trajs[0].V, trajs[1].V, rtol=1e-10, atol=1e-14)
+    np.testing.assert_allclose(trajs[0].lam, trajs[1].lam, rtol=1e-8, atol=1e-12)

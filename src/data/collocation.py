@@ -25,10 +25,96 @@ import numpy as np
 from scipy.linalg.lapack import dgetrf as _getrf
 from scipy.linalg.lapack import dgetrs as _getrs
 
+
+@dataclass(frozen=True)
+class HamiltonianBlocks:
+    """``∂[ẋ; λ̇]/∂[x; λ] = [[A, -F Fᵀ], [-diag(d), -Aᵀ]]`` at ``N`` points.
+
+    The form of the Hamiltonian system's Jacobian for a constant input matrix, an unbounded
+    control and a diagonal ``H_xx`` (Burgers): ``A = f_x`` ``(N, n, n)``, ``F`` ``(n, r)``
+    with ``F Fᵀ = f_u R⁻¹ f_uᵀ / 2``, ``d = diag H_xx`` ``(N, n)``. Products of two such
+    Jacobians then cost two ``n³`` products instead of one ``(2n)³``.
+    """
+
+    A: np.ndarray
+    F: np.ndarray
+    d: np.ndarray
+
+    def dense(self) -> np.ndarray:
+        """The ``(N, 2n, 2n)`` matrix."""
+        N, n, _ = self.A.shape
+        out = np.empty((N, 2 * n, 2 * n))
+        out[:, :n, :n] = self.A
+        out[:, :n, n:] = -(self.F @ self.F.T)
+        out[:, n:, :n] = 0.0
+        idx = np.arange(n)
+        out[:, n + idx, idx] = -self.d
+        out[:, n:, n:] = -self.A.transpose(0, 2, 1)
+        return out
+
+    def affine_product(
+        self, other: HamiltonianBlocks, a: np.ndarray, b: np.ndarray, c: np.ndarray
+    ) -> np.ndarray:
+        """``I + a·self + b·other + c·(self @ other)`` pointwise, dense ``(N, 2n, 2n)``;
+        ``a, b, c`` have shape ``(N, 1, 1)``. Built block by block, never forming either
+        Jacobian densely."""
+        Am, dm, F = self.A, self.d, self.F
+        A, d = other.A, other.d
+        N, n, _ = A.shape
+        r = F.shape[1]
+        idx = np.arange(n)
+        out = np.empty((N, 2 * n, 2 * n))
+        # self @ other = [[Am, -G], [-Dm, -Amᵀ]] [[A, -G], [-D, -Aᵀ]], G = F Fᵀ, D = diag(d):
+        #   [[Am A + G D, G Aᵀ - Am G], [Amᵀ D - Dm A, Dm G + Amᵀ Aᵀ]].
+        # Each block is one batched product whose rank-r terms ride along as r extra columns,
+        # so every block is written in a pass or two.
+        # top left: (c Am + b I) A + c F (Fᵀ D) + a Am + I
+        lhs = np.empty((N, n, n + r))
+        np.multiply(Am, c, out=lhs[:, :, :n])
+        lhs[:, idx, idx] += b[:, :, 0]
+        np.multiply(F, c, out=lhs[:, :, n:])
+        rhs = np.empty((N, n + r, n))
+        rhs[:, :n] = A
+        np.multiply(F.T[None], d[:, None, :], out=rhs[:, n:])
+        tl = np.matmul(lhs, rhs, out=out[:, :n, :n])
+        tl += a * Am
+        tl[:, idx, idx] += 1.0
+        # top right: c (G Aᵀ - Am G) - (a + b) G = [F, -(c Am F + (a + b) F)] [c (A F)ᵀ; Fᵀ]
+        u = np.empty((N, n, 2 * r))
+        u[:, :, :r] = F
+        np.multiply(Am @ F, -c, out=u[:, :, r:])
+        u[:, :, r:] -= (a + b) * F
+        v = np.empty((N, 2 * r, n))
+        np.multiply((A @ F).transpose(0, 2, 1), c, out=v[:, :r])
+        v[:, r:] = F.T
+        np.matmul(u, v, out=out[:, :n, n:])
+        # bottom left: c (Amᵀ D - Dm A) - a Dm - b D
+        bl = out[:, n:, :n]
+        np.multiply(Am.transpose(0, 2, 1), c * d[:, None, :], out=bl)
+        bl -= (c * dm[:, :, None]) * A
+        bl[:, idx, idx] -= a[:, :, 0] * dm + b[:, :, 0] * d
+        # bottom right, transposed: (c A - a I) Am + c G Dm - b A, plus I
+        lhs[:, :, :n] = A
+        lhs[:, :, :n] *= c
+        lhs[:, idx, idx] -= a[:, :, 0]
+        lhs[:, :, n:] = F
+        rhs[:, :n] = Am
+        np.multiply(F.T[None], (c[:, :, 0] * dm)[:, None, :], out=rhs[:, n:])
+        br_t = np.matmul(lhs, rhs)
+        br_t -= b * A
+        out[:, n:, n:] = br_t.transpose(0, 2, 1)
+        out[:, n + idx, n + idx] += 1.0
+        return out
+
+    def points(self, index: slice) -> HamiltonianBlocks:
+        """The Jacobians at ``index`` of the points."""
+        return HamiltonianBlocks(self.A[index], self.F, self.d[index])
+
+
 #: f(y) -> (ẏ, L) for y of shape (N, 2n): the Hamiltonian vector field and the running cost.
 VectorField = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
-#: J(y) -> ∂ẏ/∂y of shape (N, 2n, 2n).
-VectorFieldJacobian = Callable[[np.ndarray], np.ndarray]
+#: J(y) -> ∂ẏ/∂y: dense, shape (N, 2n, 2n), or structured (:class:`HamiltonianBlocks`).
+VectorFieldJacobian = Callable[[np.ndarray], "np.ndarray | HamiltonianBlocks"]
 
 _LOBATTO5 = 0.5 * np.sqrt(3.0 / 7.0)
 #: Error orders in h of the residual of the cubic interpolant and of the trapezoidal rule
@@ -86,30 +172,40 @@ class _Linearization:
         ym, _, _ = _midpoints(t, y, f, fun)
         self.n = n
         self.right_lam = np.empty((M, n2, n))
-        self.S = np.zeros((M + 1, n, n))
-        self.T = np.empty((M, n, n))
+        # T_i and S_i are views into LAPACK's column-major solutions (no copies).
+        self.S: list[np.ndarray] = [None] * M + [np.zeros((n, n))]  # type: ignore[list-item]
+        self.T: list[np.ndarray] = [None] * M  # type: ignore[list-item]
         self.factors: list[tuple[np.ndarray, np.ndarray]] = [None] * M  # type: ignore[list-item]
         K = np.empty((n2, n2), order="F")
         diag = np.arange(n2)
         # Chunks of intervals keep the (chunk, 2n, 2n) temporaries in cache.
         for end in range(M, 0, -_CHUNK):
             start = max(0, end - _CHUNK)
-            J = jac(y[start : end + 1])
-            Jm = jac(ym[start:end])
+            J_any = jac(y[start : end + 1])
+            Jm_any = jac(ym[start:end])
             hc = h[start:end, None, None]
-            Jm *= 2.0 * hc / 3.0
-            # left = -∂r_i/∂y_i and right = ∂r_i/∂y_{i+1} for the residual r_i of the class doc
-            left = Jm @ J[:-1]
-            left *= hc / 8.0
-            left += hc / 6.0 * J[:-1]
-            left += 0.5 * Jm
-            left[:, diag, diag] += 1.0
-            right = Jm @ J[1:]
-            right *= hc / 8.0
-            right -= hc / 6.0 * J[1:]
-            right -= 0.5 * Jm
-            right[:, diag, diag] += 1.0
+            # left = -∂r_i/∂y_i and right = ∂r_i/∂y_{i+1} for the residual r_i of the class
+            # doc: I + h/3 Jm + h/6 J_i + h²/12 Jm J_i, and I - h/3 Jm - h/6 J_{i+1} + h²/12
+            # Jm J_{i+1}.
+            a, b, c = hc / 3.0, hc / 6.0, hc * hc / 12.0
+            if isinstance(J_any, HamiltonianBlocks):
+                left = Jm_any.affine_product(J_any.points(slice(None, -1)), a, b, c)
+                right = Jm_any.affine_product(J_any.points(slice(1, None)), -a, -b, c)
+            else:
+                J, Jm = J_any, Jm_any
+                left = Jm @ J[:-1]
+                left *= c
+                left += b * J[:-1]
+                left += a * Jm
+                left[:, diag, diag] += 1.0
+                right = Jm @ J[1:]
+                right *= c
+                right -= b * J[1:]
+                right -= a * Jm
+                right[:, diag, diag] += 1.0
             self.right_lam[start:end] = right[:, :, n:]
+            # The right-hand sides column-major, as LAPACK takes them, in one copy per chunk.
+            rhs = left[:, :, :n].transpose(0, 2, 1).copy()
             for i in range(end - 1, start - 1, -1):
                 k = i - start
                 np.matmul(right[k, :, n:], self.S[i + 1], out=K[:, :n])
@@ -118,7 +214,7 @@ class _Linearization:
                 lu, piv, info = _getrf(K)
                 if info != 0:
                     raise np.linalg.LinAlgError(f"singular Riccati step at interval {i}")
-                X, _ = _getrs(lu, piv, left[k, :, :n])
+                X, _ = _getrs(lu, piv, rhs[k].T, overwrite_b=1)
                 self.factors[i] = (lu, piv)
                 self.T[i], self.S[i] = X[:n], X[n:]
 

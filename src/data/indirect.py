@@ -9,7 +9,7 @@ from scipy.integrate import solve_bvp
 
 from src.control.lqr import LQR
 from src.data.checks import QUADRATURE_TOL, accept, reached_steady_state
-from src.data.collocation import initial_layer, solve_collocation
+from src.data.collocation import HamiltonianBlocks, initial_layer, solve_collocation
 from src.data.solver import SolverSettings
 from src.data.trajectory import BVPFailure, Trajectory, lqr_warm_start
 from src.problems.base import OptimalControlProblem
@@ -43,8 +43,12 @@ class IndirectSolver:
         dx, dl, dv, _ = self.problem.hamiltonian_system(y[:, : self.n], y[:, self.n :])
         return np.hstack([dx, dl]), -dv
 
-    def _field_jac(self, y: np.ndarray) -> np.ndarray:
-        return self.problem.hamiltonian_jac(y[:, : self.n], y[:, self.n :])
+    def _field_jac(self, y: np.ndarray) -> np.ndarray | HamiltonianBlocks:
+        x, lam = y[:, : self.n], y[:, self.n :]
+        blocks = self.problem.hamiltonian_jac_blocks(x, lam)
+        if blocks is None:
+            return self.problem.hamiltonian_jac(x, lam)
+        return HamiltonianBlocks(*blocks)
 
     def _steady(self, y: np.ndarray) -> bool:
         n, p = self.n, self.problem

@@ -223,6 +223,19 @@ class OptimalControlProblem(ABC):
         jac[:, n:, n:] = -(fx.transpose(0, 2, 1) + hxu @ ul)
         return jac
 
+    def hamiltonian_jac_blocks(
+        self, x: np.ndarray, lam: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """``(A, F, d)`` with :meth:`hamiltonian_jac` ``= [[A, -F Fᵀ], [-diag(d), -Aᵀ]]``,
+        or ``None`` (the default) where the Jacobian has no such form.
+
+        The form holds for a constant input matrix, an unbounded control and a diagonal
+        ``H_xx``: ``A = f_x`` ``(N, n, n)``, ``F Fᵀ = f_u R⁻¹ f_uᵀ / 2`` (``F`` ``(n, m)``),
+        ``d = diag H_xx`` ``(N, n)``. The collocation solver then multiplies Jacobians with
+        two ``n³`` products instead of one ``(2n)³``.
+        """
+        return None
+
     def hamiltonian_system_jac(self, x: np.ndarray, lam: np.ndarray) -> np.ndarray:
         """Jacobian of ``[ẋ; λ̇; V̇]`` with respect to ``[x; λ; V]``, shape ``(N, 2n+1, 2n+1)``.
 

@@ -117,13 +117,25 @@ class Burgers(OptimalControlProblem):
             2.0 * np.diag(self.weights), (x.shape[0], self.n_states, self.n_states)
         ).copy()
 
-    def costate_curvature(self, x: np.ndarray, u: np.ndarray, lam: np.ndarray) -> np.ndarray:
+    def _curvature_diagonal(self, x: np.ndarray, lam: np.ndarray) -> np.ndarray:
+        """The diagonal of ``Σ_k λ_k ∂²f_k/∂x²`` (it has no other entries), ``(N, n)``."""
         b = self.beta
-        diag = -(lam @ self.D) + lam * self.alpha * np.exp(-b * x) * (b * b * x - 2.0 * b)
+        return -(lam @ self.D) + lam * self.alpha * np.exp(-b * x) * (b * b * x - 2.0 * b)
+
+    def costate_curvature(self, x: np.ndarray, u: np.ndarray, lam: np.ndarray) -> np.ndarray:
         out = np.zeros((x.shape[0], self.n_states, self.n_states))
         idx = np.arange(self.n_states)
-        out[:, idx, idx] = diag
+        out[:, idx, idx] = self._curvature_diagonal(x, lam)
         return out
+
+    def hamiltonian_jac_blocks(self, x: np.ndarray, lam: np.ndarray):
+        """Burgers has the block form: ``B`` constant, no bounds, ``H_xx`` diagonal."""
+        x = as_batch(x, self.n_states, "x")
+        lam = as_batch(lam, self.n_states, "lam")
+        A = self.jac_x(x, np.broadcast_to(self.u_f, (x.shape[0], self.n_controls)))
+        # F Fᵀ = B R⁻¹ Bᵀ / 2 with R = L Lᵀ: F = B L⁻ᵀ / √2
+        F = np.linalg.solve(np.linalg.cholesky(self.R), self.B.T).T / np.sqrt(2.0)
+        return A, F, 2.0 * self.weights + self._curvature_diagonal(x, lam)
 
     def norm(self, x: np.ndarray) -> np.ndarray:
         """The quadrature norm ``‖x‖_w = sqrt(Σ_j w_j x_j²)`` (SPEC 1.1)."""
