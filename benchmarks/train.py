@@ -22,6 +22,7 @@ from src.data.cache import DatasetCache
 from src.data.solver import SolverSettings
 from src.models import ARCHITECTURES, Scaling, make_controller
 from src.problems import make_problem
+from src.runtime import reuse_freed_memory
 from src.training import TrainSettings, loss_and_gradient, train, training_tensors
 
 FAMILY_OF = {"value": "value models", "costate": "λ/u models", "control": "λ/u models"}
@@ -48,6 +49,8 @@ def main() -> None:
     parser.add_argument("--n-jobs", type=int, default=2, help="workers to solve missing data")
     args = parser.parse_args()
     torch.set_num_threads(1)
+    # what train() does: keep freed activations in the heap (src/runtime.py)
+    print(f"glibc malloc thresholds raised: {reuse_freed_memory()}")
 
     problem = make_problem("burgers")
     lqr = solve_lqr(problem)

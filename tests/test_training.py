@@ -78,3 +78,14 @@ def test_lqr_has_nothing_to_train(van_der_pol_data):
     problem, train_set, _ = van_der_pol_data
     result = train(make_controller("lqr", problem, solve_lqr(problem)), train_set)
     assert result.iterations == 0 and result.stop_reason == "no trainable parameters"
+
+
+def test_freed_memory_is_kept_for_reuse_on_glibc():
+    import platform
+
+    from src.runtime import reuse_freed_memory
+
+    first = reuse_freed_memory()
+    assert reuse_freed_memory() is first  # once per process
+    if platform.libc_ver()[0] == "glibc":
+        assert first is True

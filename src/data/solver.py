@@ -21,6 +21,7 @@ import numpy as np
 from src.control.lqr import LQR
 from src.data.trajectory import Trajectory
 from src.problems.base import OptimalControlProblem
+from src.runtime import reuse_freed_memory
 
 METHODS = ("indirect", "direct")
 INDIRECT_BACKENDS = ("riccati", "scipy")
@@ -128,7 +129,12 @@ class TrajectorySolver(Protocol):
 def make_solver(
     problem: OptimalControlProblem, lqr: LQR, settings: SolverSettings
 ) -> TrajectorySolver:
-    """The solver that ``settings.method`` names."""
+    """The solver that ``settings.method`` names.
+
+    Also keeps freed arrays in the heap (:func:`src.runtime.reuse_freed_memory`): the
+    solvers allocate and free megabytes of Newton matrices per iteration.
+    """
+    reuse_freed_memory()
     if settings.method == "indirect":
         from src.data.indirect import IndirectSolver
 

@@ -24,6 +24,7 @@ from scipy.integrate import solve_ivp
 
 from src.evaluation.closed_loop import ClosedLoop
 from src.evaluation.radau import BatchedRadau
+from src.runtime import reuse_freed_memory
 
 CONVERGED, TIME_LIMIT, DIVERGED, FAILED = "converged", "time_limit", "diverged", "failed"
 
@@ -136,6 +137,7 @@ def simulate(
     ``record`` keeps each trajectory's accepted steps (for plots).
     """
     s = settings or SimulationSettings()
+    reuse_freed_memory()  # the sweeps allocate and free megabytes of stage arrays
     start = time.perf_counter()
     x0 = _initial_states(closed_loop, x0)
     problem, n = closed_loop.problem, closed_loop.n_states

@@ -20,6 +20,7 @@ from torch.nn.utils import parameters_to_vector, vector_to_parameters
 from tqdm.auto import tqdm
 
 from src.models.base import Controller
+from src.runtime import reuse_freed_memory
 
 
 @dataclass(frozen=True)
@@ -116,6 +117,7 @@ def train(model: Controller, data: Any, settings: TrainSettings | None = None) -
             loss = float(model.loss(**tensors))
         return TrainResult(0.0, 0, 1, loss, loss, "no trainable parameters", True, [loss])
 
+    reuse_freed_memory()
     previous_threads = torch.get_num_threads()
     torch.set_num_threads(settings.threads)
     history: list[float] = []
