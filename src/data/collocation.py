@@ -13,7 +13,9 @@ interior five-point Lobatto nodes of each interval, exceeds the tolerance, with 
 nodes as an ``h³`` error model asks for. The cost-to-go ``V`` is the Simpson quadrature of
 ``L`` that the same collocation applies to ``V̇ = -L``.
 
-This module is plain numpy; it knows the problem only through two callables.
+This module is plain numpy; it knows the problem only through two callables (the Jacobian
+may come in the block form :class:`HamiltonianBlocks`, which makes the Newton matrices
+cheaper to build).
 """
 
 from __future__ import annotations
