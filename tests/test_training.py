@@ -89,3 +89,22 @@ def test_freed_memory_is_kept_for_reuse_on_glibc():
     assert reuse_freed_memory() is first  # once per process
     if platform.libc_ver()[0] == "glibc":
         assert first is True
+
+
+def test_training_runs_on_the_threads_it_was_given(van_der_pol_data):
+    from threadpoolctl import threadpool_info
+
+    problem, train_set, _ = van_der_pol_data
+    model = _fit("u_qrnet", problem, train_set)
+    seen = []
+    loss = model.loss
+
+    def recording_loss(*args, **kwargs):
+        seen.append(max(p["num_threads"] for p in threadpool_info()))
+        return loss(*args, **kwargs)
+
+    model.loss = recording_loss
+    before = [p["num_threads"] for p in threadpool_info()]
+    train(model, train_set, TrainSettings(max_iter=3, threads=1))
+    assert seen and max(seen) == 1  # BLAS and OpenMP pools, not only torch's
+    assert [p["num_threads"] for p in threadpool_info()] == before  # restored afterwards

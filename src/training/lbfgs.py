@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 import scipy.optimize
 import torch
+from threadpoolctl import threadpool_limits
 from torch.nn.utils import parameters_to_vector, vector_to_parameters
 from tqdm.auto import tqdm
 
@@ -25,7 +26,8 @@ from src.runtime import reuse_freed_memory
 
 @dataclass(frozen=True)
 class TrainSettings:
-    """L-BFGS options; ``threads`` torch threads while training (sweeps run one per core)."""
+    """L-BFGS options; ``threads``: torch and BLAS threads while training (sweeps run one
+    process per core)."""
 
     max_iter: int = 2000
     ftol: float = 2.220446049250313e-09
@@ -120,6 +122,9 @@ def train(model: Controller, data: Any, settings: TrainSettings | None = None) -
     reuse_freed_memory()
     previous_threads = torch.get_num_threads()
     torch.set_num_threads(settings.threads)
+    # numpy's and scipy's OpenBLAS too: left alone, an idle BLAS thread spins on a second
+    # core for the whole run (twice the CPU time for the same wall time).
+    blas_limits = threadpool_limits(limits=settings.threads)
     history: list[float] = []
     evaluations = 0
 
@@ -162,6 +167,7 @@ def train(model: Controller, data: Any, settings: TrainSettings | None = None) -
             vector_to_parameters(torch.from_numpy(result.x), params)
     finally:
         bar.close()
+        blas_limits.restore_original_limits()
         torch.set_num_threads(previous_threads)
         model.eval()
     seconds = time.perf_counter() - start
