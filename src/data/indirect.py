@@ -13,6 +13,7 @@ from src.data.collocation import HamiltonianBlocks, initial_layer, solve_colloca
 from src.data.solver import SolverSettings
 from src.data.trajectory import BVPFailure, Trajectory, lqr_warm_start
 from src.problems.base import OptimalControlProblem
+from src.runtime import single_threaded
 
 
 class IndirectSolver:
@@ -120,7 +121,15 @@ class IndirectSolver:
         return sol.x, sol.y[: 2 * n].T, sol.y[2 * n], sol.status == 0, sol.message, sol.niter
 
     def solve(self, x0: np.ndarray) -> Trajectory:
-        """Solve from ``x0``; raises :class:`BVPFailure` on non-convergence or a failed check."""
+        """Solve from ``x0``; raises :class:`BVPFailure` on non-convergence or a failed check.
+
+        Runs single-threaded (:func:`src.runtime.single_threaded`): parallelism is across
+        trajectories.
+        """
+        with single_threaded():
+            return self._solve(x0)
+
+    def _solve(self, x0: np.ndarray) -> Trajectory:
         start = time.perf_counter()
         p, s, n = self.problem, self.settings, self.n
         x0 = np.asarray(x0, dtype=np.float64)
