@@ -288,6 +288,19 @@ def test_monte_carlo_verdicts_follow_the_final_norms():
         monte_carlo_optimality(sim, np.ones(3), True)
 
 
+def test_initial_conditions_already_at_rest_mix_with_the_others():
+    problem = make_problem("van_der_pol")
+    loop = ClosedLoop.feedback(problem, _lqr(problem))
+    x0 = np.array([[0.0, 0.0], [1.0, 0.5], [0.0, 0.0], [-0.5, 1.0]])
+    sim = simulate(loop, x0)
+    alone = simulate(loop, x0[[1, 3]])
+    assert sim.converged.all()
+    np.testing.assert_array_equal(sim.t_final[[0, 2]], 0.0)
+    np.testing.assert_array_equal(sim.cost[[0, 2]], 0.0)
+    np.testing.assert_allclose(sim.cost[[1, 3]], alone.cost, rtol=1e-12)
+    np.testing.assert_allclose(sim.x_final[[1, 3]], alone.x_final, rtol=1e-12)
+
+
 def test_time_limit_is_reported_as_such():
     problem = make_problem("van_der_pol")
     sim = simulate(

@@ -163,9 +163,10 @@ def simulate(
             max_steps=s.max_steps,
         )
         g_last = g.copy()
+        batch_index = np.flatnonzero(todo)  # the integrator numbers only the ICs it was given
         while integrator.n_active:
             accepted, failed = integrator.step()
-            idx = integrator.index
+            idx = batch_index[integrator.index]
             done = failed.copy()
             status[idx[failed]] = FAILED
             acc = np.flatnonzero(accepted)
