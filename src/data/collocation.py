@@ -179,7 +179,6 @@ class _Linearization:
         self.S: list[np.ndarray] = [None] * M + [np.zeros((n, n))]  # type: ignore[list-item]
         self.T: list[np.ndarray] = [None] * M  # type: ignore[list-item]
         self.factors: list[tuple[np.ndarray, np.ndarray]] = [None] * M  # type: ignore[list-item]
-        S_t: list[torch.Tensor] = [None] * M + [torch.zeros((n, n), dtype=torch.float64)]  # type: ignore[list-item]
         diag = np.arange(n2)
         # Chunks of intervals keep the (chunk, 2n, 2n) temporaries in cache.
         for end in range(M, 0, -_CHUNK):
@@ -210,7 +209,7 @@ class _Linearization:
             right_t, left_t = torch.from_numpy(right), torch.from_numpy(left)
             for i in range(end - 1, start - 1, -1):
                 k = i - start
-                S_next = S_t[i + 1]
+                S_next = torch.from_numpy(self.S[i + 1])  # a view, no copy
                 K = torch.cat(
                     [torch.addmm(right_t[k, :, :n], right_t[k, :, n:], S_next), -left_t[k, :, n:]],
                     dim=1,
@@ -222,8 +221,7 @@ class _Linearization:
                 # LAPACK's layout: the column-major factors and 0-based pivots serve the
                 # chord steps' one-vector solves through scipy's getrs without a copy.
                 self.factors[i] = (lu.numpy(), piv.numpy() - 1)
-                S_t[i] = X[n:]
-                self.T[i], self.S[i] = X[:n].numpy(), S_t[i].numpy()
+                self.T[i], self.S[i] = X[:n].numpy(), X[n:].numpy()
 
     def step(self, r: np.ndarray, lam_T: np.ndarray, dx0: np.ndarray) -> np.ndarray:
         """Newton step for collocation residuals ``r``, terminal ``λ_M`` and ``Δx_0``."""

@@ -62,21 +62,24 @@ class ClosedLoop:
         out[:, self.n_states] = self.problem.running_cost(x, u)
         return out
 
+    def _linearization(self, t: np.ndarray, x: np.ndarray):
+        """``(û, ∂û/∂x, f_x + f_u ∂û/∂x)`` at ``x``."""
+        u = self.control(t, x)
+        du = self.control_jacobian(t, x)
+        return u, du, self.problem.jac_x(x, u) + self.problem.jac_u(x, u) @ du
+
     def jacobian(self, t: np.ndarray, x: np.ndarray) -> np.ndarray:
         """The closed-loop Jacobian ``f_x + f_u ∂û/∂x`` (`eq: general linearized closed loop
         model`), shape ``(N, n, n)``."""
-        u = self.control(t, x)
-        du = self.control_jacobian(t, x)
-        return self.problem.jac_x(x, u) + self.problem.jac_u(x, u) @ du
+        return self._linearization(t, x)[2]
 
     def augmented_jacobian(self, t: np.ndarray, z: np.ndarray) -> np.ndarray:
         """Jacobian of :meth:`augmented`, shape ``(N, n + 1, n + 1)``."""
         n = self.n_states
         x = z[:, :n]
-        u = self.control(t, x)
-        du = self.control_jacobian(t, x)
+        u, du, closed = self._linearization(t, x)
         lx, lu = self.problem.running_cost_grad(x, u)
         out = np.zeros((z.shape[0], n + 1, n + 1))
-        out[:, :n, :n] = self.problem.jac_x(x, u) + self.problem.jac_u(x, u) @ du
+        out[:, :n, :n] = closed
         out[:, n, :n] = lx + np.einsum("nj,nji->ni", lu, du)
         return out
