@@ -7,6 +7,8 @@ defaults:
 split: train            # train | test | any name: each split has its own random streams
 seed: 0
 ntraj: 8
+radius: null            # draw ICs at ‖x0 - x_f‖ = radius: the Monte Carlo set is
+                        # split=montecarlo radius=1.2 ntraj=100 (what src.evaluation reads)
 n_jobs: 2               # worker processes (one BLAS thread each); -1: every core
 cache_dir: data/cache   # relative to where the command is run
 progress: true

@@ -123,3 +123,23 @@ def test_cli_bad_input_is_a_clear_error(tmp_path):
     assert out.returncode != 0 and "pendulum" in out.stderr
     out = _cli("problem=van_der_pol", "solver.tol=1e-15", "cache_dir=cache", cwd=tmp_path)
     assert out.returncode != 0 and "infeasible" in out.stdout + out.stderr
+
+
+def test_cli_generates_the_monte_carlo_set_that_evaluation_reads(tmp_path):
+    from src.evaluation import monte_carlo_set
+    from src.problems import make_problem
+
+    out = _cli(
+        "problem=van_der_pol",
+        "split=montecarlo",
+        "radius=1.2",
+        "ntraj=2",
+        "cache_dir=cache",
+        cwd=tmp_path,
+    )
+    assert out.returncode == 0, out.stderr
+    path = Path(out.stdout.splitlines()[0])
+    written = path.stat().st_mtime_ns
+    mc = monte_carlo_set(make_problem("van_der_pol"), tmp_path / "cache", count=2, progress=False)
+    assert mc.path == path and path.stat().st_mtime_ns == written  # read, not solved again
+    np.testing.assert_allclose(np.linalg.norm(mc.x0, axis=1), 1.2, rtol=1e-12)

@@ -1,5 +1,8 @@
 """``python -m src.data problem=burgers split=train seed=3 ntraj=128``: generate a named set.
 
+``split=montecarlo radius=1.2 ntraj=100`` generates the Monte Carlo set into the cache entry
+that :func:`src.evaluation.monte_carlo_set` reads.
+
 A Hydra app (config ``conf/data.yaml``), so ``-m seed=0,1,2`` generates many sets in one
 multirun, which Hydra's launchers can spread over processes or a cluster.
 """
@@ -25,7 +28,14 @@ def generate(cfg: DictConfig) -> str:
     problem_cfg = OmegaConf.to_container(cfg.problem, resolve=True)
     problem = make_problem(problem_cfg.pop("name"), **problem_cfg)
     settings = SolverSettings.from_dict(OmegaConf.to_container(cfg.solver, resolve=True))
-    cache = DatasetCache(to_absolute_path(cfg.cache_dir), problem, cfg.split, cfg.seed, settings)
+    cache = DatasetCache(
+        to_absolute_path(cfg.cache_dir),
+        problem,
+        cfg.split,
+        cfg.seed,
+        settings,
+        radius=cfg.get("radius"),
+    )
     dataset, path = cache.get(cfg.ntraj, n_jobs=cfg.n_jobs, progress=cfg.progress)
     meta = dataset.metadata
     summary = (
