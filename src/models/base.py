@@ -176,24 +176,21 @@ class Controller(nn.Module):
 
     def control(self, x: np.ndarray) -> np.ndarray:
         """``û(x)``, shape ``(N, m)``."""
-        with torch.no_grad():
-            return self.predict(self._states(x)).u.detach().cpu().numpy()
+        return self.predict_arrays(x).u
 
     def costate(self, x: np.ndarray) -> np.ndarray:
         """``λ̂(x)``, shape ``(N, n)``; only for models that predict it."""
-        with torch.no_grad():
-            lam = self.predict(self._states(x)).lam
+        lam = self.predict_arrays(x).lam
         if lam is None:
             raise ValueError(f"{self.name} does not model the costate")
-        return lam.detach().cpu().numpy()
+        return lam
 
     def value(self, x: np.ndarray) -> np.ndarray:
         """``V̂(x)``, shape ``(N,)``; only for models that predict it."""
-        with torch.no_grad():
-            V = self.predict(self._states(x)).V
+        V = self.predict_arrays(x).V
         if V is None:
             raise ValueError(f"{self.name} does not model the value function")
-        return V.detach().cpu().numpy()
+        return V
 
     def control_jacobian(self, x: np.ndarray) -> np.ndarray:
         """``∂û/∂x``, shape ``(N, m, n)``, by autograd (one backward pass per control)."""
