@@ -1,9 +1,10 @@
 import numpy as np
 import pytest
+import torch
 
 from src.control import solve_lqr
 from src.models import ARCHITECTURES, Scaling, make_controller
-from src.training import TrainSettings, train
+from src.training import TrainSettings, loss_and_gradient, train, training_tensors
 
 NETWORKS = sorted(set(ARCHITECTURES) - {"lqr"})
 
@@ -31,6 +32,38 @@ def test_training_lowers_the_loss_and_beats_the_untrained_network(arch, van_der_
     trained = _relative_error(model, test_set)
     assert trained < untrained
     assert result.seconds > 0 and result.stop_reason
+
+
+def _loss_of_the_prediction(model, x, u, lam, V):
+    """`eq: NN optimization` with the value and λ terms, written from ``predict`` alone."""
+    pred = model.predict(x, create_graph=True)
+    loss = torch.mean(torch.sum(((pred.u - u) / model.scale_u_half_range) ** 2, dim=1))
+    if pred.V is not None:
+        loss = loss + model.value_weight * torch.mean((2.0 * (pred.V - V) / model.scale_V_max) ** 2)
+    if pred.lam is not None:
+        scaled = (pred.lam - lam) / model.scale_lam_half_range
+        loss = loss + model.costate_weight * torch.mean(torch.sum(scaled**2, dim=1))
+    return loss
+
+
+@pytest.mark.parametrize("costate_weight", [0.0, 0.3])
+@pytest.mark.parametrize("arch", NETWORKS)
+def test_training_loss_and_gradient_are_those_of_the_prediction(
+    arch, costate_weight, van_der_pol_data, burgers_data
+):
+    """The training path (LQR terms built once and kept; value models reading only ``∇V̂·G``
+    without the λ loss) computes the same loss and parameter gradient as ``predict``."""
+    for problem, train_set, _ in (van_der_pol_data, burgers_data):
+        model = _fit(arch, problem, train_set, costate_weight=costate_weight)
+        params = [p for p in model.parameters() if p.requires_grad]
+        tensors = training_tensors(model, train_set)
+        reference = _loss_of_the_prediction(model, *(tensors[k] for k in ("x", "u", "lam", "V")))
+        expected = torch.autograd.grad(reference, params)
+        for _ in range(2):  # the second evaluation reads the kept LQR terms
+            loss = loss_and_gradient(model, tensors, params)
+            assert loss.item() == pytest.approx(reference.item(), rel=1e-13)
+            for p, g in zip(params, expected, strict=True):
+                torch.testing.assert_close(p.grad, g, rtol=1e-11, atol=1e-13 * g.abs().max())
 
 
 def test_training_is_reproducible_and_stops_on_the_cap(van_der_pol_data):

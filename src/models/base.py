@@ -13,6 +13,7 @@ and the data scaling), so a saved state dict reproduces it without the problem's
 
 from __future__ import annotations
 
+from functools import cached_property
 from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
@@ -23,6 +24,41 @@ from src.control.lqr import LQR
 from src.control.saturation import saturation_constants
 from src.models.scaling import Scaling
 from src.problems.base import OptimalControlProblem, as_batch
+
+
+class LQRTerms:
+    """LQR's ``V = eᵀPe`` ``(N,)``, ``λ = 2Pe`` ``(N, n)`` and unsaturated ``u = u_f - Ke``
+    ``(N, m)`` (`eq: LQR value`, `eq: LQR control`) at states ``x``, each computed when first
+    read and kept.
+
+    They are the parameter-free part of the QRnet-type models: training builds them once for
+    its states (L-BFGS evaluates the loss on the same states thousands of times), so they are
+    constants there; built from states that require gradients, they carry the input
+    derivatives that ``control_jacobian`` needs.
+    """
+
+    def __init__(
+        self,
+        x: torch.Tensor,
+        x_f: torch.Tensor,
+        u_f: torch.Tensor,
+        P: torch.Tensor,
+        K: torch.Tensor,
+    ) -> None:
+        self.x, self._x_f, self._u_f, self._P, self._K = x, x_f, u_f, P, K
+
+    @cached_property
+    def costate(self) -> torch.Tensor:
+        # as x P - x_f P, so that no copy of e = x - x_f is made
+        return 2.0 * (self.x @ self._P - self._x_f @ self._P)
+
+    @cached_property
+    def value(self) -> torch.Tensor:
+        return 0.5 * torch.sum(self.costate * (self.x - self._x_f), dim=1)
+
+    @cached_property
+    def control(self) -> torch.Tensor:
+        return (self._u_f + self._x_f @ self._K.T) - self.x @ self._K.T
 
 
 class Prediction(NamedTuple):
@@ -109,22 +145,18 @@ class Controller(nn.Module):
     def scale_input(self, x: torch.Tensor) -> torch.Tensor:
         return (x - self.scale_x_center) / self.scale_x_half_range
 
-    def error(self, x: torch.Tensor) -> torch.Tensor:
-        """``e = x - x_f``."""
-        return x - self.x_f
-
-    def lqr_value(self, x: torch.Tensor) -> torch.Tensor:
-        """``V^LQR = eᵀPe`` (`eq: LQR value`)."""
-        e = self.error(x)
-        return torch.sum((e @ self.P) * e, dim=1)
-
-    def lqr_control(self, x: torch.Tensor) -> torch.Tensor:
-        """``u_f - K e`` (unsaturated), as ``x Kᵀ`` so no copy of ``e`` is made."""
-        return (self.u_f + self.x_f @ self.K.T) - x @ self.K.T
+    def lqr_terms(self, x: torch.Tensor) -> LQRTerms:
+        """LQR's value, costate and control at ``x`` (each computed when first read)."""
+        return LQRTerms(x, self.x_f, self.u_f, self.P, self.K)
 
     def optimal_control(self, lam: torch.Tensor) -> torch.Tensor:
         """``u*(x; λ)``, clipped to the bounds where the problem has them."""
-        u = self.u_f - lam @ self.costate_to_control
+        return self.optimal_control_of_projection(lam @ self.costate_to_control)
+
+    def optimal_control_of_projection(self, lam_G: torch.Tensor) -> torch.Tensor:
+        """``u*`` from ``λ G`` with ``G = ½ B R⁻ᵀ`` (``costate_to_control``), all it reads of
+        ``λ``: value models train on these ``m`` directional derivatives alone."""
+        u = self.u_f - lam_G
         if self.bounded:
             u = torch.clamp(u, self.u_min, self.u_max)
         return u
@@ -137,22 +169,34 @@ class Controller(nn.Module):
             1.0 + self.c1 * torch.exp(-self.c2 * (v - self.u_f))
         )
 
-    def predict(self, x: torch.Tensor, create_graph: bool = False) -> Prediction:
+    def predict(
+        self, x: torch.Tensor, create_graph: bool = False, lqr: LQRTerms | None = None
+    ) -> Prediction:
         """``(û, λ̂, V̂)`` at states ``x`` ``(N, n)``; ``create_graph`` keeps the graph of
-        input derivatives (value models) for a further derivative."""
+        input derivatives (value models) for a further derivative; ``lqr``: the LQR terms
+        at ``x`` if already built (else built here)."""
         raise NotImplementedError
 
     # ------------------------------------------------------------------------ training
+    def training_prediction(self, x: torch.Tensor, costate: bool, lqr: LQRTerms) -> Prediction:
+        """The prediction the loss differentiates in the parameters; ``costate``: whether
+        the loss reads ``λ̂``. Models may skip what the loss does not read (``λ̂`` of the
+        value models); the default is :meth:`predict` with its input-derivative graph."""
+        return self.predict(x, create_graph=True, lqr=lqr)
+
     def loss(
         self,
         x: torch.Tensor,
         u: torch.Tensor,
         lam: torch.Tensor | None = None,
         V: torch.Tensor | None = None,
+        lqr: LQRTerms | None = None,
     ) -> torch.Tensor:
         """Control loss of `eq: NN optimization` in scaled units, plus the weighted value
-        loss and ``loss_λ`` where the model predicts them."""
-        pred = self.predict(x, create_graph=True)
+        loss and ``loss_λ`` where the model predicts them; ``lqr``: the LQR terms at ``x``
+        kept from one evaluation to the next (built here if not given)."""
+        costate = bool(self.costate_weight) and lam is not None
+        pred = self.training_prediction(x, costate, self.lqr_terms(x) if lqr is None else lqr)
         total = torch.mean(torch.sum(((pred.u - u) / self.scale_u_half_range) ** 2, dim=1))
         if self.value_weight and pred.V is not None and V is not None:
             total = total + self.value_weight * torch.mean(

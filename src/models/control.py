@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import torch
 
-from src.models.base import Prediction
+from src.models.base import LQRTerms, Prediction
 from src.models.network import NetworkController
 
 
@@ -17,10 +17,12 @@ class ControlModel(NetworkController):
     def __init__(self, problem, lqr, scaling, **kwargs) -> None:
         super().__init__(problem, lqr, scaling, problem.n_controls, **kwargs)
 
-    def predict(self, x: torch.Tensor, create_graph: bool = False) -> Prediction:
+    def predict(
+        self, x: torch.Tensor, create_graph: bool = False, lqr: LQRTerms | None = None
+    ) -> Prediction:
         net = self.network(x) * self.scale_u_half_range
         if self.lqr_term:
-            v = self.lqr_control(x) + net
+            v = (self.lqr_terms(x) if lqr is None else lqr).control + net
         else:
             v = self.scale_u_center + net
         return Prediction(self.saturate(v), None, None)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import torch
 
-from src.models.base import Prediction
+from src.models.base import LQRTerms, Prediction
 from src.models.network import NetworkController
 
 
@@ -18,10 +18,12 @@ class CostateModel(NetworkController):
     def __init__(self, problem, lqr, scaling, **kwargs) -> None:
         super().__init__(problem, lqr, scaling, problem.n_states, **kwargs)
 
-    def predict(self, x: torch.Tensor, create_graph: bool = False) -> Prediction:
+    def predict(
+        self, x: torch.Tensor, create_graph: bool = False, lqr: LQRTerms | None = None
+    ) -> Prediction:
         net = self.network(x) * self.scale_lam_half_range
         if self.lqr_term:
-            lam = 2.0 * (x @ self.P - self.x_f @ self.P) + net
+            lam = (self.lqr_terms(x) if lqr is None else lqr).costate + net
         else:
             lam = self.scale_lam_center + net
         return Prediction(self.optimal_control(lam), lam, None)

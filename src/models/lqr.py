@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import torch
 
-from src.models.base import Controller, Prediction
+from src.models.base import Controller, LQRTerms, Prediction
 
 
 class LQRController(Controller):
@@ -14,9 +14,11 @@ class LQRController(Controller):
     name = "lqr"
     family = "lqr"
 
-    def predict(self, x: torch.Tensor, create_graph: bool = False) -> Prediction:
-        e = self.error(x)
-        u = self.u_f - e @ self.K.T
+    def predict(
+        self, x: torch.Tensor, create_graph: bool = False, lqr: LQRTerms | None = None
+    ) -> Prediction:
+        lqr = self.lqr_terms(x) if lqr is None else lqr
+        u = lqr.control
         if self.bounded:
             u = torch.clamp(u, self.u_min, self.u_max)
-        return Prediction(u, 2.0 * e @ self.P, self.lqr_value(x))
+        return Prediction(u, lqr.costate, lqr.value)

@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar
 
 import torch
 
-from src.models.base import Controller, Prediction
+from src.models.base import Controller, LQRTerms, Prediction
 from src.models.mlp import MLP
 
 
@@ -38,25 +38,55 @@ class ValueModel(Controller):
             "neurons": self.neurons,
         }
 
+    #: Whether the raw output is read as a scaled value ``2V/V_max - 1`` (else dimensionless).
+    output_in_value_units: ClassVar[bool] = True
+
     def network(self, x: torch.Tensor) -> torch.Tensor:
-        """``N(x)`` in value units: the raw output read as a scaled value ``2V/V_max - 1``."""
+        """``N(x)``, shape ``(N,)``."""
         raw = self.net(x, self.scale_x_center, self.scale_x_half_range)[:, 0]
+        if not self.output_in_value_units:
+            return raw
         return 0.5 * self.scale_V_max * (raw + 1.0)
 
     def combine(
-        self, x: torch.Tensor, net: torch.Tensor, net_grad: torch.Tensor
+        self,
+        lqr: LQRTerms,
+        net: torch.Tensor,
+        net_grad: torch.Tensor,
+        directions: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """``(V̂, ∇V̂)`` from the network term ``net = network(x)`` and its gradient."""
+        """``(V̂, ∇V̂)`` from the network term ``net`` and its gradient ``net_grad``; with
+        ``directions``, ``net_grad`` and the returned gradient are directional derivatives."""
         return net, net_grad
 
-    def predict(self, x: torch.Tensor, create_graph: bool = False) -> Prediction:
+    def _network_and_gradient(
+        self, x: torch.Tensor, create_graph: bool
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``(x, N(x), ∇N(x))``, ``x`` marked as requiring its gradient."""
         with torch.enable_grad():
             if not x.requires_grad:
                 x = x.detach().requires_grad_(True)
             net = self.network(x)
             (net_grad,) = torch.autograd.grad(net.sum(), x, create_graph=create_graph)
-        V, lam = self.combine(x, net, net_grad)
+        return x, net, net_grad
+
+    def predict(
+        self, x: torch.Tensor, create_graph: bool = False, lqr: LQRTerms | None = None
+    ) -> Prediction:
+        x, net, net_grad = self._network_and_gradient(x, create_graph)
+        # built from x as marked here, so that the LQR terms carry their input derivatives
+        V, lam = self.combine(self.lqr_terms(x) if lqr is None else lqr, net, net_grad)
         return Prediction(self.optimal_control(lam), lam, V)
+
+    def training_prediction(self, x: torch.Tensor, costate: bool, lqr: LQRTerms) -> Prediction:
+        """Without the λ loss, ``û`` from ``∇V̂ · G`` alone (``m`` columns, not ``n``): the
+        written-out LQR terms then cost ``(N, m)`` arrays in the backward pass, not ``(N, n)``."""
+        if costate:
+            return self.predict(x, create_graph=True, lqr=lqr)
+        G = self.costate_to_control
+        _, net, net_grad = self._network_and_gradient(x, create_graph=True)
+        V, lam_G = self.combine(lqr, net, net_grad @ G, G)
+        return Prediction(self.optimal_control_of_projection(lam_G), None, V)
 
 
 class ValueNN(ValueModel):
@@ -69,7 +99,7 @@ class _LogLQR(ValueModel):
     """Models with the trainable ``γ > 0`` of ``log(1 + γ V^LQR)/γ`` (``γ = exp(log γ)``).
 
     The log term's gradient ``2Pe / (1 + γ V^LQR)`` is written out rather than left to
-    autograd: one ``x P`` product serves the value, the gradient and their derivatives.
+    autograd, from the LQR terms (constants while training).
     """
 
     def __init__(self, *args: Any, gamma: float = 1.0, **kwargs: Any) -> None:
@@ -82,13 +112,15 @@ class _LogLQR(ValueModel):
     def hyperparameters(self) -> dict[str, Any]:
         return {**super().hyperparameters(), "gamma": self.gamma_init}
 
-    def log_lqr(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """``(log(1 + γ eᵀPe)/γ, 2Pe / (1 + γ eᵀPe))``."""
+    def log_lqr(
+        self, lqr: LQRTerms, directions: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(log(1 + γ V^LQR)/γ, 2Pe / (1 + γ V^LQR))``, the gradient projected on
+        ``directions`` ``(n, k)`` where given."""
         gamma = torch.exp(self.log_gamma)
-        Pe = x @ self.P - self.x_f @ self.P
-        lqr_value = torch.sum(Pe * (x - self.x_f), dim=1)
-        value = torch.log1p(gamma * lqr_value) / gamma
-        return value, 2.0 * Pe / (1.0 + gamma * lqr_value)[:, None]
+        value = torch.log1p(gamma * lqr.value) / gamma
+        grad = lqr.costate if directions is None else lqr.costate @ directions
+        return value, grad / (1.0 + gamma * lqr.value)[:, None]
 
 
 class QRnet(_LogLQR):
@@ -96,8 +128,8 @@ class QRnet(_LogLQR):
 
     name = "qrnet"
 
-    def combine(self, x, net, net_grad):
-        value, grad = self.log_lqr(x)
+    def combine(self, lqr, net, net_grad, directions=None):
+        value, grad = self.log_lqr(lqr, directions)
         return value + net, grad + net_grad
 
 
@@ -108,11 +140,9 @@ class SQRnet(_LogLQR):
     """
 
     name = "sqrnet"
+    output_in_value_units = False
 
-    def network(self, x: torch.Tensor) -> torch.Tensor:
-        return self.net(x, self.scale_x_center, self.scale_x_half_range)[:, 0]
-
-    def combine(self, x, net, net_grad):
-        value, grad = self.log_lqr(x)
+    def combine(self, lqr, net, net_grad, directions=None):
+        value, grad = self.log_lqr(lqr, directions)
         factor = 1.0 + net
         return value * factor, grad * factor[:, None] + value[:, None] * net_grad

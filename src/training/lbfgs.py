@@ -67,9 +67,10 @@ class TrainResult:
     loss_history: list[float] = field(default_factory=list)
 
 
-def training_tensors(model: Controller, data: Any) -> dict[str, torch.Tensor]:
-    """``x, u, lam, V`` of a data set (anything with those arrays) as float64 tensors,
-    checked against the model's dimensions."""
+def training_tensors(model: Controller, data: Any) -> dict[str, Any]:
+    """The arguments of ``model.loss``: ``x, u, lam, V`` of a data set (anything with those
+    arrays) as float64 tensors, checked against the model's dimensions, and ``lqr``, the
+    model's LQR terms at ``x`` (built on the first evaluation, then kept: constants)."""
     x, u = np.asarray(data.x), np.asarray(data.u)
     if x.ndim != 2 or x.shape[0] == 0:
         raise ValueError("the training data are empty")
@@ -91,11 +92,12 @@ def training_tensors(model: Controller, data: Any) -> dict[str, torch.Tensor]:
             if value.shape != shape:
                 raise ValueError(f"{key} of shape {value.shape} does not match {shape}")
             out[key] = torch.as_tensor(value, dtype=torch.float64, device=device)
+    out["lqr"] = model.lqr_terms(out["x"])
     return out
 
 
 def loss_and_gradient(
-    model: Controller, tensors: dict[str, torch.Tensor], params: list[torch.nn.Parameter]
+    model: Controller, tensors: dict[str, Any], params: list[torch.nn.Parameter]
 ) -> torch.Tensor:
     """Evaluate the loss and put its gradient into ``params``' ``.grad``.
 
