@@ -22,6 +22,7 @@ from src.control.lqr import LQR
 from src.data.trajectory import Trajectory
 from src.problems.base import OptimalControlProblem
 from src.runtime import reuse_freed_memory
+from src.settings import settings_from_dict
 
 METHODS = ("indirect", "direct")
 INDIRECT_BACKENDS = ("riccati", "scipy")
@@ -108,12 +109,8 @@ class SolverSettings:
 
     @classmethod
     def from_dict(cls, params: dict[str, Any]) -> SolverSettings:
-        """Build from a plain mapping (a Hydra ``solver`` group), refusing unknown keys."""
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = set(params) - names
-        if unknown:
-            raise ValueError(f"unknown solver settings: {', '.join(sorted(unknown))}")
-        return cls(**params)
+        """Build from a plain mapping (a Hydra group), refusing unknown keys."""
+        return settings_from_dict(cls, params, "solver")
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)

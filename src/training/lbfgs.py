@@ -8,7 +8,6 @@ paper's experiments ran, so its stopping rule is scipy's: the loss change relati
 
 from __future__ import annotations
 
-import dataclasses
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -22,6 +21,7 @@ from tqdm.auto import tqdm
 
 from src.models.base import Controller
 from src.runtime import reuse_freed_memory
+from src.settings import settings_from_dict
 
 
 @dataclass(frozen=True)
@@ -46,11 +46,8 @@ class TrainSettings:
 
     @classmethod
     def from_dict(cls, params: dict[str, Any]) -> TrainSettings:
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = set(params) - names
-        if unknown:
-            raise ValueError(f"unknown training settings: {', '.join(sorted(unknown))}")
-        return cls(**params)
+        """Build from a plain mapping (a Hydra group), refusing unknown keys."""
+        return settings_from_dict(cls, params, "training")
 
 
 @dataclass
