@@ -44,6 +44,13 @@ def load_controller(
     Refuses, with a message that says why, a file that is not a controller, was saved for
     another problem (or other parameters of it), or holds another architecture than ``arch``.
     """
+    return load_controller_with_extra(path, problem, arch)[0]
+
+
+def load_controller_with_extra(
+    path: str | Path, problem: OptimalControlProblem, arch: str | None = None
+) -> tuple[Controller, dict[str, Any]]:
+    """:func:`load_controller` and the ``extra`` dict saved with the model."""
     path = Path(path)
     try:
         payload = torch.load(path, map_location="cpu", weights_only=False)
@@ -67,4 +74,4 @@ def load_controller(
         payload["arch"], problem, solve_lqr(problem), scaling, **payload["hyperparameters"]
     )
     model.load_state_dict(payload["state_dict"], strict=True)
-    return model
+    return model, payload["extra"]

@@ -1,0 +1,5 @@
+"""MLflow tracking of trials: one run per trial, found again by its key (resumption)."""
+
+from src.tracking.store import TrackedRun, Tracker, TrackingSettings, flatten
+
+__all__ = ["TrackedRun", "Tracker", "TrackingSettings", "flatten"]
