@@ -1,0 +1,35 @@
+# One trial: data → train → evaluate → MLflow run (python -m src.run; -m for a sweep:
+#   python -m src.run -m arch=lambda_qrnet,u_qrnet ntraj=8,16,32 seed=0,1,2)
+defaults:
+  - problem: burgers
+  - arch: u_qrnet
+  - solver: indirect
+  - train: lbfgs
+  - eval: paper
+  - tracking: local
+  - override hydra/launcher: joblib   # sweep jobs in parallel processes, one per core
+  - _self_
+
+ntraj: 32               # training trajectories (SPEC 2: 8, 16, 32, 64, 128)
+seed: 0                 # the trial: training-set initial conditions and weight initialisation
+threads: 1              # torch and BLAS threads of the job (a sweep runs one job per core)
+n_jobs: 1               # BVP worker processes when a data set has to be solved first
+cache_dir: data/cache   # datasets (relative to where the command is run)
+models_dir: data/models # trained models, so that a rerun retrains nothing
+progress: true
+
+train:
+  threads: ${threads}
+  progress: ${progress}
+
+hydra:
+  launcher:
+    n_jobs: -1          # worker processes: every core (jobs run on `threads` threads each)
+  run:
+    dir: outputs/run/${now:%Y-%m-%d}/${now:%H-%M-%S}
+  sweep:
+    dir: multirun/run/${now:%Y-%m-%d}/${now:%H-%M-%S}
+    subdir: ${hydra.job.num}
+  callbacks:
+    sweep:
+      _target_: src.run.SweepCallback

@@ -1,0 +1,13 @@
+# The evaluation sets and the closed-loop simulation of SPEC 2 and 4.
+test_ntraj: 400         # one independent test set (seed below), the same for every trial
+test_seed: 0
+mc_count: 100           # the Monte Carlo initial conditions at ‖x0 - x_f‖ = mc_radius
+mc_radius: 1.2
+mc_seed: 0
+simulation:
+  t_final: 150.0        # stop at t = 150 …
+  f_tol: 1.0e-5         # … or once ‖f(x, û(x))‖₂ < f_tol
+  divergence_norm: 100.0
+  rtol: 1.0e-8
+  atol: 1.0e-10
+  max_steps: 100000

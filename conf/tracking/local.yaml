@@ -1,0 +1,5 @@
+# MLflow store: a SQLite file and an artifact folder (relative to where the command is run).
+# Browse with: mlflow ui --backend-store-uri sqlite:///mlflow.db
+uri: sqlite:///mlflow.db
+experiment: qrlab
+artifact_location: mlartifacts

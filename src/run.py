@@ -1,0 +1,160 @@
+"""``python -m src.run [-m] problem=… arch=… ntraj=… seed=…``: one trial per Hydra job.
+
+Each job turns its config into a :class:`~src.trial.TrialSpec` once, runs it
+(:func:`~src.trial.run_trial`: data from the cache, training, the closed-loop tests, an MLflow
+run) and writes ``outcome.json`` in its output folder. A job whose trial raises is recorded as
+a failed run and the sweep goes on; at the end of a multirun :class:`SweepCallback` prints what
+finished, was skipped (done before) and failed, writes ``summary.json`` in the sweep folder and
+exits non-zero if anything failed. A single run that fails exits with status 1.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import sys
+from pathlib import Path
+from typing import Any
+
+import hydra
+import torch
+from hydra.core.hydra_config import HydraConfig
+from hydra.experimental.callback import Callback
+from hydra.types import RunMode
+from hydra.utils import to_absolute_path
+from omegaconf import DictConfig, OmegaConf
+from threadpoolctl import threadpool_limits
+
+from src.data.solver import SolverSettings
+from src.evaluation.simulate import SimulationSettings
+from src.files import atomic_write
+from src.settings import settings_from_dict
+from src.tracking import Tracker, TrackingSettings
+from src.training import TrainSettings
+from src.trial import EvaluationSpec, TrialOutcome, TrialSpec, run_trial
+
+log = logging.getLogger("src.run")
+
+OUTCOME_FILE = "outcome.json"
+
+
+def _container(node: Any) -> dict[str, Any]:
+    return OmegaConf.to_container(node, resolve=True)
+
+
+def spec_from_config(cfg: DictConfig) -> TrialSpec:
+    """The trial a config describes (its ``problem``, ``arch``, ``train``, ``solver`` and
+    ``eval`` groups, ``ntraj`` and ``seed``)."""
+    evaluation = _container(cfg.eval)
+    simulation = settings_from_dict(
+        SimulationSettings, evaluation.pop("simulation", {}), "simulation"
+    )
+    return TrialSpec(
+        problem=_container(cfg.problem),
+        arch=_container(cfg.arch),
+        ntraj=int(cfg.ntraj),
+        seed=int(cfg.seed),
+        train=TrainSettings.from_dict(_container(cfg.train)),
+        solver=SolverSettings.from_dict(_container(cfg.solver)),
+        evaluation=settings_from_dict(
+            EvaluationSpec, {**evaluation, "simulation": simulation}, "evaluation"
+        ),
+    )
+
+
+def tracking_from_config(cfg: DictConfig) -> TrackingSettings:
+    """The ``tracking`` group, with a relative SQLite file and artifact folder resolved
+    against the directory the command was run from."""
+    uri = str(cfg.tracking.uri)
+    prefix = "sqlite:///"
+    if uri.startswith(prefix) and not uri[len(prefix) :].startswith("/"):
+        uri = prefix + to_absolute_path(uri[len(prefix) :])
+    artifacts = cfg.tracking.get("artifact_location")
+    if artifacts and "://" not in str(artifacts):
+        artifacts = Path(to_absolute_path(str(artifacts))).as_uri()
+    return TrackingSettings(uri, str(cfg.tracking.experiment), artifacts)
+
+
+def run_job(cfg: DictConfig, spec: TrialSpec) -> TrialOutcome:
+    """Run ``spec`` on ``cfg.threads`` threads; any failure (a trial's, or the store's)
+    becomes the outcome."""
+    previous = torch.get_num_threads()
+    torch.set_num_threads(int(cfg.threads))
+    try:
+        with threadpool_limits(limits=int(cfg.threads)):
+            return run_trial(
+                spec,
+                Tracker(tracking_from_config(cfg)),
+                to_absolute_path(cfg.cache_dir),
+                to_absolute_path(cfg.models_dir),
+                n_jobs=int(cfg.n_jobs),
+                progress=bool(cfg.progress),
+            )
+    except Exception as exc:
+        log.exception("%s failed", spec.name)
+        error = f"{type(exc).__name__}: {exc}"
+        return TrialOutcome(spec.name, spec.key(), "failed", None, error=error)
+    finally:
+        torch.set_num_threads(previous)
+
+
+@hydra.main(config_path="../conf", config_name="config", version_base="1.3")
+def main(cfg: DictConfig) -> dict[str, Any]:
+    hydra_cfg = HydraConfig.get()
+    multirun = hydra_cfg.mode == RunMode.MULTIRUN
+    try:
+        spec = spec_from_config(cfg)
+    except ValueError as exc:  # settings that describe no trial: nothing to run or record
+        log.error("invalid trial settings: %s", exc)
+        if not multirun:
+            sys.exit(2)
+        name = " ".join(hydra_cfg.overrides.task)
+        outcome = TrialOutcome(name, "", "failed", None, error=f"invalid trial settings: {exc}")
+    else:
+        outcome = run_job(cfg, spec)
+    record = vars(outcome)
+    output_dir = Path(hydra_cfg.runtime.output_dir)
+    text = json.dumps(record, indent=2).encode()
+    atomic_write(output_dir / OUTCOME_FILE, lambda f: f.write(text))
+    log.info("%s: %s (run %s)", outcome.name, outcome.status, outcome.run_id)
+    if outcome.status == "failed" and not multirun:
+        sys.exit(1)
+    return record
+
+
+class SweepCallback(Callback):
+    """A multirun's bookkeeping in the launching process: the MLflow store is created before
+    the jobs start (parallel workers would otherwise race to create its tables), and at the
+    end what each job did is summarised from the jobs' ``outcome.json``."""
+
+    def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
+        Tracker(tracking_from_config(config))
+
+    def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
+        sweep_dir = Path(config.hydra.sweep.dir)
+        outcomes = []
+        for path in sorted(sweep_dir.glob(f"*/{OUTCOME_FILE}")):
+            outcomes.append(json.loads(path.read_text()))
+        jobs = [p for p in sweep_dir.iterdir() if p.is_dir() and (p / ".hydra").exists()]
+        missing = len(jobs) - len(outcomes)
+        counts = {
+            s: sum(o["status"] == s for o in outcomes) for s in ("finished", "skipped", "failed")
+        }
+        summary = {"counts": counts, "missing_outcomes": missing, "outcomes": outcomes}
+        atomic_write(
+            sweep_dir / "summary.json", lambda f: f.write(json.dumps(summary, indent=2).encode())
+        )
+        print(
+            f"sweep {sweep_dir}: {counts['finished']} finished, {counts['skipped']} skipped "
+            f"(finished before), {counts['failed']} failed"
+            + (f", {missing} without an outcome" if missing else "")
+        )
+        for o in outcomes:
+            if o["status"] == "failed":
+                print(f"  FAILED {o['name']}: {o['error']}")
+        if counts["failed"] or missing:
+            sys.exit(1)
+
+
+if __name__ == "__main__":
+    main()

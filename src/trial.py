@@ -1,0 +1,252 @@
+"""One trial of the paper's protocol: data → train → evaluate → MLflow run (SPEC 2–4).
+
+A trial is fixed by a :class:`TrialSpec` (problem, architecture, training-set size and seed,
+training and solver settings, the evaluation sets); its key hashes all of it, so a rerun of
+the same spec finds the finished run and skips it. The trained model is kept under
+``models_dir`` by a key that leaves the evaluation out: a trial whose evaluation failed (or
+was changed) retrains nothing. The seed draws both the training set's initial conditions
+and the network's weights (SPEC 2: "ten trials each with different random initial
+conditions (and weight initialisations)").
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from src.control import solve_lqr
+from src.data.cache import DatasetCache
+from src.data.solver import SolverSettings
+from src.evaluation import evaluate, monte_carlo_set
+from src.evaluation.simulate import SimulationSettings
+from src.models import Scaling, make_controller
+from src.models.io import load_controller_with_extra, save_controller
+from src.problems import make_problem
+from src.tracking import TrackedRun, Tracker
+from src.training import TrainSettings, train
+
+log = logging.getLogger(__name__)
+
+#: Bump when what a trial computes changes meaning: old runs and models then miss.
+TRIAL_VERSION = 1
+#: Training settings that do not change the result (left out of the keys).
+_NOT_IN_KEY = ("threads", "progress")
+
+
+@dataclass(frozen=True)
+class EvaluationSpec:
+    """The evaluation sets (SPEC 2, 4): a test set of ``test_ntraj`` trajectories and the
+    Monte Carlo set of ``mc_count`` initial conditions at ``‖x0 - x_f‖ = mc_radius``."""
+
+    test_ntraj: int = 400
+    test_seed: int = 0
+    mc_count: int = 100
+    mc_radius: float = 1.2
+    mc_seed: int = 0
+    simulation: SimulationSettings = field(default_factory=SimulationSettings)
+
+    def __post_init__(self) -> None:
+        if self.test_ntraj < 1 or self.mc_count < 1:
+            raise ValueError("the test and Monte Carlo sets need at least one trajectory")
+        if not self.mc_radius > 0:
+            raise ValueError(f"mc_radius must be positive, got {self.mc_radius}")
+
+
+@dataclass(frozen=True)
+class TrialSpec:
+    """What one trial trains and tests. ``problem`` and ``arch`` are ``{"name": …, **params}``
+    (the Hydra ``problem`` and ``arch`` groups)."""
+
+    problem: dict[str, Any]
+    arch: dict[str, Any]
+    ntraj: int
+    seed: int
+    train: TrainSettings = field(default_factory=TrainSettings)
+    solver: SolverSettings = field(default_factory=SolverSettings)
+    evaluation: EvaluationSpec = field(default_factory=EvaluationSpec)
+
+    def __post_init__(self) -> None:
+        for group in ("problem", "arch"):
+            if "name" not in getattr(self, group):
+                raise ValueError(f"the {group} settings need a name")
+        if int(self.ntraj) < 1:
+            raise ValueError(f"ntraj must be a positive integer, got {self.ntraj}")
+        if int(self.seed) < 0:
+            raise ValueError(f"seed must be non-negative, got {self.seed}")
+
+    @property
+    def name(self) -> str:
+        """``<arch>-<problem>-n<ntraj>-s<seed>``: the run name."""
+        return f"{self.arch['name']}-{self.problem['name']}-n{self.ntraj}-s{self.seed}"
+
+    def model_identity(self) -> dict[str, Any]:
+        """Everything the trained model depends on."""
+        train = {k: v for k, v in dataclasses.asdict(self.train).items() if k not in _NOT_IN_KEY}
+        return {
+            "version": TRIAL_VERSION,
+            "problem": self.problem,
+            "arch": self.arch,
+            "ntraj": int(self.ntraj),
+            "seed": int(self.seed),
+            "train": train,
+            "solver": self.solver.to_dict(),
+        }
+
+    def identity(self) -> dict[str, Any]:
+        """Everything the trial's metrics depend on."""
+        return {**self.model_identity(), "evaluation": dataclasses.asdict(self.evaluation)}
+
+    def model_key(self) -> str:
+        return _digest(self.model_identity())
+
+    def key(self) -> str:
+        return _digest(self.identity())
+
+    def params(self) -> dict[str, Any]:
+        """The run's params (nested; the tracker flattens them)."""
+        return {**self.identity(), "train": dataclasses.asdict(self.train)}
+
+
+def _digest(identity: dict[str, Any]) -> str:
+    return hashlib.sha256(json.dumps(identity, sort_keys=True).encode()).hexdigest()[:16]
+
+
+@dataclass
+class TrialOutcome:
+    """``status``: ``finished`` (run now), ``skipped`` (a finished run of the key exists) or
+    ``failed`` (recorded as a failed run; ``error`` says why)."""
+
+    name: str
+    key: str
+    status: str
+    run_id: str | None
+    metrics: dict[str, float] = field(default_factory=dict)
+    error: str | None = None
+
+
+def trained_model(spec: TrialSpec, problem, lqr, train_set, models_dir: str | Path):
+    """The trial's trained controller and its training record, from ``models_dir`` if a
+    previous run trained it (an unreadable file is reported and trained again)."""
+    path = Path(models_dir) / f"{spec.name}-{spec.model_key()}.pt"
+    arch = dict(spec.arch)
+    name = arch.pop("name")
+    if path.exists():
+        try:
+            model, extra = load_controller_with_extra(path, problem, arch=name)
+            return model, extra["training"], path, True
+        except (ValueError, KeyError) as exc:
+            log.warning("%s: %s; training again", path, exc)
+            path.unlink(missing_ok=True)
+    scaling = Scaling.from_data(train_set.x, train_set.lam, train_set.u, train_set.V)
+    model = make_controller(name, problem, lqr, scaling, seed=spec.seed, **arch)
+    result = dataclasses.asdict(train(model, train_set, spec.train))
+    result["n_points"] = train_set.n_points
+    save_controller(model, path, extra={"training": result, "spec": spec.model_identity()})
+    return model, result, path, False
+
+
+def run_trial(
+    spec: TrialSpec,
+    tracker: Tracker,
+    cache_dir: str | Path,
+    models_dir: str | Path,
+    n_jobs: int = 1,
+    progress: bool = True,
+) -> TrialOutcome:
+    """Run ``spec`` unless a finished run of its key exists, as a run in ``tracker``.
+
+    A trial that raises is recorded as a failed run (the error as its tag and ``error.txt``)
+    and returned as a ``failed`` outcome; an interrupt propagates (the run is marked killed).
+    """
+    key = spec.key()
+    done = tracker.finished_run(key)
+    if done is not None:
+        log.info("%s: finished before (run %s), skipped", spec.name, done.info.run_id)
+        return TrialOutcome(spec.name, key, "skipped", done.info.run_id, dict(done.data.metrics))
+    tags = {
+        "arch": spec.arch["name"],
+        "problem": spec.problem["name"],
+        "model_key": spec.model_key(),
+    }
+    run = None
+    try:
+        with tracker.start(key, spec.name, tags) as run:
+            metrics = _execute(spec, run, Path(cache_dir), Path(models_dir), n_jobs, progress)
+    except Exception as exc:
+        log.exception("%s failed", spec.name)
+        run_id = None if run is None else run.run_id
+        return TrialOutcome(spec.name, key, "failed", run_id, error=f"{type(exc).__name__}: {exc}")
+    return TrialOutcome(spec.name, key, "finished", run.run_id, metrics)
+
+
+def _execute(
+    spec: TrialSpec,
+    run: TrackedRun,
+    cache_dir: Path,
+    models_dir: Path,
+    n_jobs: int,
+    progress: bool,
+) -> dict[str, float]:
+    """Data, training, the closed-loop tests and what ``run`` logs of them; the metrics."""
+    run.log_params(spec.params())
+    problem_params = dict(spec.problem)
+    problem = make_problem(problem_params.pop("name"), **problem_params)
+    lqr = solve_lqr(problem)
+    ev = spec.evaluation
+
+    def data_set(split: str, seed: int, ntraj: int):
+        cache = DatasetCache(cache_dir, problem, split, seed, spec.solver)
+        return cache.get(ntraj, n_jobs=n_jobs, progress=progress)[0]
+
+    train_set = data_set("train", spec.seed, spec.ntraj)
+    test_set = data_set("test", ev.test_seed, ev.test_ntraj)
+    mc_set = monte_carlo_set(
+        problem, cache_dir, ev.mc_seed, ev.mc_count, ev.mc_radius, spec.solver, n_jobs, progress
+    )
+    model, training, model_path, reused = trained_model(spec, problem, lqr, train_set, models_dir)
+    run.log_tags({"model_reused": reused})
+    report = evaluate(problem, model, test_set, mc_set, ev.simulation)
+    history = training.pop("loss_history")
+    metrics = {
+        **{f"train_{k}": float(v) for k, v in training.items() if _is_number(v)},
+        **report.metrics(),
+    }
+    run.log_metrics(metrics)
+    run.log_metric_history("train_loss", history)
+    run.log_artifact(model_path, "model")
+    sim = report.simulation
+    run.log_json(
+        {
+            "name": spec.name,
+            "key": spec.key(),
+            "params": spec.params(),
+            "metrics": metrics,
+            "training": training,
+            "eigenvalues": _complex_pairs(report.linear.eigenvalues),
+            "monte_carlo": {
+                "status": sim.status.tolist(),
+                "final_norm": sim.final_norm,
+                "t_final": sim.t_final,
+                "cost": sim.cost,
+                "V0": mc_set.V0,
+                "percent_extra_cost": report.optimality.percent_extra_cost,
+            },
+        },
+        "result.json",
+    )
+    return metrics
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, int | float | np.floating | np.integer) and not isinstance(value, str)
+
+
+def _complex_pairs(values: np.ndarray) -> list[list[float]]:
+    return [[float(v.real), float(v.imag)] for v in np.asarray(values, dtype=complex)]

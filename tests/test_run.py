@@ -1,0 +1,254 @@
+"""One trial and sweeps of them: real Hydra composition and multiruns (``python -m src.run``
+in a subprocess), a real MLflow SQLite store in a temporary folder, real BVP data (Van der
+Pol, small sets)."""
+
+import json
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hydra import compose, initialize_config_dir
+from mlflow.entities import RunStatus
+
+from src.control import solve_lqr
+from src.problems import make_problem
+from src.run import spec_from_config, tracking_from_config
+from src.tracking import Tracker, TrackingSettings
+from src.tracking.store import ERROR_TAG, TRIAL_KEY_TAG
+from src.training import TrainSettings
+from src.trial import EvaluationSpec, TrialSpec, run_trial
+
+CONF = str(Path(__file__).resolve().parents[1] / "conf")
+#: A small Van der Pol trial: 3 training trajectories, 6 test, 6 Monte Carlo ICs, 40 iterations.
+SMALL = [
+    "problem=van_der_pol",
+    "ntraj=3",
+    "eval.test_ntraj=6",
+    "eval.mc_count=6",
+    "train.max_iter=40",
+    "progress=false",
+]
+FINISHED, FAILED, KILLED = (
+    RunStatus.to_string(s) for s in (RunStatus.FINISHED, RunStatus.FAILED, RunStatus.KILLED)
+)
+
+
+def _compose(*overrides):
+    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
+        return compose("config", overrides=list(overrides))
+
+
+def _sweep(cwd, *overrides, cache_dir):
+    """``python -m src.run -m …`` in ``cwd``, data from the shared ``cache_dir``."""
+    env = {**os.environ, "MLFLOW_DISABLE_TELEMETRY": "true"}
+    command = [sys.executable, "-m", "src.run", "-m", *SMALL, f"cache_dir={cache_dir}", *overrides]
+    return subprocess.run(command, cwd=cwd, env=env, capture_output=True, text=True, timeout=600)
+
+
+def _summary(cwd):
+    """The newest sweep's summary."""
+    path = sorted(Path(cwd).glob("multirun/run/*/*/summary.json"))[-1]
+    return json.loads(path.read_text())
+
+
+@pytest.fixture(scope="module")
+def cache_dir(tmp_path_factory):
+    return tmp_path_factory.mktemp("run-cache")
+
+
+def _small_spec(arch="u_qrnet", **evaluation):
+    params = {"test_ntraj": 6, "mc_count": 6, **evaluation}
+    return TrialSpec(
+        problem={"name": "van_der_pol", "mu": 2.0, "b": 1.5, "u_max": 1.0, "x_bounds": [3, 4]},
+        arch={"name": arch, "hidden_layers": 2, "neurons": 8} if arch != "lqr" else {"name": arch},
+        ntraj=3,
+        seed=1,
+        train=TrainSettings(max_iter=40),
+        evaluation=EvaluationSpec(**params),
+    )
+
+
+def _tracker(path):
+    return Tracker(TrackingSettings(f"sqlite:///{path}/mlflow.db", "test", (path / "art").as_uri()))
+
+
+def test_the_default_config_is_the_paper_trial():
+    spec = spec_from_config(_compose())
+    assert spec.problem["name"] == "burgers" and spec.problem["n_states"] == 64
+    assert spec.arch == {"name": "u_qrnet", "hidden_layers": 5, "neurons": 32}
+    assert (spec.ntraj, spec.seed, spec.train.threads, spec.train.max_iter) == (32, 0, 1, 2000)
+    ev = spec.evaluation
+    assert (ev.test_ntraj, ev.mc_count, ev.mc_radius, ev.simulation.t_final) == (400, 100, 1.2, 150)
+    qrnet = spec_from_config(_compose("arch=qrnet", "ntraj=8", "seed=3", "threads=2"))
+    assert qrnet.arch["gamma"] == 1.0 and qrnet.arch["value_weight"] == 0.2
+    assert (qrnet.ntraj, qrnet.seed, qrnet.train.threads) == (8, 3, 2)
+
+
+def test_bad_trial_settings_are_clear_errors():
+    with pytest.raises(ValueError, match="unknown evaluation settings: colour"):
+        spec_from_config(_compose("+eval.colour=1"))
+    with pytest.raises(ValueError, match="unknown simulation settings: colour"):
+        spec_from_config(_compose("+eval.simulation.colour=1"))
+    with pytest.raises(ValueError, match="ntraj must be a positive integer"):
+        spec_from_config(_compose("ntraj=0"))
+    with pytest.raises(ValueError, match="mc_radius must be positive"):
+        spec_from_config(_compose("eval.mc_radius=-1"))
+
+
+def test_relative_store_paths_resolve_against_the_working_directory(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    settings = tracking_from_config(_compose())
+    assert settings.uri == f"sqlite:///{tmp_path}/mlflow.db"
+    assert settings.artifact_location == (tmp_path / "mlartifacts").as_uri()
+    absolute = tracking_from_config(_compose("tracking.uri=sqlite:////abs/x.db"))
+    assert absolute.uri == "sqlite:////abs/x.db"
+
+
+def test_keys_follow_what_the_results_depend_on():
+    spec = _small_spec()
+    assert spec.key() == _small_spec().key()
+    quiet = TrialSpec(
+        **{**vars(spec), "train": TrainSettings(max_iter=40, threads=2, progress=True)}
+    )
+    assert quiet.key() == spec.key()  # threads and progress bars change no result
+    other_seed = TrialSpec(**{**vars(spec), "seed": 2})
+    assert other_seed.key() != spec.key() and other_seed.model_key() != spec.model_key()
+    other_eval = _small_spec(mc_count=7)
+    assert other_eval.key() != spec.key() and other_eval.model_key() == spec.model_key()
+
+
+def test_a_trial_logs_params_metrics_and_artifacts(tmp_path, cache_dir):
+    tracker = _tracker(tmp_path)
+    outcome = run_trial(_small_spec("lqr"), tracker, cache_dir, tmp_path / "models", progress=False)
+    assert outcome.status == "finished"
+    run = tracker.client.get_run(outcome.run_id)
+    assert run.info.status == FINISHED and run.info.run_name == "lqr-van_der_pol-n3-s1"
+    assert run.data.params["arch.name"] == "lqr" and run.data.params["ntraj"] == "3"
+    assert run.data.params["evaluation.simulation.f_tol"] == "1e-05"
+    assert run.data.tags[TRIAL_KEY_TAG] == outcome.key
+    # LQR's closed-loop equilibrium is x_f with the spectrum of A - BK
+    problem = make_problem("van_der_pol")
+    lqr = solve_lqr(problem)
+    A, B = problem.linearize()[:2]
+    expected = np.linalg.eigvals(A - B @ lqr.K).real.max()
+    metrics = run.data.metrics
+    assert metrics["max_real_eigenvalue"] == pytest.approx(expected, abs=1e-10)
+    assert metrics["equilibrium_distance"] < 1e-12 and metrics["mc_stable"] == 1.0
+    assert metrics["train_iterations"] == 0
+    artifacts = {a.path for a in tracker.client.list_artifacts(outcome.run_id)}
+    assert artifacts == {"model", "result.json"}
+    result = json.loads(
+        Path(
+            tracker.client.download_artifacts(outcome.run_id, "result.json", str(tmp_path))
+        ).read_text()
+    )
+    assert len(result["monte_carlo"]["percent_extra_cost"]) == 6
+    assert result["metrics"]["worst_final_norm"] == metrics["worst_final_norm"]
+
+
+def test_same_seed_same_metrics_and_a_changed_evaluation_retrains_nothing(tmp_path, cache_dir):
+    first = run_trial(
+        _small_spec(), _tracker(tmp_path / "a"), cache_dir, tmp_path / "ma", progress=False
+    )
+    again = run_trial(
+        _small_spec(), _tracker(tmp_path / "b"), cache_dir, tmp_path / "mb", progress=False
+    )
+    timing = {k for k in first.metrics if "seconds" in k}
+    assert first.metrics["train_iterations"] > 0
+    assert {k: v for k, v in first.metrics.items() if k not in timing} == pytest.approx(
+        {k: v for k, v in again.metrics.items() if k not in timing}, nan_ok=True, rel=0, abs=0
+    )
+    tracker = _tracker(tmp_path / "a")
+    changed = run_trial(
+        _small_spec(mc_count=5), tracker, cache_dir, tmp_path / "ma", progress=False
+    )
+    assert changed.status == "finished" and changed.run_id != first.run_id
+    assert tracker.client.get_run(changed.run_id).data.tags["model_reused"] == "True"
+    assert changed.metrics["train_seconds"] == first.metrics["train_seconds"]
+    assert changed.metrics["u_relative_mean_l2"] == first.metrics["u_relative_mean_l2"]
+
+
+def test_a_corrupt_model_file_is_trained_again(tmp_path, cache_dir, caplog):
+    spec = _small_spec()
+    models = tmp_path / "models"
+    models.mkdir()
+    path = models / f"{spec.name}-{spec.model_key()}.pt"
+    path.write_bytes(b"not a model")
+    outcome = run_trial(spec, _tracker(tmp_path), cache_dir, models, progress=False)
+    assert outcome.status == "finished" and outcome.metrics["train_iterations"] > 0
+    assert "training again" in caplog.text
+    assert path.stat().st_size > 1000
+
+
+def test_a_run_left_running_by_a_dead_process_is_marked_killed(tmp_path, cache_dir):
+    tracker = _tracker(tmp_path)
+    spec = _small_spec("lqr")
+    stale = tracker.client.create_run(tracker.experiment_id, tags={TRIAL_KEY_TAG: spec.key()})
+    outcome = run_trial(spec, tracker, cache_dir, tmp_path / "models", progress=False)
+    assert outcome.status == "finished"
+    assert tracker.client.get_run(stale.info.run_id).info.status == KILLED
+
+
+def _metrics_by_name(cwd):
+    runs = Tracker(TrackingSettings(f"sqlite:///{cwd}/mlflow.db")).runs()
+    return {
+        r.info.run_name: {k: v for k, v in r.data.metrics.items() if "seconds" not in k}
+        for r in runs
+    }
+
+
+def test_a_sweep_logs_every_trial_a_rerun_skips_them_and_workers_change_nothing(
+    tmp_path, cache_dir
+):
+    parallel, serial = tmp_path / "parallel", tmp_path / "serial"
+    parallel.mkdir()
+    serial.mkdir()
+    sweep = ("arch=u_qrnet,lqr", "ntraj=3,4")
+    done = _sweep(parallel, *sweep, "hydra.launcher.n_jobs=2", cache_dir=cache_dir)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert "4 finished, 0 skipped" in done.stdout
+    assert re.search(r"Joblib\.Parallel\(n_jobs=2,.* is launching 4 jobs", done.stdout)
+    tracker = Tracker(TrackingSettings(f"sqlite:///{parallel}/mlflow.db"))
+    runs = tracker.runs()
+    assert sorted(r.info.run_name for r in runs) == [
+        "lqr-van_der_pol-n3-s0",
+        "lqr-van_der_pol-n4-s0",
+        "u_qrnet-van_der_pol-n3-s0",
+        "u_qrnet-van_der_pol-n4-s0",
+    ]
+    assert all(r.info.status == FINISHED for r in runs)
+    assert all(np.isfinite(r.data.metrics["u_relative_mean_l2"]) for r in runs)
+    assert (parallel / "data" / "models").is_dir() and (parallel / "mlartifacts").is_dir()
+    assert _summary(parallel)["counts"] == {"finished": 4, "skipped": 0, "failed": 0}
+
+    rerun = _sweep(parallel, *sweep, cache_dir=cache_dir)
+    assert rerun.returncode == 0, rerun.stderr[-3000:]
+    assert "0 finished, 4 skipped" in rerun.stdout
+    assert len(tracker.runs()) == 4
+
+    one_worker = _sweep(serial, *sweep, "hydra.launcher.n_jobs=1", cache_dir=cache_dir)
+    assert one_worker.returncode == 0, one_worker.stderr[-3000:]
+    assert re.search(r"Joblib\.Parallel\(n_jobs=1,.* is launching 4 jobs", one_worker.stdout)
+    expected, got = _metrics_by_name(parallel), _metrics_by_name(serial)
+    assert got.keys() == expected.keys()
+    for name, metrics in expected.items():
+        assert got[name] == pytest.approx(metrics, nan_ok=True, rel=0, abs=0), name
+
+
+def test_a_failed_job_is_recorded_and_the_sweep_goes_on(tmp_path, cache_dir):
+    done = _sweep(tmp_path, "arch=u_qrnet", "arch.neurons=0,8", cache_dir=cache_dir)
+    assert done.returncode == 1
+    assert "1 finished, 0 skipped (finished before), 1 failed" in done.stdout
+    assert "MLP sizes must be positive" in done.stdout
+    summary = _summary(tmp_path)
+    assert summary["counts"] == {"finished": 1, "skipped": 0, "failed": 1}
+    tracker = Tracker(TrackingSettings(f"sqlite:///{tmp_path}/mlflow.db"))
+    (failed,) = tracker.runs(status=FAILED)
+    assert "MLP sizes must be positive" in failed.data.tags[ERROR_TAG]
+    assert any(a.path == "error.txt" for a in tracker.client.list_artifacts(failed.info.run_id))
+    (finished,) = tracker.runs(status=FINISHED)
+    assert finished.data.params["arch.neurons"] == "8"
