@@ -63,16 +63,8 @@ def spec_from_config(cfg: DictConfig) -> TrialSpec:
 
 
 def tracking_from_config(cfg: DictConfig) -> TrackingSettings:
-    """The ``tracking`` group, with a relative SQLite file and artifact folder resolved
-    against the directory the command was run from."""
-    uri = str(cfg.tracking.uri)
-    prefix = "sqlite:///"
-    if uri.startswith(prefix) and not uri[len(prefix) :].startswith("/"):
-        uri = prefix + to_absolute_path(uri[len(prefix) :])
-    artifacts = cfg.tracking.get("artifact_location")
-    if artifacts and "://" not in str(artifacts):
-        artifacts = Path(to_absolute_path(str(artifacts))).as_uri()
-    return TrackingSettings(uri, str(cfg.tracking.experiment), artifacts)
+    """The ``tracking`` group, relative paths taken from where the command was run."""
+    return TrackingSettings.from_dict(_container(cfg.tracking), to_absolute_path("."))
 
 
 def run_job(cfg: DictConfig, spec: TrialSpec) -> TrialOutcome:

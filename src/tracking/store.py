@@ -25,6 +25,8 @@ from mlflow import MlflowClient
 from mlflow.entities import Metric, Param, Run, RunStatus, RunTag
 from mlflow.exceptions import MlflowException
 
+from src.settings import settings_from_dict
+
 #: The tag holding a run's trial key.
 TRIAL_KEY_TAG = "qrlab.trial_key"
 #: The tag holding the error of a failed run.
@@ -40,6 +42,19 @@ class TrackingSettings:
     uri: str
     experiment: str = "qrlab"
     artifact_location: str | None = None
+
+    @classmethod
+    def from_dict(cls, params: Mapping[str, Any], base_dir: str | Path) -> TrackingSettings:
+        """From a config mapping (the Hydra ``tracking`` group), a relative SQLite file and
+        artifact folder taken relative to ``base_dir`` (where the command was run)."""
+        settings = settings_from_dict(cls, params, "tracking")
+        uri, artifacts = settings.uri, settings.artifact_location
+        prefix = "sqlite:///"
+        if uri.startswith(prefix) and not uri[len(prefix) :].startswith("/"):
+            uri = prefix + str(Path(base_dir, uri[len(prefix) :]).resolve())
+        if artifacts and "://" not in artifacts:
+            artifacts = Path(base_dir, artifacts).resolve().as_uri()
+        return cls(uri, settings.experiment, artifacts)
 
 
 def flatten(mapping: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:

@@ -1,0 +1,21 @@
+"""Aggregation over trials and the paper's figures (`sec: numerical results`), from the
+results table of the finished runs (:func:`src.tracking.results_table`)."""
+
+from src.analysis.aggregate import architecture_summary, trial_statistics
+from src.analysis.figures import (
+    eigenvalue_figure,
+    final_state_figure,
+    save_figure,
+    suboptimality_figure,
+    training_time_figure,
+)
+
+__all__ = [
+    "architecture_summary",
+    "eigenvalue_figure",
+    "final_state_figure",
+    "save_figure",
+    "suboptimality_figure",
+    "training_time_figure",
+    "trial_statistics",
+]

@@ -1,0 +1,79 @@
+"""``python -m src.analysis problem=burgers [out_dir=experiments/burgers]``: tables and figures.
+
+Reads the finished trials of the ``problem`` group's problem from the MLflow store of the
+``tracking`` group and writes, under ``out_dir``: ``results.csv`` (one row per trial),
+``training_time.csv`` (the ten-trial statistics of Fig. 2), ``summary.csv`` (per
+architecture and size) and the PNGs ``fig2_training_time``, ``fig3_eigenvalues``,
+``fig4_final_state``, ``fig5_suboptimality``.
+"""
+
+from __future__ import annotations
+
+import logging
+import sys
+from pathlib import Path
+
+import hydra
+import pandas as pd
+from hydra.utils import to_absolute_path
+from omegaconf import DictConfig, OmegaConf
+
+from src.analysis import (
+    architecture_summary,
+    eigenvalue_figure,
+    final_state_figure,
+    save_figure,
+    suboptimality_figure,
+    training_time_figure,
+    trial_statistics,
+)
+from src.files import atomic_write
+from src.tracking import Tracker, TrackingSettings, results_table
+
+log = logging.getLogger("src.analysis")
+
+
+def _write_csv(table: pd.DataFrame, path: Path) -> None:
+    text = table.to_csv(index=False).encode()
+    atomic_write(path, lambda f: f.write(text))
+
+
+def analyse(cfg: DictConfig) -> Path:
+    """Write the tables and figures of the finished trials of ``cfg.problem``; return
+    ``out_dir``."""
+    tracking = TrackingSettings.from_dict(
+        OmegaConf.to_container(cfg.tracking, resolve=True), to_absolute_path(".")
+    )
+    problem = cfg.problem.name
+    table = results_table(Tracker(tracking))
+    if not table.empty:
+        table = table[table["problem"] == problem]
+    if table.empty:
+        raise ValueError(f"no finished trials of problem {problem!r} in {tracking.uri}")
+    out = Path(to_absolute_path(cfg.out_dir))
+    stats = trial_statistics(table, "train_seconds")
+    summary = architecture_summary(table)
+    _write_csv(table, out / "results.csv")
+    _write_csv(stats, out / "training_time.csv")
+    _write_csv(summary, out / "summary.csv")
+    save_figure(training_time_figure(stats), out / "fig2_training_time.png")
+    save_figure(eigenvalue_figure(table), out / "fig3_eigenvalues.png")
+    save_figure(final_state_figure(table), out / "fig4_final_state.png")
+    save_figure(suboptimality_figure(table), out / "fig5_suboptimality.png")
+    with pd.option_context("display.width", 120, "display.max_columns", 20):
+        print(summary.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
+    print(f"{len(table)} trials → {out}")
+    return out
+
+
+@hydra.main(config_path="../../conf", config_name="analysis", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    try:
+        analyse(cfg)
+    except ValueError as exc:
+        log.error("%s", exc)
+        sys.exit(2)
+
+
+if __name__ == "__main__":
+    main()

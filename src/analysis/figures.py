@@ -1,0 +1,146 @@
+"""The paper's result figures (SPEC 5: Figs. 2–5) as matplotlib figures, one marker per model.
+
+Built on :class:`matplotlib.figure.Figure` directly (no pyplot state), so they can be made in
+worker processes and tests without a display.
+"""
+
+from __future__ import annotations
+
+import io
+import itertools
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from matplotlib.figure import Figure
+
+from src.analysis.aggregate import REFERENCE_ARCH
+from src.files import atomic_write
+
+#: Labels of the paper's architectures; others are shown by their registry name.
+LABELS = {
+    "lqr": "LQR",
+    "v_nn": "V-NN",
+    "qrnet": "QRnet",
+    "sqrnet": "sQRnet",
+    "lambda_nn": "λ-NN",
+    "lambda_qrnet": "λ-QRnet",
+    "lambda_jac_qrnet": "λ-jac-QRnet",
+    "u_nn": "u-NN",
+    "u_qrnet": "u-QRnet",
+    "u_jac_qrnet": "u-jac-QRnet",
+}
+_MARKERS = "os^DvP*Xph<>"
+ERROR_AXIS = "u_relative_mean_l2"
+ERROR_LABEL = "relative mean ℓ² test error of u"
+
+
+def _styles(archs) -> dict[str, dict]:
+    """Colour, marker and label per architecture, in the paper's order (others after)."""
+    order = list(LABELS)
+    archs = sorted(set(archs), key=lambda a: (order.index(a) if a in order else len(order), a))
+    colours = itertools.cycle(f"C{i}" for i in range(10))
+    markers = itertools.cycle(_MARKERS)
+    return {
+        a: {"color": next(colours), "marker": next(markers), "label": LABELS.get(a, a)}
+        for a in archs
+    }
+
+
+def _models(table: pd.DataFrame) -> pd.DataFrame:
+    return table[table["arch"] != REFERENCE_ARCH]
+
+
+def training_time_figure(stats: pd.DataFrame) -> Figure:
+    """Fig. 2: training time per architecture and training-set size; bar = median over the
+    trials, error bar = 25th–75th percentiles, triangles = min and max (``stats`` from
+    ``trial_statistics(table, "train_seconds")``)."""
+    stats = stats[stats["arch"] != REFERENCE_ARCH]
+    styles = _styles(stats["arch"])
+    archs = list(styles)
+    sizes = sorted(stats["ntraj"].unique())
+    fig = Figure(figsize=(8, 4.5), layout="constrained")
+    ax = fig.add_subplot()
+    width = 0.8 / max(len(archs), 1)
+    for i, arch in enumerate(archs):
+        s = stats[stats["arch"] == arch].set_index("ntraj").reindex(sizes)
+        x = np.arange(len(sizes)) + (i - (len(archs) - 1) / 2) * width
+        style = styles[arch]
+        ax.bar(x, s["median"], width, color=style["color"], label=style["label"])
+        ax.errorbar(
+            x,
+            s["median"],
+            yerr=[s["median"] - s["q25"], s["q75"] - s["median"]],
+            fmt="none",
+            ecolor="black",
+            capsize=2,
+            linewidth=0.8,
+        )
+        ax.scatter(x, s["min"], marker="v", color="black", s=12, zorder=3)
+        ax.scatter(x, s["max"], marker="^", color="black", s=12, zorder=3)
+    ax.set_xticks(np.arange(len(sizes)), [str(n) for n in sizes])
+    ax.set_xlabel("training trajectories")
+    ax.set_ylabel("training time [s]")
+    ax.set_yscale("log")
+    ax.legend(fontsize="small", ncols=2)
+    return fig
+
+
+def _scatter(
+    table: pd.DataFrame, value: str, ylabel: str, line: float | None, log_y: bool
+) -> Figure:
+    models = _models(table)
+    fig = Figure(figsize=(6.5, 4.5), layout="constrained")
+    ax = fig.add_subplot()
+    styles = _styles(models["arch"])
+    for arch, style in styles.items():
+        rows = models[models["arch"] == arch]
+        ax.scatter(
+            rows[ERROR_AXIS],
+            rows[value],
+            marker=style["marker"],
+            color=style["color"],
+            label=style["label"],
+            alpha=0.8,
+            s=22,
+        )
+    if line is not None and np.isfinite(line):
+        ax.axhline(line, color="black", linestyle="--", linewidth=1)
+    ax.set_xscale("log")
+    if log_y:
+        ax.set_yscale("log")
+    ax.set_xlabel(ERROR_LABEL)
+    ax.set_ylabel(ylabel)
+    if styles:
+        ax.legend(fontsize="small")
+    return fig
+
+
+def eigenvalue_figure(table: pd.DataFrame) -> Figure:
+    """Fig. 3: real part of the most positive closed-loop eigenvalue at the equilibrium vs
+    the relative test error; below the dashed line at 0 a model is locally stable."""
+    return _scatter(table, "max_real_eigenvalue", "max Re λ(closed-loop Jacobian)", 0.0, False)
+
+
+def final_state_figure(table: pd.DataFrame, threshold: float = 1e-3) -> Figure:
+    """Fig. 4: worst-case final state norm of the Monte Carlo simulations vs the relative
+    test error (log y); the dashed line at ``threshold`` separates unstable from stable."""
+    return _scatter(table, "worst_final_norm", "worst-case ‖x(t_f)‖", threshold, True)
+
+
+def suboptimality_figure(table: pd.DataFrame) -> Figure:
+    """Fig. 5: mean percent extra cost of the Monte Carlo-stable models vs the relative test
+    error (log y); the dashed line is LQR's (the median over its runs)."""
+    stable = table[table["mc_stable"] == 1.0]
+    lqr = table.loc[table["arch"] == REFERENCE_ARCH, "mean_percent_extra_cost"]
+    line = float(lqr.median()) if len(lqr) else None
+    return _scatter(stable, "mean_percent_extra_cost", "mean % extra cost", line, True)
+
+
+def save_figure(fig: Figure, path: str | Path, dpi: int = 150) -> Path:
+    """Write ``fig`` as a PNG, atomically."""
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=dpi)
+    path = Path(path)
+    atomic_write(path, lambda f: f.write(buffer.getvalue()))
+    return path

@@ -1,0 +1,179 @@
+"""Aggregation and figures from a real MLflow store filled with runs of known metrics."""
+
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pandas as pd
+import pytest
+from matplotlib.image import imread
+
+from src.analysis import (
+    architecture_summary,
+    eigenvalue_figure,
+    final_state_figure,
+    save_figure,
+    suboptimality_figure,
+    training_time_figure,
+    trial_statistics,
+)
+from src.tracking import Tracker, TrackingSettings, results_table
+
+ARCHS, SIZES, SEEDS = ("v_nn", "u_qrnet"), (8, 16), (0, 1, 2, 3)
+
+
+def _metrics(arch, ntraj, seed):
+    """Made-up but distinct metrics; v_nn with seed 0 is unstable."""
+    unstable = arch == "v_nn" and seed == 0
+    return {
+        "train_seconds": 10.0 * ntraj + seed + (50.0 if arch == "v_nn" else 0.0),
+        "u_relative_mean_l2": 0.1 / ntraj + 0.001 * seed,
+        "max_real_eigenvalue": 0.2 if unstable else -0.3,
+        "locally_stable": 0.0 if unstable else 1.0,
+        "worst_final_norm": 5.0 if unstable else 1e-6,
+        "mc_stable": 0.0 if unstable else 1.0,
+        "mean_percent_extra_cost": np.nan if unstable else 1.0 + seed,
+    }
+
+
+def _fill(tracker):
+    """Runs of every (arch, size, seed), an LQR run, a failed run and a superseded run."""
+    specs = [(a, n, s) for a in ARCHS for n in SIZES for s in SEEDS] + [("lqr", 8, 0)]
+    for arch, ntraj, seed in specs:
+        key = f"{arch}-{ntraj}-{seed}"
+        with tracker.start(key, key) as run:
+            run.log_params(
+                {
+                    "arch": {"name": arch},
+                    "problem": {"name": "burgers"},
+                    "ntraj": ntraj,
+                    "seed": seed,
+                }
+            )
+            metrics = _metrics(arch, ntraj, seed)
+            if arch == "lqr":
+                metrics.update(mean_percent_extra_cost=8.0, train_seconds=0.0)
+            run.log_metrics(metrics)
+    with pytest.raises(RuntimeError), tracker.start("broken", "broken") as run:
+        run.log_params(
+            {"arch": {"name": "v_nn"}, "problem": {"name": "burgers"}, "ntraj": 8, "seed": 9}
+        )
+        raise RuntimeError("boom")
+
+
+@pytest.fixture(scope="module")
+def store(tmp_path_factory):
+    root = tmp_path_factory.mktemp("store")
+    tracker = Tracker(TrackingSettings(f"sqlite:///{root}/mlflow.db", "qrlab"))
+    _fill(tracker)
+    return root, tracker
+
+
+def test_the_results_table_holds_each_finished_trial_once(store):
+    _, tracker = store
+    table = results_table(tracker)
+    assert len(table) == len(ARCHS) * len(SIZES) * len(SEEDS) + 1  # the failed run is out
+    assert table["ntraj"].dtype.kind == "i" and set(table["arch"]) == {*ARCHS, "lqr"}
+    row = table[(table["arch"] == "u_qrnet") & (table["ntraj"] == 16) & (table["seed"] == 2)]
+    assert row["train_seconds"].item() == 162.0
+    # a trial run again: only its newest finished run counts
+    with tracker.start("u_qrnet-16-2", "again") as run:
+        run.log_params(
+            {"arch": {"name": "u_qrnet"}, "problem": {"name": "burgers"}, "ntraj": 16, "seed": 2}
+        )
+        run.log_metrics({**_metrics("u_qrnet", 16, 2), "train_seconds": 1.0})
+    again = results_table(tracker)
+    assert len(again) == len(table)
+    row = again[(again["arch"] == "u_qrnet") & (again["ntraj"] == 16) & (again["seed"] == 2)]
+    assert row["train_seconds"].item() == 1.0
+
+
+def test_trial_statistics_are_the_quantiles_over_seeds():
+    table = pd.DataFrame(
+        [
+            {"arch": a, "ntraj": n, "seed": s, **_metrics(a, n, s)}
+            for a in ARCHS
+            for n in SIZES
+            for s in SEEDS
+        ]
+    )
+    stats = trial_statistics(table, "train_seconds").set_index(["arch", "ntraj"])
+    values = np.array([10.0 * 8 + s + 50.0 for s in SEEDS])
+    got = stats.loc[("v_nn", 8)]
+    assert got["median"] == np.median(values) and got["trials"] == len(SEEDS)
+    assert got["q25"] == np.percentile(values, 25) and got["q75"] == np.percentile(values, 75)
+    assert (got["min"], got["max"]) == (values.min(), values.max())
+    # NaN (a test that did not apply) is left out, not counted as a trial
+    cost = trial_statistics(table, "mean_percent_extra_cost").set_index(["arch", "ntraj"])
+    assert cost.loc[("v_nn", 8), "trials"] == len(SEEDS) - 1
+    assert cost.loc[("v_nn", 8), "median"] == np.median([2.0, 3.0, 4.0])
+    with pytest.raises(ValueError, match="no column 'colour'"):
+        trial_statistics(table, "colour")
+    summary = architecture_summary(table).set_index(["arch", "ntraj"])
+    assert summary.loc[("v_nn", 16), "fraction_mc_stable"] == 0.75
+    assert summary.loc[("u_qrnet", 16), "fraction_locally_stable"] == 1.0
+
+
+def test_figures_show_one_marker_per_model_and_the_reference_lines(store, tmp_path):
+    _, tracker = store
+    table = results_table(tracker)
+    n_models = len(ARCHS) * len(SIZES) * len(SEEDS)
+
+    fig = training_time_figure(trial_statistics(table, "train_seconds"))
+    ax = fig.axes[0]
+    assert len(ax.patches) == len(ARCHS) * len(SIZES)  # one bar per architecture and size
+    assert ax.get_yscale() == "log"
+    tallest = max(p.get_height() for p in ax.patches)
+    assert tallest == np.median([10.0 * 16 + s + 50.0 for s in SEEDS])
+
+    def points(figure):
+        return sum(len(c.get_offsets()) for c in figure.axes[0].collections)
+
+    def dashed(figure):
+        return [ln.get_ydata()[0] for ln in figure.axes[0].lines if ln.get_linestyle() == "--"]
+
+    eig = eigenvalue_figure(table)
+    assert points(eig) == n_models and dashed(eig) == [0.0]  # LQR is not a model marker
+    final = final_state_figure(table)
+    assert points(final) == n_models and dashed(final) == [1e-3]
+    assert final.axes[0].get_yscale() == "log"
+    cost = suboptimality_figure(table)
+    assert points(cost) == n_models - len(SIZES)  # the unstable v_nn of seed 0 is left out
+    assert dashed(cost) == [8.0]  # LQR's extra cost
+
+    path = save_figure(cost, tmp_path / "fig5.png")
+    image = imread(path)
+    assert image.ndim == 3 and image.shape[0] > 300 and image.shape[1] > 300
+
+
+def test_the_cli_writes_tables_and_figures(store, tmp_path):
+    root, _ = store
+    env = {**os.environ, "MLFLOW_DISABLE_TELEMETRY": "true"}
+    out = tmp_path / "out"
+    command = [
+        sys.executable,
+        "-m",
+        "src.analysis",
+        f"tracking.uri=sqlite:///{root}/mlflow.db",
+        f"out_dir={out}",
+    ]
+    done = subprocess.run(command, cwd=tmp_path, env=env, capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert f"{len(ARCHS) * len(SIZES) * len(SEEDS) + 1} trials" in done.stdout
+    names = {p.name for p in out.iterdir()}
+    assert names == {
+        "results.csv",
+        "training_time.csv",
+        "summary.csv",
+        "fig2_training_time.png",
+        "fig3_eigenvalues.png",
+        "fig4_final_state.png",
+        "fig5_suboptimality.png",
+    }
+    assert len(pd.read_csv(out / "results.csv")) == len(ARCHS) * len(SIZES) * len(SEEDS) + 1
+    other = subprocess.run(
+        [*command, "problem=van_der_pol"], cwd=tmp_path, env=env, capture_output=True, text=True
+    )
+    assert other.returncode == 2
+    assert "no finished trials of problem 'van_der_pol'" in other.stdout + other.stderr
