@@ -1,0 +1,76 @@
+# dvc repro: datasets → sweep (MLflow runs) → tables and figures (experiments/<problem>/).
+# Values come from params.yaml; the data stages' outputs are DVC-cached directories of the
+# dataset cache, kept between runs (persist) so that a rerun solves only what is missing;
+# the sweep's MLflow store is kept too, so a rerun skips every trial already finished.
+stages:
+  test_set:
+    cmd: >-
+      python -m src.data problem=${problem} split=test seed=${eval.test_seed}
+      ntraj=${eval.test_ntraj} n_jobs=${n_jobs} progress=false
+    deps: [src/data, src/problems, src/control, conf/data.yaml, conf/problem, conf/solver]
+    params: [problem, eval.test_seed, eval.test_ntraj]
+    outs:
+      - data/cache/${problem}/test:
+          persist: true
+  montecarlo_set:
+    cmd: >-
+      python -m src.data problem=${problem} split=montecarlo seed=${eval.mc_seed}
+      ntraj=${eval.mc_count} radius=${eval.mc_radius} n_jobs=${n_jobs} progress=false
+    deps: [src/data, src/problems, src/control, conf/data.yaml, conf/problem, conf/solver]
+    params: [problem, eval.mc_seed, eval.mc_count, eval.mc_radius]
+    outs:
+      - data/cache/${problem}/montecarlo:
+          persist: true
+  train_sets:
+    # every size of every seed, so that the sweep only reads this folder (a set of N is the
+    # first N trajectories: the largest size solves them all, the others are assembled)
+    cmd: >-
+      python -m src.data -m problem=${problem} split=train seed=${sweep.seeds}
+      ntraj=${sweep.sizes} n_jobs=${n_jobs} progress=false
+    deps: [src/data, src/problems, src/control, conf/data.yaml, conf/problem, conf/solver]
+    params: [problem, sweep.seeds, sweep.sizes]
+    outs:
+      - data/cache/${problem}/train:
+          persist: true
+  sweep:
+    cmd: >-
+      python -m src.run -m problem=${problem} arch=${sweep.archs} ntraj=${sweep.sizes}
+      seed=${sweep.seeds} train.max_iter=${sweep.max_iter} eval.test_seed=${eval.test_seed}
+      eval.test_ntraj=${eval.test_ntraj} eval.mc_seed=${eval.mc_seed}
+      eval.mc_count=${eval.mc_count} eval.mc_radius=${eval.mc_radius} progress=false
+      && python -m src.run -m problem=${problem} arch=lqr ntraj=${sweep.sizes} seed=0
+      eval.test_seed=${eval.test_seed} eval.test_ntraj=${eval.test_ntraj}
+      eval.mc_seed=${eval.mc_seed} eval.mc_count=${eval.mc_count}
+      eval.mc_radius=${eval.mc_radius} progress=false
+    deps:
+      - src/problems
+      - src/control
+      - src/data
+      - src/models
+      - src/training
+      - src/evaluation
+      - src/tracking
+      - src/trial.py
+      - src/run.py
+      - src/runtime.py
+      - src/settings.py
+      - src/files.py
+      - conf
+      - data/cache/${problem}/test
+      - data/cache/${problem}/montecarlo
+      - data/cache/${problem}/train
+    params: [problem, sweep, eval]
+    outs:
+      - mlflow.db:
+          cache: false
+          persist: true
+      - mlartifacts:
+          cache: false
+          persist: true
+  aggregate:
+    cmd: python -m src.analysis problem=${problem} out_dir=experiments/${problem}
+    deps: [mlflow.db, src/analysis, src/tracking, conf/analysis.yaml]
+    params: [problem]
+    outs:
+      - experiments/${problem}:
+          cache: false

@@ -1,0 +1,98 @@
+"""``dvc repro`` of the repository's dvc.yaml in a temporary git repository: a real DVC
+pipeline on a small Van der Pol protocol (data stages → sweep → tables and figures)."""
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pandas as pd
+import pytest
+import yaml
+
+from src.tracking import Tracker, TrackingSettings, results_table
+
+ROOT = Path(__file__).resolve().parents[1]
+SMALL = {
+    "problem": "van_der_pol",
+    "n_jobs": 1,
+    "sweep": {"archs": "u_qrnet", "sizes": "3", "seeds": "0", "max_iter": 30},
+    "eval": {"test_seed": 0, "test_ntraj": 6, "mc_seed": 0, "mc_count": 6, "mc_radius": 1.2},
+}
+
+
+def _run(cwd, *command):
+    env = {**os.environ, "MLFLOW_DISABLE_TELEMETRY": "true"}
+    done = subprocess.run(command, cwd=cwd, env=env, capture_output=True, text=True, timeout=900)
+    assert done.returncode == 0, f"{command}\n{done.stdout[-3000:]}\n{done.stderr[-3000:]}"
+    return done.stdout
+
+
+def _dvc(cwd, *args):
+    return _run(cwd, sys.executable, "-m", "dvc", *args)
+
+
+@pytest.fixture
+def repo(tmp_path):
+    """A git + DVC repository holding the pipeline, the code it depends on and small params."""
+    for name in ("dvc.yaml", ".dvcignore"):
+        shutil.copy(ROOT / name, tmp_path / name)
+    for name in ("src", "conf"):
+        shutil.copytree(ROOT / name, tmp_path / name, ignore=shutil.ignore_patterns("__pycache__"))
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump(SMALL))
+    _run(tmp_path, "git", "init", "-q")
+    _dvc(tmp_path, "init", "-q")
+    _dvc(tmp_path, "config", "core.analytics", "false")
+    return tmp_path
+
+
+def test_the_paper_params_are_those_of_the_spec():
+    params = yaml.safe_load((ROOT / "params.yaml").read_text())
+    assert params["sweep"]["sizes"] == "8,16,32,64,128"
+    assert params["sweep"]["seeds"] == ",".join(str(s) for s in range(10))
+    assert set(params["sweep"]["archs"].split(",")) >= {"v_nn", "qrnet", "lambda_qrnet", "u_qrnet"}
+    assert params["eval"] == {
+        "test_seed": 0,
+        "test_ntraj": 400,
+        "mc_seed": 0,
+        "mc_count": 100,
+        "mc_radius": 1.2,
+    }
+
+
+def test_dvc_repro_runs_the_protocol_and_a_rerun_resumes(repo):
+    out = _dvc(repo, "repro")
+    for stage in ("test_set", "montecarlo_set", "train_sets", "sweep", "aggregate"):
+        assert f"Running stage '{stage}'" in out
+    figures = repo / "experiments" / "van_der_pol"
+    assert {p.name for p in figures.glob("fig*.png")} == {
+        "fig2_training_time.png",
+        "fig3_eigenvalues.png",
+        "fig4_final_state.png",
+        "fig5_suboptimality.png",
+    }
+    results = pd.read_csv(figures / "results.csv")
+    assert sorted(results["name"]) == ["lqr-van_der_pol-n3-s0", "u_qrnet-van_der_pol-n3-s0"]
+    # the datasets are DVC-cached outputs, recorded in dvc.lock
+    lock = yaml.safe_load((repo / "dvc.lock").read_text())
+    assert lock["stages"]["train_sets"]["outs"][0]["path"] == "data/cache/van_der_pol/train"
+    assert any((repo / ".dvc" / "cache").rglob("*"))
+
+    again = _dvc(repo, "repro")
+    assert "Running stage" not in again  # nothing changed, nothing runs
+    assert "up to date" in _dvc(repo, "status")
+
+    tracker = Tracker(TrackingSettings(f"sqlite:///{repo}/mlflow.db"))
+    first = {r.info.run_name: r.info.run_id for r in tracker.runs()}
+    params = {**SMALL, "sweep": {**SMALL["sweep"], "seeds": "0,1"}}
+    (repo / "params.yaml").write_text(yaml.safe_dump(params))
+    resumed = _dvc(repo, "repro")
+    assert "Running stage 'train_sets'" in resumed and "Running stage 'sweep'" in resumed
+    assert "Running stage 'test_set'" not in resumed  # its params did not change
+    assert "1 finished, 1 skipped" in resumed  # seed 0's trial was not run again
+    table = results_table(tracker)
+    assert len(table) == 3
+    assert tracker.client.get_run(first["u_qrnet-van_der_pol-n3-s0"]).info.status == "FINISHED"
+    assert {r.info.run_name: r.info.run_id for r in tracker.runs()}.items() >= first.items()
+    assert len(pd.read_csv(figures / "results.csv")) == 3
