@@ -69,7 +69,9 @@ stages:
           persist: true
   aggregate:
     cmd: python -m src.analysis problem=${problem} out_dir=experiments/${problem}
-    deps: [mlflow.db, src/analysis, src/tracking, conf/analysis.yaml]
+    # Fig. 1 replays a model: the code that simulates it is a dependency too
+    deps: [mlflow.db, src/analysis, src/tracking, src/evaluation, src/models, src/problems,
+           conf/analysis.yaml]
     params: [problem]
     outs:
       - experiments/${problem}:

@@ -231,6 +231,7 @@ def _execute(
             "training": training,
             "eigenvalues": _complex_pairs(report.linear.eigenvalues),
             "monte_carlo": {
+                "x0": mc_set.x0,
                 "status": sim.status.tolist(),
                 "final_norm": sim.final_norm,
                 "t_final": sim.t_final,

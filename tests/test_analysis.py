@@ -1,8 +1,10 @@
 """Aggregation and figures from a real MLflow store filled with runs of known metrics."""
 
+import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -11,6 +13,7 @@ from matplotlib.image import imread
 
 from src.analysis import (
     architecture_summary,
+    closed_loop_figure,
     eigenvalue_figure,
     final_state_figure,
     save_figure,
@@ -18,7 +21,10 @@ from src.analysis import (
     training_time_figure,
     trial_statistics,
 )
+from src.analysis.closed_loop import least_stable_run, replay
 from src.tracking import Tracker, TrackingSettings, results_table
+from src.training import TrainSettings
+from src.trial import EvaluationSpec, TrialSpec, run_trial
 
 ARCHS, SIZES, SEEDS = ("v_nn", "u_qrnet"), (8, 16), (0, 1, 2, 3)
 
@@ -177,3 +183,47 @@ def test_the_cli_writes_tables_and_figures(store, tmp_path):
     )
     assert other.returncode == 2
     assert "no finished trials of problem 'van_der_pol'" in other.stdout + other.stderr
+
+
+def test_the_closed_loop_figure_draws_the_state_over_space_and_time():
+    t = np.linspace(0.0, 2.0, 7)
+    x = np.outer(np.exp(-t), np.arange(1.0, 5.0))  # 4 states
+    u = np.stack([np.sin(t), np.cos(t)], axis=1)
+    nodes = np.cos(np.pi * np.arange(1, 5) / 5)  # descending, as the Chebyshev nodes
+    fig = closed_loop_figure(t, x, u, nodes, title="example")
+    top, bottom, _ = fig.axes  # the heat map, the control, the colour bar
+    mesh = top.collections[0].get_array()
+    assert mesh.shape == (len(nodes) + 2, len(t))  # the two zero boundary values added
+    np.testing.assert_allclose(mesh[[0, -1]], 0.0)
+    np.testing.assert_allclose(mesh[1:-1], x[:, ::-1].T)  # rows sorted by increasing ξ
+    assert len(bottom.lines) == 2 and top.get_title() == "example"
+    lines = closed_loop_figure(t, x, u).axes[0].lines
+    assert len(lines) == 4  # without nodes: one line per state
+
+
+def test_replaying_a_run_reproduces_its_worst_monte_carlo_trajectory(tmp_path):
+    tracker = Tracker(TrackingSettings(f"sqlite:///{tmp_path}/mlflow.db"))
+    spec = TrialSpec(
+        problem={"name": "van_der_pol"},
+        arch={"name": "u_nn", "hidden_layers": 2, "neurons": 8},
+        ntraj=3,
+        seed=0,
+        train=TrainSettings(max_iter=20),
+        evaluation=EvaluationSpec(test_ntraj=4, mc_count=5),
+    )
+    outcome = run_trial(spec, tracker, tmp_path / "cache", tmp_path / "models", progress=False)
+    table = results_table(tracker)
+    assert least_stable_run(table)["run_id"] == outcome.run_id
+    example = replay(tracker, outcome.run_id)
+    result = json.loads(
+        Path(
+            tracker.client.download_artifacts(outcome.run_id, "result.json", str(tmp_path))
+        ).read_text()
+    )
+    final_norms = result["monte_carlo"]["final_norm"]
+    assert example.index == int(np.argmax(final_norms))
+    replayed = example.problem.norm(example.trajectory.x[-1])[0]
+    assert replayed == pytest.approx(final_norms[example.index], rel=1e-8)
+    np.testing.assert_allclose(example.trajectory.x[0], result["monte_carlo"]["x0"][example.index])
+    with pytest.raises(ValueError, match="no readable artifacts"):
+        replay(tracker, tracker.client.create_run(tracker.experiment_id).info.run_id)

@@ -67,6 +67,7 @@ def test_dvc_repro_runs_the_protocol_and_a_rerun_resumes(repo):
         assert f"Running stage '{stage}'" in out
     figures = repo / "experiments" / "van_der_pol"
     assert {p.name for p in figures.glob("fig*.png")} == {
+        "fig1_closed_loop.png",
         "fig2_training_time.png",
         "fig3_eigenvalues.png",
         "fig4_final_state.png",

@@ -3,6 +3,7 @@ results table of the finished runs (:func:`src.tracking.results_table`)."""
 
 from src.analysis.aggregate import architecture_summary, trial_statistics
 from src.analysis.figures import (
+    closed_loop_figure,
     eigenvalue_figure,
     final_state_figure,
     save_figure,
@@ -12,6 +13,7 @@ from src.analysis.figures import (
 
 __all__ = [
     "architecture_summary",
+    "closed_loop_figure",
     "eigenvalue_figure",
     "final_state_figure",
     "save_figure",

@@ -3,7 +3,8 @@
 Reads the finished trials of the ``problem`` group's problem from the MLflow store of the
 ``tracking`` group and writes, under ``out_dir``: ``results.csv`` (one row per trial),
 ``training_time.csv`` (the ten-trial statistics of Fig. 2), ``summary.csv`` (per
-architecture and size) and the PNGs ``fig2_training_time``, ``fig3_eigenvalues``,
+architecture and size) and the PNGs ``fig1_closed_loop`` (the least stable model from its
+worst Monte Carlo initial condition, replayed), ``fig2_training_time``, ``fig3_eigenvalues``,
 ``fig4_final_state``, ``fig5_suboptimality``.
 """
 
@@ -20,6 +21,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from src.analysis import (
     architecture_summary,
+    closed_loop_figure,
     eigenvalue_figure,
     final_state_figure,
     save_figure,
@@ -27,6 +29,7 @@ from src.analysis import (
     training_time_figure,
     trial_statistics,
 )
+from src.analysis.closed_loop import least_stable_run, replay
 from src.files import atomic_write
 from src.tracking import Tracker, TrackingSettings, results_table
 
@@ -45,7 +48,8 @@ def analyse(cfg: DictConfig) -> Path:
         OmegaConf.to_container(cfg.tracking, resolve=True), to_absolute_path(".")
     )
     problem = cfg.problem.name
-    table = results_table(Tracker(tracking))
+    tracker = Tracker(tracking)
+    table = results_table(tracker)
     if not table.empty:
         table = table[table["problem"] == problem]
     if table.empty:
@@ -60,6 +64,20 @@ def analyse(cfg: DictConfig) -> Path:
     save_figure(eigenvalue_figure(table), out / "fig3_eigenvalues.png")
     save_figure(final_state_figure(table), out / "fig4_final_state.png")
     save_figure(suboptimality_figure(table), out / "fig5_suboptimality.png")
+    try:
+        example = replay(tracker, least_stable_run(table)["run_id"])
+    except ValueError as exc:
+        log.warning("no Fig. 1: %s", exc)
+    else:
+        trajectory = example.trajectory
+        status = {"converged": "steady state"}.get(example.status, example.status)
+        title = (
+            f"{example.name}, Monte Carlo IC {example.index} ({status}, "
+            f"final norm {float(example.problem.norm(trajectory.x[-1])[0]):.2e})"
+        )
+        nodes = getattr(example.problem, "xi", None)
+        figure = closed_loop_figure(trajectory.t, trajectory.x, trajectory.u, nodes, title)
+        save_figure(figure, out / "fig1_closed_loop.png")
     with pd.option_context("display.width", 120, "display.max_columns", 20):
         print(summary.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
     print(f"{len(table)} trials → {out}")
