@@ -22,13 +22,15 @@ from typing import Any
 import numpy as np
 
 from src.control import solve_lqr
-from src.data.cache import DatasetCache
+from src.control.lqr import LQR
+from src.data.cache import Dataset, DatasetCache
 from src.data.solver import SolverSettings
 from src.evaluation import evaluate, monte_carlo_set
 from src.evaluation.simulate import SimulationSettings
-from src.models import Scaling, make_controller
+from src.models import Controller, Scaling, make_controller
 from src.models.io import load_controller_with_extra, save_controller
 from src.problems import make_problem
+from src.problems.base import OptimalControlProblem
 from src.tracking import TrackedRun, Tracker
 from src.training import TrainSettings, train
 
@@ -131,9 +133,16 @@ class TrialOutcome:
     error: str | None = None
 
 
-def trained_model(spec: TrialSpec, problem, lqr, train_set, models_dir: str | Path):
-    """The trial's trained controller and its training record, from ``models_dir`` if a
-    previous run trained it (an unreadable file is reported and trained again)."""
+def trained_model(
+    spec: TrialSpec,
+    problem: OptimalControlProblem,
+    lqr: LQR,
+    train_set: Dataset,
+    models_dir: str | Path,
+) -> tuple[Controller, dict[str, Any], Path, bool]:
+    """The trial's trained controller, its training record, the model file and whether it
+    was reused: from ``models_dir`` if a previous run trained it (an unreadable file is
+    reported and trained again)."""
     path = Path(models_dir) / f"{spec.name}-{spec.model_key()}.pt"
     arch = dict(spec.arch)
     name = arch.pop("name")

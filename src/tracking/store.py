@@ -86,15 +86,19 @@ class TrackedRun:
     def log_metrics(self, metrics: Mapping[str, float], step: int = 0) -> None:
         """Scalar metrics; NaN (a test that does not apply) is stored as NaN."""
         now = int(time.time() * 1000)
-        entries = [Metric(key, float(value), now, step) for key, value in metrics.items()]
-        for start in range(0, len(entries), 1000):
-            self.client.log_batch(self.run_id, metrics=entries[start : start + 1000])
+        self._log_metric_entries(
+            [Metric(key, float(value), now, step) for key, value in metrics.items()]
+        )
 
     def log_metric_history(self, key: str, values: Any) -> None:
         """A metric's series, step ``1, 2, …`` (e.g. the loss per L-BFGS iteration)."""
         now = int(time.time() * 1000)
-        entries = [Metric(key, float(v), now, step) for step, v in enumerate(values, start=1)]
-        for start in range(0, len(entries), 1000):
+        self._log_metric_entries(
+            [Metric(key, float(v), now, step) for step, v in enumerate(values, start=1)]
+        )
+
+    def _log_metric_entries(self, entries: list[Metric]) -> None:
+        for start in range(0, len(entries), 1000):  # MLflow's batch limit for metrics
             self.client.log_batch(self.run_id, metrics=entries[start : start + 1000])
 
     def log_tags(self, tags: Mapping[str, Any]) -> None:
