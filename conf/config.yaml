@@ -23,8 +23,8 @@ train:
   progress: ${progress}
 
 hydra:
-  launcher:
-    n_jobs: -1          # worker processes: every core (jobs run on `threads` threads each)
+  # the joblib launcher's n_jobs defaults to -1: a worker process per core (jobs run on
+  # `threads` threads each); hydra/launcher=submitit_slurm sends the jobs to a SLURM cluster
   run:
     dir: outputs/run/${now:%Y-%m-%d}/${now:%H-%M-%S}
   sweep:

@@ -252,3 +252,28 @@ def test_a_failed_job_is_recorded_and_the_sweep_goes_on(tmp_path, cache_dir):
     assert any(a.path == "error.txt" for a in tracker.client.list_artifacts(failed.info.run_id))
     (finished,) = tracker.runs(status=FINISHED)
     assert finished.data.params["arch.neurons"] == "8"
+
+
+def test_a_sweep_through_submitit_runs_locally_and_the_slurm_launcher_composes(tmp_path, cache_dir):
+    """Submitit is the engine of the cluster launcher (SLURM cannot run here): its local
+    executor runs the sweep, failure included; the SLURM launcher's config composes."""
+    done = _sweep(
+        tmp_path,
+        "hydra/launcher=submitit_local",
+        "hydra.launcher.timeout_min=10",
+        "arch=u_qrnet",
+        "arch.neurons=0,8",
+        cache_dir=cache_dir,
+    )
+    assert done.returncode == 1  # one job failed, and the sweep says so
+    assert _summary(tmp_path)["counts"] == {"finished": 1, "skipped": 0, "failed": 1}
+    tracker = Tracker(TrackingSettings(f"sqlite:///{tmp_path}/mlflow.db"))
+    assert sorted(r.info.status for r in tracker.runs()) == [FAILED, FINISHED]
+    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
+        cfg = compose(
+            "config",
+            overrides=["hydra/launcher=submitit_slurm", "hydra.launcher.partition=cpu"],
+            return_hydra_config=True,
+        )
+    assert cfg.hydra.launcher._target_.endswith("SlurmLauncher")
+    assert cfg.hydra.launcher.partition == "cpu"
