@@ -227,3 +227,17 @@ def test_replaying_a_run_reproduces_its_worst_monte_carlo_trajectory(tmp_path):
     np.testing.assert_allclose(example.trajectory.x[0], result["monte_carlo"]["x0"][example.index])
     with pytest.raises(ValueError, match="no readable artifacts"):
         replay(tracker, tracker.client.create_run(tracker.experiment_id).info.run_id)
+
+
+def test_an_architecture_keeps_its_style_in_every_figure(store):
+    _, tracker = store
+    table = results_table(tracker)
+    everything = eigenvalue_figure(table).axes[0]
+    only_u_qrnet = eigenvalue_figure(table[table["arch"] != "v_nn"]).axes[0]
+
+    def style(ax, label):
+        (points,) = [c for c in ax.collections if c.get_label() == label]
+        return tuple(points.get_facecolor()[0]), points.get_paths()[0].vertices.tobytes()
+
+    assert style(everything, "u-QRnet") == style(only_u_qrnet, "u-QRnet")
+    assert style(everything, "u-QRnet") != style(everything, "V-NN")

@@ -8,7 +8,6 @@ worker processes and tests without a display.
 from __future__ import annotations
 
 import io
-import itertools
 from pathlib import Path
 
 import numpy as np
@@ -37,15 +36,19 @@ ERROR_LABEL = "relative mean ℓ² test error of u"
 
 
 def _styles(archs) -> dict[str, dict]:
-    """Colour, marker and label per architecture, in the paper's order (others after)."""
+    """Colour, marker and label per architecture in the paper's order (others after, by
+    name); an architecture keeps its style in every figure, whatever else is shown."""
     order = list(LABELS)
-    archs = sorted(set(archs), key=lambda a: (order.index(a) if a in order else len(order), a))
-    colours = itertools.cycle(f"C{i}" for i in range(10))
-    markers = itertools.cycle(_MARKERS)
-    return {
-        a: {"color": next(colours), "marker": next(markers), "label": LABELS.get(a, a)}
-        for a in archs
-    }
+    others = sorted(set(archs) - set(order))
+    styles = {}
+    for arch in sorted(set(archs), key=lambda a: order.index(a) if a in order else len(order)):
+        i = order.index(arch) if arch in order else len(order) + others.index(arch)
+        styles[arch] = {
+            "color": f"C{i % 10}",
+            "marker": _MARKERS[i % len(_MARKERS)],
+            "label": LABELS.get(arch, arch),
+        }
+    return styles
 
 
 def _models(table: pd.DataFrame) -> pd.DataFrame:
@@ -88,7 +91,12 @@ def training_time_figure(stats: pd.DataFrame) -> Figure:
 
 
 def _scatter(
-    table: pd.DataFrame, value: str, ylabel: str, line: float | None, log_y: bool
+    table: pd.DataFrame,
+    value: str,
+    ylabel: str,
+    line: float | None,
+    log_y: bool,
+    line_label: str | None = None,
 ) -> Figure:
     models = _models(table)
     fig = Figure(figsize=(6.5, 4.5), layout="constrained")
@@ -106,13 +114,13 @@ def _scatter(
             s=22,
         )
     if line is not None and np.isfinite(line):
-        ax.axhline(line, color="black", linestyle="--", linewidth=1)
+        ax.axhline(line, color="black", linestyle="--", linewidth=1, label=line_label)
     ax.set_xscale("log")
     if log_y:
         ax.set_yscale("log")
     ax.set_xlabel(ERROR_LABEL)
     ax.set_ylabel(ylabel)
-    if styles:
+    if styles or line_label:
         ax.legend(fontsize="small")
     return fig
 
@@ -135,7 +143,7 @@ def suboptimality_figure(table: pd.DataFrame) -> Figure:
     stable = table[table["mc_stable"] == 1.0]
     lqr = table.loc[table["arch"] == REFERENCE_ARCH, "mean_percent_extra_cost"]
     line = float(lqr.median()) if len(lqr) else None
-    return _scatter(stable, "mean_percent_extra_cost", "mean % extra cost", line, True)
+    return _scatter(stable, "mean_percent_extra_cost", "mean % extra cost", line, True, "LQR")
 
 
 def closed_loop_figure(
