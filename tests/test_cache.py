@@ -143,3 +143,42 @@ def test_cli_generates_the_monte_carlo_set_that_evaluation_reads(tmp_path):
     mc = monte_carlo_set(make_problem("van_der_pol"), tmp_path / "cache", count=2, progress=False)
     assert mc.path == path and path.stat().st_mtime_ns == written  # read, not solved again
     np.testing.assert_allclose(np.linalg.norm(mc.x0, axis=1), 1.2, rtol=1e-12)
+
+
+_CONCURRENT = """
+import sys, time
+from pathlib import Path
+from src.data.cache import DatasetCache
+from src.data.solver import SolverSettings
+from src.problems import make_problem
+
+root, me, other, ntraj = Path(sys.argv[1]), sys.argv[2], sys.argv[3], int(sys.argv[4])
+cache = DatasetCache(root / "cache", make_problem("van_der_pol"), "train", 0, SolverSettings())
+(root / me).touch()
+while not (root / other).exists():  # a barrier: both ask for their set at the same moment
+    time.sleep(0.001)
+dataset, _ = cache.get(ntraj, progress=False)
+print(dataset.metadata["newly_solved"])
+"""
+
+
+def test_processes_asking_at_once_solve_each_trajectory_once(tmp_path):
+    """Two processes (two sweep jobs) ask for 4 and 6 trajectories of one set at the same
+    moment: with the set's lock they take turns and solve 6 between them, not 4 + 6."""
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
+    jobs = [
+        subprocess.Popen(
+            [sys.executable, "-c", _CONCURRENT, str(tmp_path), me, other, ntraj],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            env=env,
+        )
+        for me, other, ntraj in (("a", "b", "4"), ("b", "a", "6"))
+    ]
+    solved = []
+    for job in jobs:
+        out, err = job.communicate(timeout=300)
+        assert job.returncode == 0, err[-2000:]
+        solved.append(int(out.split()[-1]))
+    assert sum(solved) == 6 and sorted(solved) in ([0, 6], [2, 4])

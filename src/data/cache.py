@@ -11,14 +11,19 @@ A set of ``N`` trajectories is the first ``N`` indices; asking for more solves o
 missing ones. Every file is written to a temporary name and renamed into place, so an
 interrupted run leaves either the old file or the new one. A file that cannot be read back
 whole (truncated, corrupt, wrong content) is reported, deleted and solved again, never used.
+Processes that ask for the same set at once take turns on its lock file (POSIX ``flock``), so
+a trajectory is solved once however many sweep jobs need it.
 """
 
 from __future__ import annotations
 
+import fcntl
 import hashlib
 import json
 import logging
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -237,6 +242,34 @@ class DatasetCache:
                 log.warning("corrupt dataset file, assembling it again: %s", exc)
                 path.unlink(missing_ok=True)
 
+        with self._exclusive():
+            if path.exists():  # assembled by another process while this one waited
+                try:
+                    return load_dataset(path), path
+                except CorruptCacheFile:
+                    path.unlink(missing_ok=True)
+            return self._solve_and_assemble(ntraj, path, n_jobs, progress)
+
+    @contextmanager
+    def _exclusive(self) -> Iterator[None]:
+        """Hold this set's lock file: processes asking for the same set at once (parallel
+        sweep jobs) take turns, so each missing trajectory is solved once; the second finds
+        the first's trajectories on disk."""
+        self.directory.mkdir(parents=True, exist_ok=True)
+        with open(self.directory / ".lock", "a") as lock:
+            try:
+                fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                log.info("waiting for another process solving %s", self.directory)
+                fcntl.flock(lock, fcntl.LOCK_EX)
+            try:
+                yield
+            finally:
+                fcntl.flock(lock, fcntl.LOCK_UN)
+
+    def _solve_and_assemble(
+        self, ntraj: int, path: Path, n_jobs: int, progress: bool
+    ) -> tuple[Dataset, Path]:
         save_json(self.directory / "key.json", self.key)
         solved: dict[int, SolvedTrajectory] = {}
         for i in range(ntraj):
