@@ -68,6 +68,7 @@ def analyse(cfg: DictConfig) -> Path:
         example = replay(tracker, least_stable_run(table)["run_id"])
     except ValueError as exc:
         log.warning("no Fig. 1: %s", exc)
+        (out / "fig1_closed_loop.png").unlink(missing_ok=True)  # not an older run's
     else:
         trajectory = example.trajectory
         status = {"converged": "steady state"}.get(example.status, example.status)
