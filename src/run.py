@@ -108,10 +108,22 @@ def main(cfg: DictConfig) -> dict[str, Any]:
     output_dir = Path(hydra_cfg.runtime.output_dir)
     text = json.dumps(record, indent=2).encode()
     atomic_write(output_dir / OUTCOME_FILE, lambda f: f.write(text))
-    log.info("%s: %s (run %s)", outcome.name, outcome.status, outcome.run_id)
+    log.info("%s: %s (run %s)%s", outcome.name, outcome.status, outcome.run_id, _headline(outcome))
     if outcome.status == "failed" and not multirun:
         sys.exit(1)
     return record
+
+
+def _headline(outcome: TrialOutcome) -> str:
+    """The paper's four figures of merit of a trial, for the log line."""
+    m = outcome.metrics
+    if not m or "u_relative_mean_l2" not in m:
+        return f": {outcome.error}" if outcome.error else ""
+    return (
+        f": relative error {m['u_relative_mean_l2']:.3g}, max Re λ "
+        f"{m['max_real_eigenvalue']:+.3g}, worst final norm {m['worst_final_norm']:.3g}, "
+        f"mean extra cost {m['mean_percent_extra_cost']:.3g} %"
+    )
 
 
 class SweepCallback(Callback):
