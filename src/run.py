@@ -29,7 +29,7 @@ from src.data.solver import SolverSettings
 from src.evaluation.simulate import SimulationSettings
 from src.files import atomic_write
 from src.settings import settings_from_dict
-from src.tracking import Tracker, TrackingSettings
+from src.tracking import Tracker, tracking_from_config
 from src.training import TrainSettings
 from src.trial import EvaluationSpec, TrialOutcome, TrialSpec, run_trial
 
@@ -60,11 +60,6 @@ def spec_from_config(cfg: DictConfig) -> TrialSpec:
             EvaluationSpec, {**evaluation, "simulation": simulation}, "evaluation"
         ),
     )
-
-
-def tracking_from_config(cfg: DictConfig) -> TrackingSettings:
-    """The ``tracking`` group, relative paths taken from where the command was run."""
-    return TrackingSettings.from_dict(_container(cfg.tracking), to_absolute_path("."))
 
 
 def run_job(cfg: DictConfig, spec: TrialSpec) -> TrialOutcome:

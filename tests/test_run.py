@@ -16,8 +16,8 @@ from mlflow.entities import RunStatus
 
 from src.control import solve_lqr
 from src.problems import make_problem
-from src.run import spec_from_config, tracking_from_config
-from src.tracking import Tracker, TrackingSettings
+from src.run import spec_from_config
+from src.tracking import Tracker, TrackingSettings, tracking_from_config
 from src.tracking.store import ERROR_TAG, TRIAL_KEY_TAG
 from src.training import TrainSettings
 from src.trial import EvaluationSpec, TrialSpec, run_trial

@@ -17,7 +17,7 @@ from pathlib import Path
 import hydra
 import pandas as pd
 from hydra.utils import to_absolute_path
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
 from src.analysis import (
     architecture_summary,
@@ -31,7 +31,7 @@ from src.analysis import (
 )
 from src.analysis.closed_loop import least_stable_run, replay
 from src.files import atomic_write
-from src.tracking import Tracker, TrackingSettings, results_table
+from src.tracking import Tracker, results_table, tracking_from_config
 
 log = logging.getLogger("src.analysis")
 
@@ -44,9 +44,7 @@ def _write_csv(table: pd.DataFrame, path: Path) -> None:
 def analyse(cfg: DictConfig) -> Path:
     """Write the tables and figures of the finished trials of ``cfg.problem``; return
     ``out_dir``."""
-    tracking = TrackingSettings.from_dict(
-        OmegaConf.to_container(cfg.tracking, resolve=True), to_absolute_path(".")
-    )
+    tracking = tracking_from_config(cfg)
     problem = cfg.problem.name
     tracker = Tracker(tracking)
     table = results_table(tracker)

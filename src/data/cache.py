@@ -235,20 +235,15 @@ class DatasetCache:
             raise ValueError(f"ntraj must be a positive integer, got {ntraj}")
         ntraj = int(ntraj)
         path = self.dataset_path(ntraj)
-        if path.exists():
-            try:
-                return load_dataset(path), path
-            except CorruptCacheFile as exc:
-                log.warning("corrupt dataset file, assembling it again: %s", exc)
-                path.unlink(missing_ok=True)
-
-        with self._exclusive():
-            if path.exists():  # assembled by another process while this one waited
-                try:
-                    return load_dataset(path), path
-                except CorruptCacheFile:
-                    path.unlink(missing_ok=True)
-            return self._solve_and_assemble(ntraj, path, n_jobs, progress)
+        # read without the lock (a process solving another size must not block readers),
+        # then again under it: another process may have assembled the set meanwhile
+        dataset = _load_assembled(path)
+        if dataset is None:
+            with self._exclusive():
+                dataset = _load_assembled(path)
+                if dataset is None:
+                    return self._solve_and_assemble(ntraj, path, n_jobs, progress)
+        return dataset, path
 
     @contextmanager
     def _exclusive(self) -> Iterator[None]:
@@ -316,6 +311,19 @@ class DatasetCache:
         )
         save_dataset(path, dataset)
         return dataset, path
+
+
+def _load_assembled(path: Path) -> Dataset | None:
+    """The assembled set at ``path``, or ``None`` if there is none; a corrupt one is reported
+    and deleted, never used."""
+    if not path.exists():
+        return None
+    try:
+        return load_dataset(path)
+    except CorruptCacheFile as exc:
+        log.warning("corrupt dataset file, assembling it again: %s", exc)
+        path.unlink(missing_ok=True)
+        return None
 
 
 def assemble(problem: OptimalControlProblem, solved: list[SolvedTrajectory]) -> Dataset:

@@ -34,6 +34,16 @@ ERROR_TAG = "qrlab.error"
 _PARAM_VALUE_LIMIT = 6000  # MLflow's limit on a param's string value
 
 
+def tracking_from_config(cfg: Any) -> TrackingSettings:
+    """The Hydra ``tracking`` group of ``cfg``, relative paths taken from where the command
+    was run."""
+    from hydra.utils import to_absolute_path
+    from omegaconf import OmegaConf
+
+    params = OmegaConf.to_container(cfg.tracking, resolve=True)
+    return TrackingSettings.from_dict(params, to_absolute_path("."))
+
+
 @dataclass(frozen=True)
 class TrackingSettings:
     """Where runs go: ``uri`` (e.g. ``sqlite:///mlflow.db``), the experiment name, and the
