@@ -5,7 +5,7 @@ to ``‖x0‖_w = 1.2``) with each solver and prints, per solver, the median sec
 trajectory (LQR warm start included), the success rate, points per trajectory, the largest
 ``V(x0)`` difference against the default solver, and the speed ratio against scipy's
 ``solve_bvp`` driven the straightforward way (finite-difference Jacobians, LQR warm start,
-tol 1e-4) in the same run. The reference costs of ``shared/reference`` are checked too.
+tol 1e-4) in the same run. The reference costs of ``tests/data/optimal_costs.json`` are checked too.
 
     python benchmarks/bvp.py [--count 4] [--skip-baseline]
 """
@@ -21,19 +21,21 @@ import numpy as np
 from scipy.integrate import solve_bvp
 from threadpoolctl import threadpool_limits
 
+from src.config import solver_settings
 from src.control import solve_lqr
 from src.data.checks import reached_steady_state
-from src.data.solver import SolverSettings, make_solver
+from src.data.solver import make_solver
 from src.data.trajectory import BVPFailure, lqr_warm_start
 from src.problems import make_problem
 
-REFERENCE = Path(__file__).resolve().parents[2] / "shared" / "reference" / "optimal_costs.json"
+REFERENCE = Path(__file__).resolve().parents[1] / "tests" / "data" / "optimal_costs.json"
 
 
-def straightforward_solve_bvp(problem, lqr, x0):
-    """solve_bvp with finite-difference Jacobians on the LQR warm start, tol 1e-4."""
+def straightforward_solve_bvp(problem, lqr, x0, settings):
+    """solve_bvp with finite-difference Jacobians on the LQR warm start, tol 1e-4, the
+    horizon range of ``settings``."""
     n = problem.n_states
-    T = problem.horizon_initial
+    T = settings.horizon_initial
     warm, _ = lqr_warm_start(problem, lqr, x0, T, rtol=1e-4, atol=1e-12)
 
     def fun(_t, z):
@@ -51,9 +53,9 @@ def straightforward_solve_bvp(problem, lqr, x0):
         xT, lT = sol.y[:n, -1:].T, sol.y[n : 2 * n, -1:].T
         if reached_steady_state(problem, xT, problem.optimal_control(xT, lT), 1e-5):
             return sol.y[2 * n, 0], sol.x.size
-        if T >= problem.horizon_max:
+        if T >= settings.horizon_max:
             raise BVPFailure("no steady state")
-        T_new = min(1.2 * T, problem.horizon_max)
+        T_new = min(1.2 * T, settings.horizon_max)
         ext = np.linspace(T, T_new, 6)[1:]
         t = np.concatenate([sol.x, ext])
         z = np.hstack([sol.y, np.repeat(sol.y[:, -1:], ext.size, axis=1)])
@@ -99,8 +101,8 @@ def main() -> None:
             problem.sample_at_norm(rng, args.count, 1.2),
         ]
     )
-    indirect = make_solver(problem, lqr, SolverSettings())
-    direct = make_solver(problem, lqr, SolverSettings(method="direct"))
+    indirect = make_solver(problem, lqr, solver_settings("burgers"))
+    direct = make_solver(problem, lqr, solver_settings("burgers", "direct"))
     # One untimed solve each: building the NLP (direct) and first-call costs (imports, caches)
     # are not per-trajectory costs.
     direct.solve(x0s[0])
@@ -121,7 +123,7 @@ def main() -> None:
         results.append(
             run(
                 "scipy solve_bvp, FD Jacobians",
-                lambda x0: straightforward_solve_bvp(problem, lqr, x0),
+                lambda x0: straightforward_solve_bvp(problem, lqr, x0, solver_settings("burgers")),
                 x0s,
             )
         )
@@ -144,7 +146,7 @@ def main() -> None:
         )
 
     cases = json.loads(REFERENCE.read_text())["burgers"]
-    print("\nreference initial conditions (shared/reference/optimal_costs.json)")
+    print("\nreference initial conditions (tests/data/optimal_costs.json)")
     for solver_name, solver in (("indirect", indirect), ("direct", direct)):
         errors, times = [], []
         for case in cases:

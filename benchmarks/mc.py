@@ -24,9 +24,9 @@ import numpy as np
 import torch
 from threadpoolctl import threadpool_limits
 
+from src.config import solver_settings
 from src.control import solve_lqr
 from src.data.cache import DatasetCache
-from src.data.solver import SolverSettings
 from src.evaluation import (
     ClosedLoop,
     evaluate,
@@ -98,8 +98,8 @@ def main() -> None:
 
     problem = make_problem("burgers")
     lqr = solve_lqr(problem)
-    settings = SolverSettings()
-    mc = monte_carlo_set(problem, args.cache_dir, seed=0, n_jobs=args.n_jobs)
+    settings = solver_settings("burgers")
+    mc = monte_carlo_set(problem, args.cache_dir, seed=0, settings=settings, n_jobs=args.n_jobs)
     train_set, _ = DatasetCache(args.cache_dir, problem, "train", 0, settings).get(
         args.ntraj, n_jobs=args.n_jobs
     )

@@ -17,9 +17,9 @@ import time
 import numpy as np
 import torch
 
+from src.config import solver_settings
 from src.control import solve_lqr
 from src.data.cache import DatasetCache
-from src.data.solver import SolverSettings
 from src.models import ARCHITECTURES, Scaling, make_controller
 from src.problems import make_problem
 from src.runtime import reuse_freed_memory
@@ -54,7 +54,7 @@ def main() -> None:
 
     problem = make_problem("burgers")
     lqr = solve_lqr(problem)
-    cache = DatasetCache(args.cache_dir, problem, "train", 0, SolverSettings())
+    cache = DatasetCache(args.cache_dir, problem, "train", 0, solver_settings("burgers"))
     rows = []
     print(f"Burgers 64, training sets of seed 0, one torch thread, max_iter={args.max_iter}")
     header = (

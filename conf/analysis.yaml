@@ -9,4 +9,4 @@ out_dir: experiments/${problem.name}
 
 hydra:
   run:
-    dir: outputs/analysis/${now:%Y-%m-%d}/${now:%H-%M-%S}
+    dir: outputs/analysis/${now:%Y-%m-%d}/${now:%H-%M-%S}-${process_id:}

@@ -4,16 +4,18 @@ defaults:
   - problem: burgers
   - arch: u_qrnet
   - solver: indirect
+  # a problem's own solver values: conf/solver_defaults/<method>/<problem>.yaml (if any)
+  - optional solver_defaults@solver: ${solver}/${problem}
   - train: lbfgs
   - eval: paper
   - tracking: local
   - override hydra/launcher: joblib   # sweep jobs in parallel processes, one per core
   - _self_
 
-ntraj: 32               # training trajectories (SPEC 2: 8, 16, 32, 64, 128)
+ntraj: 32               # training trajectories (protocol §2: 8, 16, 32, 64, 128)
 seed: 0                 # the trial: training-set initial conditions and weight initialisation
 threads: 1              # torch and BLAS threads of the job (a sweep runs one job per core)
-n_jobs: 1               # BVP worker processes when a data set has to be solved first
+n_jobs: -1              # BVP workers when a data set has to be solved first (-1: every core)
 cache_dir: data/cache   # datasets (relative to where the command is run)
 models_dir: data/models # trained models, so that a rerun retrains nothing
 progress: true
@@ -26,9 +28,9 @@ hydra:
   # the joblib launcher's n_jobs defaults to -1: a worker process per core (jobs run on
   # `threads` threads each); hydra/launcher=submitit_slurm sends the jobs to a SLURM cluster
   run:
-    dir: outputs/run/${now:%Y-%m-%d}/${now:%H-%M-%S}
+    dir: outputs/run/${now:%Y-%m-%d}/${now:%H-%M-%S}-${process_id:}
   sweep:
-    dir: multirun/run/${now:%Y-%m-%d}/${now:%H-%M-%S}
+    dir: multirun/run/${now:%Y-%m-%d}/${now:%H-%M-%S}-${process_id:}
     subdir: ${hydra.job.num}
   callbacks:
     sweep:

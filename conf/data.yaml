@@ -2,6 +2,8 @@
 defaults:
   - problem: burgers
   - solver: indirect
+  # a problem's own solver values: conf/solver_defaults/<method>/<problem>.yaml (if any)
+  - optional solver_defaults@solver: ${solver}/${problem}
   - _self_
 
 split: train            # train | test | any name: each split has its own random streams
@@ -15,7 +17,7 @@ progress: true
 
 hydra:
   run:
-    dir: outputs/data/${now:%Y-%m-%d}/${now:%H-%M-%S}
+    dir: outputs/data/${now:%Y-%m-%d}/${now:%H-%M-%S}-${process_id:}
   sweep:
-    dir: multirun/data/${now:%Y-%m-%d}/${now:%H-%M-%S}
+    dir: multirun/data/${now:%Y-%m-%d}/${now:%H-%M-%S}-${process_id:}
     subdir: ${hydra.job.num}

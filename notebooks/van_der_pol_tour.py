@@ -13,9 +13,9 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
+from src.config import solver_settings
 from src.control import solve_lqr
 from src.data.cache import DatasetCache
-from src.data.solver import SolverSettings
 from src.evaluation import evaluate, monte_carlo_set
 from src.models import Scaling, make_controller
 from src.problems import make_problem
@@ -30,6 +30,7 @@ cache_dir = Path(tempfile.mkdtemp(prefix="qrlab-tour-"))
 
 # %%
 problem = make_problem("van_der_pol")
+settings = solver_settings("van_der_pol")  # the indirect solver's settings the CLIs use
 lqr = solve_lqr(problem)
 print(
     "LQR gain K =",
@@ -40,13 +41,13 @@ print(
 
 
 def data_set(split: str, ntraj: int):
-    return DatasetCache(cache_dir, problem, split, 0, SolverSettings()).get(ntraj, progress=False)[
-        0
-    ]
+    return DatasetCache(cache_dir, problem, split, 0, settings).get(ntraj, progress=False)[0]
 
 
 train_set, test_set = data_set("train", 8), data_set("test", 8)
-mc_set = monte_carlo_set(problem, cache_dir, count=20, radius=1.2, progress=False)
+mc_set = monte_carlo_set(
+    problem, cache_dir, count=20, radius=1.2, settings=settings, progress=False
+)
 print(
     f"{train_set.n_points} training points, {test_set.n_points} test points, "
     f"{len(mc_set.V0)} Monte Carlo ICs"

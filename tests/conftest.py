@@ -8,13 +8,13 @@ import pytest
 os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
 
 
+#: Independently solved optimal costs, with their provenance (``tests/data/optimal_costs.json``).
+REFERENCE_COSTS = Path(__file__).resolve().parent / "data" / "optimal_costs.json"
+
+
 def reference_costs() -> dict:
-    """``shared/reference/optimal_costs.json`` beside the checkout; ``$QRLAB_SHARED`` overrides."""
-    shared = Path(os.environ.get("QRLAB_SHARED", Path(__file__).resolve().parents[2] / "shared"))
-    path = shared / "reference" / "optimal_costs.json"
-    if not path.exists():
-        raise FileNotFoundError(f"reference costs not found at {path}; set QRLAB_SHARED")
-    return json.loads(path.read_text())
+    """The reference optimal costs per problem (see the file's ``provenance``)."""
+    return json.loads(REFERENCE_COSTS.read_text())
 
 
 @pytest.fixture
@@ -33,15 +33,15 @@ def finite_difference_jacobian(fun, x: np.ndarray, eps: float = 1e-6) -> np.ndar
 
 
 def _datasets(tmp_path_factory, problem_name: str, n_train: int, n_test: int, **params):
+    from src.config import solver_settings
     from src.data.cache import DatasetCache
-    from src.data.solver import SolverSettings
     from src.problems import make_problem
 
     root = tmp_path_factory.mktemp(f"data-{problem_name}")
     problem = make_problem(problem_name, **params)
     get = {}
     for split, count in (("train", n_train), ("test", n_test)):
-        cache = DatasetCache(root, problem, split, 0, SolverSettings())
+        cache = DatasetCache(root, problem, split, 0, solver_settings(problem_name))
         get[split], _ = cache.get(count, n_jobs=1, progress=False)
     return problem, get["train"], get["test"]
 

@@ -2,10 +2,12 @@ import numpy as np
 import pytest
 from conftest import reference_costs
 
+from src.config import solver_settings
 from src.control import solve_lqr
 from src.data.checks import trajectory_failures
 from src.data.collocation import initial_layer, solve_collocation
-from src.data.solver import SolverSettings, make_solver
+from src.data.indirect import IndirectSettings
+from src.data.solver import make_solver, solver_settings_from_dict
 from src.data.trajectory import lqr_warm_start
 from src.problems import make_problem
 from src.problems.base import OptimalControlProblem
@@ -18,7 +20,6 @@ class LinearQuadratic(OptimalControlProblem):
 
     name = "linear_quadratic"
     n_states, n_controls = 3, 1
-    horizon_initial, horizon_max = 20.0, 80.0
 
     def __init__(self):
         self.A = np.array([[0.3, 1.0, 0.0], [0.0, -0.5, 1.0], [0.2, 0.0, -1.0]])
@@ -59,7 +60,11 @@ class LinearQuadratic(OptimalControlProblem):
 def test_linear_quadratic_bvp_is_lqr(backend, rng):
     p = LinearQuadratic()
     lqr = solve_lqr(p)
-    solver = make_solver(p, lqr, SolverSettings(backend=backend, tol=1e-6))
+    solver = make_solver(
+        p,
+        lqr,
+        IndirectSettings(backend=backend, tol=1e-6, horizon_initial=20.0, horizon_max=80.0),
+    )
     for x0 in p.sample_initial_conditions(rng, 3):
         traj = solver.solve(x0)
         scale = np.abs(traj.lam).max()
@@ -81,7 +86,7 @@ def _assert_accepted(problem, traj, x0):
 def test_accepted_trajectories_pass_the_checks(name, params, rng):
     p = make_problem(name, **params)
     lqr = solve_lqr(p)
-    solver = make_solver(p, lqr, SolverSettings())
+    solver = make_solver(p, lqr, solver_settings(name))
     for x0 in p.sample_initial_conditions(rng, 4):
         traj = solver.solve(x0)
         _assert_accepted(p, traj, x0)
@@ -92,7 +97,7 @@ def test_accepted_trajectories_pass_the_checks(name, params, rng):
 
 def test_van_der_pol_reproduces_reference_costs():
     p = make_problem("van_der_pol")
-    solver = make_solver(p, solve_lqr(p), SolverSettings())
+    solver = make_solver(p, solve_lqr(p), solver_settings("van_der_pol"))
     for case in REFERENCE["van_der_pol"]:
         traj = solver.solve(np.array(case["x0"]))
         assert traj.V[0] == pytest.approx(case["V0"], rel=1e-5)
@@ -103,7 +108,7 @@ def test_van_der_pol_reproduces_reference_costs():
 def test_burgers_reproduces_reference_costs_and_beats_lqr():
     p = make_problem("burgers")
     lqr = solve_lqr(p)
-    solver = make_solver(p, lqr, SolverSettings())
+    solver = make_solver(p, lqr, solver_settings("burgers"))
     for case in REFERENCE["burgers"]:
         x0 = np.array(case["x0"])
         traj = solver.solve(x0)
@@ -119,8 +124,8 @@ def test_burgers_reproduces_reference_costs_and_beats_lqr():
 def test_direct_and_indirect_solvers_agree_on_burgers():
     p = make_problem("burgers")
     lqr = solve_lqr(p)
-    indirect = make_solver(p, lqr, SolverSettings())
-    direct = make_solver(p, lqr, SolverSettings(method="direct"))
+    indirect = make_solver(p, lqr, solver_settings("burgers"))
+    direct = make_solver(p, lqr, solver_settings("burgers", "direct"))
     x0 = np.array(REFERENCE["burgers"][1]["x0"])
     a, b = indirect.solve(x0), direct.solve(x0)
     _assert_accepted(p, b, x0)
@@ -139,9 +144,9 @@ def test_direct_and_indirect_agree_on_van_der_pol_unsaturated():
     p = make_problem("van_der_pol")
     lqr = solve_lqr(p)
     x0 = np.array([0.3, 0.2])
-    a = make_solver(p, lqr, SolverSettings()).solve(x0)
+    a = make_solver(p, lqr, solver_settings("van_der_pol")).solve(x0)
     assert np.abs(a.u).max() < 0.9  # the control stays inside its bounds
-    b = make_solver(p, lqr, SolverSettings(method="direct")).solve(x0)
+    b = make_solver(p, lqr, solver_settings("van_der_pol", "direct")).solve(x0)
     assert a.V[0] == pytest.approx(b.V[0], rel=1e-6)
     np.testing.assert_allclose(a.lam[0], b.lam[0], rtol=1e-4, atol=1e-6)
     np.testing.assert_allclose(a.u[0], b.u[0], rtol=1e-4, atol=1e-6)
@@ -151,8 +156,8 @@ def test_riccati_and_scipy_backends_agree():
     p = make_problem("van_der_pol")
     lqr = solve_lqr(p)
     x0 = np.array([1.0, 2.0])
-    a = make_solver(p, lqr, SolverSettings(backend="riccati", tol=1e-6)).solve(x0)
-    b = make_solver(p, lqr, SolverSettings(backend="scipy", tol=1e-6)).solve(x0)
+    a = make_solver(p, lqr, solver_settings("van_der_pol", backend="riccati", tol=1e-6)).solve(x0)
+    b = make_solver(p, lqr, solver_settings("van_der_pol", backend="scipy", tol=1e-6)).solve(x0)
     assert a.V[0] == pytest.approx(b.V[0], rel=1e-6)
     np.testing.assert_allclose(a.lam[0], b.lam[0], rtol=1e-5)
 
@@ -165,7 +170,7 @@ def test_warm_start_is_the_lqr_closed_loop():
     np.testing.assert_allclose(warm.lam, lqr.costate(warm.x))
     assert J == warm.V[0] + lqr.value(warm.x[-1])[0] and warm.V[-1] == 0.0
     # A failing solution is reported, not accepted: corrupt V(0).
-    solver = make_solver(p, lqr, SolverSettings())
+    solver = make_solver(p, lqr, solver_settings("burgers"))
     traj = solver.solve(x0)
     traj.V = traj.V * 1.1
     failures = trajectory_failures(p, traj, x0, J)
@@ -215,20 +220,27 @@ def test_initial_layer_damps_stiff_modes_on_burgers():
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [
-        ({"initial_layer_step": -1.0}, "initial_layer_step"),
-        ({"initial_layer_growth": 1.0}, "initial_layer_growth"),
-        ({"tol": 1e-14}, "infeasible"),
-        ({"tol": 2.0}, "infeasible"),
-        ({"method": "shooting"}, "unknown solver method"),
-        ({"backend": "magic"}, "unknown indirect backend"),
-        ({"horizon_factor": 1.0}, "horizon_factor"),
+        ({"initial_layer_step": -1.0}, r"solver\.initial_layer_step: must be >= 0"),
+        ({"initial_layer_growth": 1.0}, r"solver\.initial_layer_growth: must exceed 1"),
+        ({"tol": 1e-14}, r"solver\.tol: must lie in \[1e-10, 1\)"),
+        ({"tol": 2.0}, r"solver\.tol: must lie in"),
+        ({"tol": "abc"}, r"solver\.tol: must be a number, got 'abc'"),
+        ({"max_nodes": 99.5}, r"solver\.max_nodes: must be an integer"),
+        ({"method": "shooting"}, r"solver\.method: must be one of indirect, direct"),
+        ({"backend": "magic"}, r"solver\.backend: must be one of riccati, scipy"),
+        ({"horizon_factor": 1.0}, r"solver\.horizon_factor: must exceed 1"),
+        ({"steady_tol": -1e-5}, r"solver\.steady_tol: must be positive"),
+        ({"cut_tol": 0.0}, r"solver\.cut_tol: must be positive"),
+        ({"warm_start_rtol": -1.0}, r"solver\.warm_start_rtol: must lie in \(0, 1\)"),
+        ({"horizon_max": 10.0}, r"solver\.horizon_max: must be at least horizon_initial"),
+        ({"intervals": 80}, r"unknown indirect solver settings: intervals"),
+        ({"method": "direct", "tol": 1e-4}, r"unknown direct solver settings: tol"),
+        ({"method": "direct", "intervals": 0}, r"solver\.intervals: must be at least 1"),
     ],
 )
 def test_bad_solver_settings_are_clear_errors(kwargs, match):
     with pytest.raises(ValueError, match=match):
-        SolverSettings(**kwargs)
-    with pytest.raises(ValueError, match="unknown solver settings: colour"):
-        SolverSettings.from_dict({"colour": 1})
+        solver_settings_from_dict(kwargs)
 
 
 @pytest.mark.parametrize("n", [8, 64])
@@ -266,7 +278,7 @@ def test_structured_and_dense_jacobians_give_the_same_trajectory():
     )[0]
     trajs = []
     for p in (make_problem("burgers", n_states=16), DenseBurgers(n_states=16)):
-        trajs.append(make_solver(p, solve_lqr(p), SolverSettings()).solve(x0))
+        trajs.append(make_solver(p, solve_lqr(p), solver_settings("burgers")).solve(x0))
     assert trajs[0].t.shape == trajs[1].t.shape
     np.testing.assert_allclose(trajs[0].V, trajs[1].V, rtol=1e-10, atol=1e-14)
     np.testing.assert_allclose(trajs[0].lam, trajs[1].lam, rtol=1e-8, atol=1e-12)

@@ -1,3 +1,4 @@
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -7,7 +8,7 @@ from conftest import finite_difference_jacobian as fd
 
 from src.control import saturate, solve_lqr
 from src.models import ARCHITECTURES, Scaling, make_controller
-from src.models.io import load_controller, save_controller
+from src.models.io import CorruptModelFile, load_controller, save_controller
 from src.models.mlp import MLP
 from src.problems import make_problem
 
@@ -161,6 +162,50 @@ def test_loading_refuses_other_problems_architectures_and_garbage(tmp_path):
         load_controller(garbage, problem)
 
 
+def _tensor_data_offsets(path):
+    """Byte offsets of the stored tensors' data inside a ``torch.save`` zip file."""
+    with zipfile.ZipFile(path) as zf:
+        for info in zf.infolist():
+            if "/data/" in info.filename and info.file_size >= 64:
+                start = info.header_offset + 30 + len(info.filename) + len(info.extra)
+                yield start, info.file_size
+
+
+def test_a_flipped_byte_in_a_model_file_is_detected(tmp_path):
+    """torch.load does not check the zip CRCs: without the file's checksum a flipped byte in
+    a weight loads silently as another model."""
+    problem = make_problem("van_der_pol")
+    model = _random_model("u_qrnet", problem)
+    path = save_controller(model, tmp_path / "m.pt", extra={"training": {"seconds": 1.5}})
+    original = path.read_bytes()
+    offsets = list(_tensor_data_offsets(path))
+    assert offsets
+    for start, size in offsets:
+        data = bytearray(original)
+        data[start + size // 2] ^= 0x01
+        path.write_bytes(bytes(data))
+        with pytest.raises(CorruptModelFile, match="does not match its checksum"):
+            load_controller(path, problem)
+    path.write_bytes(original)
+    load_controller(path, problem)  # the intact file loads
+
+
+def test_loading_a_model_never_writes_into_the_problem(tmp_path):
+    """Buffers are copies: a state dict loaded into the model leaves the problem as it was."""
+    problem = make_problem("van_der_pol")
+    model = _random_model("u_qrnet", problem)
+    with torch.no_grad():
+        for buffer in model.buffers():
+            buffer.add_(0.5)
+    np.testing.assert_array_equal(problem.u_max, [1.0])
+    np.testing.assert_array_equal(problem.x_f, [0.0, 0.0])
+    state = {k: v.clone() for k, v in model.state_dict().items()}
+    state["u_max"].fill_(0.5)
+    fresh = make_controller("u_qrnet", problem, solve_lqr(problem))
+    fresh.load_state_dict(state)
+    assert float(fresh.u_max) == 0.5 and problem.u_max[0] == 1.0
+
+
 def test_bad_architectures_and_sizes_are_clear_errors():
     problem = make_problem("van_der_pol")
     lqr = solve_lqr(problem)
@@ -168,8 +213,10 @@ def test_bad_architectures_and_sizes_are_clear_errors():
         make_controller("resnet", problem, lqr)
     with pytest.raises(ValueError, match="MLP sizes must be positive"):
         make_controller("u_qrnet", problem, lqr, neurons=0)
-    with pytest.raises(ValueError, match="bad parameters for architecture 'u_qrnet'"):
+    with pytest.raises(ValueError, match=r"unknown arch settings: width \(known: costate_weight"):
         make_controller("u_qrnet", problem, lqr, width=3)
+    with pytest.raises(ValueError, match=r"arch\.neurons: must be an integer, got 8\.5"):
+        make_controller("u_qrnet", problem, lqr, neurons=8.5)
 
 
 def test_every_architecture_has_a_config_that_builds_it():

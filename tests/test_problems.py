@@ -123,8 +123,12 @@ def test_initial_conditions_follow_the_distributions(rng):
 def test_unknown_problem_and_bad_parameters_are_clear_errors():
     with pytest.raises(ValueError, match=r"unknown problem 'pendulum'.*burgers"):
         make_problem("pendulum")
-    with pytest.raises(ValueError, match="bad parameters for problem 'burgers'"):
+    with pytest.raises(ValueError, match=r"unknown problem settings: viscosity \(known: beta"):
         make_problem("burgers", viscosity=1.0)
-    with pytest.raises(ValueError, match="n_states >= 2"):
+    with pytest.raises(ValueError, match=r"problem\.n_states: Burgers needs at least 2 nodes"):
         make_problem("burgers", n_states=1)
+    with pytest.raises(ValueError, match=r"problem\.mu: must be a number, got 'abc'"):
+        make_problem("van_der_pol", mu="abc")
+    with pytest.raises(ValueError, match=r"problem\.u_max: must be positive"):
+        make_problem("van_der_pol", u_max=0)
     assert set(PROBLEMS) >= {"burgers", "van_der_pol"}

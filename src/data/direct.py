@@ -15,7 +15,10 @@ with ``b`` the Radau quadrature weights, and ``λ(0)`` is minus the multiplier o
 
 from __future__ import annotations
 
+import dataclasses
 import time
+from dataclasses import dataclass
+from typing import Any, ClassVar
 
 import numpy as np
 import scipy.sparse
@@ -23,9 +26,53 @@ from scipy.optimize import brentq
 
 from src.control.lqr import LQR
 from src.data.checks import accept, reached_steady_state
-from src.data.solver import SolverSettings
 from src.data.trajectory import BVPFailure, Trajectory, lqr_warm_start
 from src.problems.base import OptimalControlProblem
+from src.settings import check_fields, require
+
+
+@dataclass(frozen=True)
+class DirectSettings:
+    """Everything that determines how the direct method solves a trajectory (all of it is in
+    the dataset key; ``conf/solver/direct.yaml``).
+
+    Attributes
+    ----------
+    intervals, degree
+        Mesh intervals ``N`` and the Radau degree.
+    horizon
+        The fixed horizon ``T``.
+    first_interval
+        The first interval of the geometric mesh, as a multiple of ``1/N``.
+    steady_tol
+        ``L`` and ``‖f‖`` at ``T`` below which the solution counts as having reached a
+        steady state (else it is rejected).
+    cut_tol
+        Samples are kept up to the first point whose running cost is below this.
+    """
+
+    method: ClassVar[str] = "direct"
+    config_path: ClassVar[str] = "solver"
+
+    intervals: int = 60
+    degree: int = 3
+    horizon: float = 60.0
+    first_interval: float = 1.0
+    steady_tol: float = 1e-5
+    cut_tol: float = 1e-5
+
+    def __post_init__(self) -> None:
+        check_fields(self)
+        require(self.intervals >= 1, self, "intervals", "must be at least 1")
+        require(self.degree >= 1, self, "degree", "must be at least 1")
+        require(self.horizon > 0, self, "horizon", "must be positive")
+        require(self.first_interval > 0, self, "first_interval", "must be positive")
+        require(self.steady_tol > 0, self, "steady_tol", "must be positive")
+        require(self.cut_tol > 0, self, "cut_tol", "must be positive")
+
+    def to_dict(self) -> dict[str, Any]:
+        """The settings with their ``method``: what the dataset key hashes."""
+        return {"method": self.method, **dataclasses.asdict(self)}
 
 
 def geometric_mesh(horizon: float, intervals: int, first: float) -> np.ndarray:
@@ -62,14 +109,14 @@ def radau_tableau(degree: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 class DirectSolver:
-    """Radau collocation + IPOPT (SPEC 2's accepted second solver)."""
+    """Radau collocation + IPOPT (protocol §2's accepted second solver)."""
 
-    def __init__(self, problem: OptimalControlProblem, lqr: LQR, settings: SolverSettings):
+    def __init__(self, problem: OptimalControlProblem, lqr: LQR, settings: DirectSettings):
         self.problem = problem
         self.lqr = lqr
         self.settings = settings
         self.mesh = geometric_mesh(
-            settings.horizon_direct,
+            settings.horizon,
             settings.intervals,
             settings.first_interval / settings.intervals,
         )
@@ -139,7 +186,7 @@ class DirectSolver:
         n, m, N = p.n_states, p.n_controls, s.intervals
         K = N * d
         x0 = np.asarray(x0, dtype=np.float64)
-        warm, J_lqr = lqr_warm_start(p, self.lqr, x0, s.horizon_direct, rtol=1e-6, atol=1e-12)
+        warm, J_lqr = lqr_warm_start(p, self.lqr, x0, s.horizon, rtol=1e-6, atol=1e-12)
         Xg = np.stack([np.interp(self.t_stage, warm.t, warm.x[:, i]) for i in range(n)])
         Ug = self.lqr.control(Xg.T).T
         if p.bounded:
@@ -180,13 +227,13 @@ class DirectSolver:
             lam=np.vstack([lam0, lam]),
             u=np.vstack([u0, U]),
             V=np.concatenate([[V_start[0]], V_stage.ravel()]),
-            horizon=s.horizon_direct,
+            horizon=s.horizon,
         )
         if not reached_steady_state(p, traj.x[-1:], traj.u[-1:], s.steady_tol):
-            raise BVPFailure(f"no steady state reached by T={s.horizon_direct:g}")
+            raise BVPFailure(f"no steady state reached by T={s.horizon:g}")
         traj = accept(p, traj, x0, J_lqr, s.cut_tol)
         traj.info = {
-            "horizon": s.horizon_direct,
+            "horizon": s.horizon,
             "nodes": int(traj.t.size),
             "ipopt_iterations": int(stats["iter_count"]),
             "J_lqr": J_lqr,

@@ -16,8 +16,12 @@ from src.control.lqr import LQR
 from src.models.base import Controller, Prediction
 from src.models.scaling import Scaling
 from src.problems.base import OptimalControlProblem
+from src.settings import SettingsError, check_parameters, setting_error
 
-#: name -> "module:Class" (SPEC 3 plus the two jac variants).
+#: Constructor arguments the platform supplies itself (not settings of an architecture).
+_SUPPLIED = ("problem", "lqr", "scaling", "n_out", "generator")
+
+#: name -> "module:Class" (protocol §3 plus the two jac variants).
 ARCHITECTURES: dict[str, str] = {
     "lqr": "src.models.lqr:LQRController",
     "v_nn": "src.models.value:ValueNN",
@@ -35,8 +39,9 @@ ARCHITECTURES: dict[str, str] = {
 def controller_class(arch: str) -> type[Controller]:
     """The class registered as ``arch``."""
     if arch not in ARCHITECTURES:
-        raise ValueError(
-            f"unknown architecture {arch!r}; available: {', '.join(sorted(ARCHITECTURES))}"
+        raise setting_error(
+            "arch.name",
+            f"unknown architecture {arch!r}; available: {', '.join(sorted(ARCHITECTURES))}",
         )
     module, cls = ARCHITECTURES[arch].split(":")
     return getattr(importlib.import_module(module), cls)
@@ -53,16 +58,21 @@ def make_controller(
     """Build architecture ``arch`` for ``problem`` with weights drawn from ``seed``.
 
     ``scaling`` defaults to none (fit one with :meth:`Scaling.from_data` before training);
-    ``params`` are the architecture's hyperparameters (``conf/arch/<arch>.yaml``).
+    ``params`` are the architecture's hyperparameters (``conf/arch/<arch>.yaml``), checked by
+    name and type first: a bad one is a :class:`~src.settings.SettingsError` naming it
+    (``arch.<parameter>``).
     """
     cls = controller_class(arch)
+    params = check_parameters(cls, params, "arch", exclude=_SUPPLIED)
     scaling = scaling or Scaling.identity(problem.n_states, problem.n_controls)
     if cls.family != "lqr":
         params["generator"] = torch.Generator().manual_seed(int(seed))
     try:
         return cls(problem, lqr, scaling, **params)
-    except TypeError as exc:
-        raise ValueError(f"bad parameters for architecture {arch!r}: {exc}") from exc
+    except SettingsError:
+        raise
+    except ValueError as exc:
+        raise SettingsError(f"arch: {exc}") from exc
 
 
 __all__ = ["ARCHITECTURES", "Controller", "Prediction", "Scaling", "make_controller"]

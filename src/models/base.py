@@ -1,4 +1,4 @@
-"""The controller interface shared by every architecture (SPEC 3).
+"""The controller interface shared by every architecture (protocol §3).
 
 A controller is a ``torch.nn.Module`` in float64 that maps states to a prediction
 ``(û, λ̂, V̂)`` — ``λ̂`` and ``V̂`` where the architecture has them — from which the
@@ -118,7 +118,8 @@ class Controller(nn.Module):
         self.bounded = problem.bounded
 
         def buffer(name: str, value: Any) -> None:
-            self.register_buffer(name, torch.as_tensor(np.asarray(value), dtype=torch.float64))
+            # a copy: loading a state dict writes into buffers, never into the problem's arrays
+            self.register_buffer(name, torch.tensor(np.asarray(value), dtype=torch.float64))
 
         buffer("x_f", problem.x_f)
         buffer("u_f", problem.u_f)

@@ -1,7 +1,15 @@
-"""Saving and loading controllers: one file that rebuilds the model without its data."""
+"""Saving and loading controllers: one file that rebuilds the model without its data.
+
+A model file (``torch.save``, written atomically) holds plain data only — tensors, dicts,
+lists, strings and numbers — so it is read with ``weights_only=True``, and a sha256 of its
+whole content (:func:`content_digest`), checked on load: ``torch.load`` does not verify the
+zip CRCs, so a flipped byte in the tensor data would otherwise load silently.
+"""
 
 from __future__ import annotations
 
+import hashlib
+import json
 from pathlib import Path
 from typing import Any
 
@@ -15,13 +23,49 @@ from src.models.base import Controller
 from src.models.scaling import Scaling
 from src.problems.base import OptimalControlProblem
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+
+
+class CorruptModelFile(ValueError):
+    """A model file that cannot be read back whole, or that is not a controller file."""
+
+
+def content_digest(payload: dict[str, Any]) -> str:
+    """sha256 of a model file's content: every entry but ``sha256`` as JSON, tensors by name,
+    dtype, shape and bytes."""
+    h = hashlib.sha256()
+    tensors: dict[str, torch.Tensor] = {}
+
+    def plain(value: Any, where: str) -> Any:
+        if isinstance(value, torch.Tensor):
+            tensors[where] = value
+            return f"<tensor {where}>"
+        if isinstance(value, dict):
+            return {str(k): plain(v, f"{where}/{k}") for k, v in value.items()}
+        if isinstance(value, list | tuple):
+            return [plain(v, f"{where}/{i}") for i, v in enumerate(value)]
+        return value
+
+    rest = plain({k: v for k, v in payload.items() if k != "sha256"}, "")
+    h.update(json.dumps(rest, sort_keys=True).encode())
+    for where in sorted(tensors):
+        t = tensors[where].detach().cpu().contiguous()
+        h.update(f"{where}:{t.dtype}:{tuple(t.shape)}".encode())
+        h.update(t.numpy().tobytes())
+    return h.hexdigest()
+
+
+def _plain_number(value: Any) -> Any:
+    if isinstance(value, np.generic):
+        return value.item()
+    raise TypeError(f"not storable in a model file: {type(value).__name__}")
 
 
 def save_controller(
     model: Controller, path: str | Path, extra: dict[str, Any] | None = None
 ) -> Path:
-    """Write ``model`` (state dict, scaling, architecture, problem identity) atomically."""
+    """Write ``model`` (state dict, scaling, architecture, problem identity) and its
+    checksum atomically."""
     path = Path(path)
     payload = {
         "format_version": FORMAT_VERSION,
@@ -29,9 +73,11 @@ def save_controller(
         "hyperparameters": model.hyperparameters(),
         "problem": model.problem_config,
         "scaling": model.scaling.to_dict(),
-        "state_dict": model.state_dict(),
-        "extra": extra or {},
+        "state_dict": {k: v.detach().cpu().clone() for k, v in model.state_dict().items()},
+        # plain JSON values (numpy scalars made Python numbers): what weights_only loads
+        "extra": json.loads(json.dumps(extra or {}, default=_plain_number)),
     }
+    payload["sha256"] = content_digest(payload)
     atomic_write(path, lambda f: torch.save(payload, f))
     return path
 
@@ -41,8 +87,9 @@ def load_controller(
 ) -> Controller:
     """Rebuild the controller saved at ``path`` for ``problem``.
 
-    Refuses, with a message that says why, a file that is not a controller, was saved for
-    another problem (or other parameters of it), or holds another architecture than ``arch``.
+    Refuses, with a message that says why (:class:`CorruptModelFile`), a file that is not a
+    controller, whose content does not match its checksum, was saved for another problem (or
+    other parameters of it), or holds another architecture than ``arch``.
     """
     return load_controller_with_extra(path, problem, arch)[0]
 
@@ -53,11 +100,13 @@ def load_controller_with_extra(
     """:func:`load_controller` and the ``extra`` dict saved with the model."""
     path = Path(path)
     try:
-        payload = torch.load(path, map_location="cpu", weights_only=False)
+        payload = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:
-        raise ValueError(f"{path} is not a readable controller file: {exc}") from exc
+        raise CorruptModelFile(f"{path} is not a readable controller file: {exc}") from exc
     if not isinstance(payload, dict) or payload.get("format_version") != FORMAT_VERSION:
-        raise ValueError(f"{path} is not a controller file of format {FORMAT_VERSION}")
+        raise CorruptModelFile(f"{path} is not a controller file of format {FORMAT_VERSION}")
+    if payload.get("sha256") != content_digest(payload):
+        raise CorruptModelFile(f"{path}: content does not match its checksum (corrupt file)")
     if payload["problem"] != problem.config():
         raise ValueError(
             f"{path} was saved for problem {payload['problem']}, not {problem.config()}"

@@ -11,6 +11,7 @@ import importlib
 from typing import Any
 
 from src.problems.base import OptimalControlProblem
+from src.settings import SettingsError, check_parameters, setting_error
 
 #: name -> "module:Class"; modules are imported on first use.
 PROBLEMS: dict[str, str] = {
@@ -20,15 +21,22 @@ PROBLEMS: dict[str, str] = {
 
 
 def make_problem(name: str, **params: Any) -> OptimalControlProblem:
-    """Build the problem registered as ``name`` with constructor ``params``."""
+    """Build the problem registered as ``name`` with constructor ``params``, checked by name
+    and type first; a bad parameter is a :class:`~src.settings.SettingsError` naming it
+    (``problem.<parameter>``)."""
     if name not in PROBLEMS:
-        raise ValueError(f"unknown problem {name!r}; available: {', '.join(sorted(PROBLEMS))}")
+        raise setting_error(
+            "problem.name", f"unknown problem {name!r}; available: {', '.join(sorted(PROBLEMS))}"
+        )
     module, cls = PROBLEMS[name].split(":")
     problem_cls = getattr(importlib.import_module(module), cls)
+    params = check_parameters(problem_cls, params, "problem")
     try:
         return problem_cls(**params)
-    except TypeError as exc:
-        raise ValueError(f"bad parameters for problem {name!r}: {exc}") from exc
+    except SettingsError:
+        raise
+    except ValueError as exc:
+        raise SettingsError(f"problem.{exc}") from exc
 
 
 __all__ = ["PROBLEMS", "OptimalControlProblem", "make_problem"]

@@ -43,15 +43,6 @@ class OptimalControlProblem(ABC):
     R: np.ndarray
     u_min: np.ndarray | None = None
     u_max: np.ndarray | None = None
-    #: Horizon continuation defaults of SPEC 2 (initial and largest horizon).
-    horizon_initial: float = 30.0
-    horizon_max: float = 150.0
-    #: Default relative collocation residual of the indirect BVP solver.
-    residual_tol: float = 1e-4
-    #: First step of the geometric mesh layer at ``t = 0`` of the indirect solver, ``None`` for
-    #: none. Stiff problems need one: the collocation does not damp stiff modes (see
-    #: :func:`src.data.collocation.initial_layer`).
-    initial_layer_step: float | None = None
 
     # ------------------------------------------------------------------ primitives
     @abstractmethod

@@ -1,4 +1,4 @@
-"""The unstable Burgers'-type PDE of the paper (`eq: PS Burgers OCP`), SPEC 1.1.
+"""The unstable Burgers'-type PDE of the paper (`eq: PS Burgers OCP`), protocol §1.1.
 
 The PDE state is collocated at the ``n`` interior nodes of an ``(n+1)``-interval
 Chebyshev–Gauss–Lobatto grid (zero Dirichlet boundaries), giving
@@ -30,7 +30,7 @@ def _bump(xi: np.ndarray, lo: float, hi: float) -> np.ndarray:
 
 
 class Burgers(OptimalControlProblem):
-    """Stabilisation of the unstable Burgers'-type PDE (SPEC 1.1).
+    """Stabilisation of the unstable Burgers'-type PDE (protocol §1.1).
 
     Parameters
     ----------
@@ -44,16 +44,16 @@ class Burgers(OptimalControlProblem):
 
     name = "burgers"
     n_controls = 2
-    horizon_initial = 30.0
-    horizon_max = 150.0
-    # νD2 makes the closed loop stiff (eigenvalues down to about -1.7e4).
-    initial_layer_step = 1e-6
 
     def __init__(
         self, n_states: int = 64, nu: float = 0.02, beta: float = 0.1, n_modes: int = 10
     ) -> None:
         if int(n_states) < 2:
-            raise ValueError(f"Burgers needs n_states >= 2, got {n_states}")
+            raise ValueError(f"n_states: Burgers needs at least 2 nodes, got {n_states}")
+        if not nu > 0:
+            raise ValueError(f"nu: the viscosity must be positive, got {nu}")
+        if int(n_modes) < 1:
+            raise ValueError(f"n_modes: must be at least 1, got {n_modes}")
         self.n_states = n = int(n_states)
         self.nu = float(nu)
         self.beta = float(beta)
@@ -138,7 +138,7 @@ class Burgers(OptimalControlProblem):
         return A, F, 2.0 * self.weights + self._curvature_diagonal(x, lam)
 
     def norm(self, x: np.ndarray) -> np.ndarray:
-        """The quadrature norm ``‖x‖_w = sqrt(Σ_j w_j x_j²)`` (SPEC 1.1)."""
+        """The quadrature norm ``‖x‖_w = sqrt(Σ_j w_j x_j²)`` (protocol §1.1)."""
         e = as_batch(x, self.n_states, "x") - self.x_f
         return np.sqrt(np.sum(self.weights * e * e, axis=1))
 

@@ -1,4 +1,4 @@
-"""Van der Pol oscillator with a saturated control (SPEC 1.2): small, fast, exercises ``σ``.
+"""Van der Pol oscillator with a saturated control (protocol §1.2): small, fast, exercises ``σ``.
 
 ẋ₁ = x₂,   ẋ₂ = μ(1 - x₁²)x₂ - x₁ + b u,   |u| ≤ u_max,   L = ¼x₁² + ½x₂² + 2u².
 """
@@ -13,14 +13,11 @@ from src.problems.base import OptimalControlProblem, as_batch
 
 
 class VanDerPol(OptimalControlProblem):
-    """Van der Pol stabilisation with ``|u| ≤ u_max`` (SPEC 1.2)."""
+    """Van der Pol stabilisation with ``|u| ≤ u_max`` (protocol §1.2)."""
 
     name = "van_der_pol"
     n_states = 2
     n_controls = 1
-    horizon_initial = 20.0
-    horizon_max = 120.0
-    residual_tol = 1e-5
 
     def __init__(
         self,
@@ -29,8 +26,10 @@ class VanDerPol(OptimalControlProblem):
         u_max: float = 1.0,
         x_bounds: tuple[float, float] = (3.0, 4.0),
     ) -> None:
-        if u_max <= 0:
-            raise ValueError(f"u_max must be positive, got {u_max}")
+        if not u_max > 0:
+            raise ValueError(f"u_max: must be positive, got {u_max}")
+        if len(x_bounds) != 2 or not all(v > 0 for v in x_bounds):
+            raise ValueError(f"x_bounds: must be two positive half-widths, got {x_bounds}")
         self.mu = float(mu)
         self.b = float(b)
         self.x_bounds = tuple(float(v) for v in x_bounds)

@@ -1,0 +1,154 @@
+"""The Hydra configs of ``conf/``: what the three CLIs share to check them, and composing them
+from Python.
+
+The rule every CLI follows: a setting that describes nothing runnable is refused before any
+work, with one message that names it and exit status 2, and nothing is recorded. The
+settings dataclasses check their own fields (:mod:`src.settings`); here are the checks of a
+whole config (unknown top-level keys, folders) and :func:`hydra_cli`, which gives Hydra's own
+composition errors (an unknown config group option, a malformed override) the same exit
+status.
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+import os
+import sys
+from collections.abc import Callable, Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+from omegaconf import DictConfig, ListConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
+
+from src.settings import SettingsError, check_value, setting_error
+
+#: The configs' folder (``conf/`` of the checkout).
+CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
+#: Exit status of a command whose settings describe nothing runnable.
+EXIT_INVALID = 2
+
+log = logging.getLogger(__name__)
+
+# ${process_id:} in the output folders' names (conf/*.yaml): commands started in the same
+# second get folders of their own
+OmegaConf.register_new_resolver("process_id", os.getpid, use_cache=True, replace=True)
+
+
+def config_dict(cfg: DictConfig) -> dict[str, Any]:
+    """``cfg`` without Hydra's own node as plain, resolved Python values; a bad interpolation
+    is a :class:`~src.settings.SettingsError`."""
+    plain = {}
+    try:
+        for key in cfg:
+            if key == "hydra":  # resolved by Hydra for its jobs, not ours to read
+                continue
+            node = cfg[key]
+            container = isinstance(node, DictConfig | ListConfig)
+            plain[key] = OmegaConf.to_container(node, resolve=True) if container else node
+    except OmegaConfBaseException as exc:
+        raise SettingsError(f"{exc}".splitlines()[0]) from exc
+    return plain
+
+
+def check_keys(params: Mapping[str, Any], known: Iterable[str], what: str = "top-level") -> None:
+    """Refuse keys of ``params`` not in ``known`` (``+foo=1`` would otherwise be ignored)."""
+    unknown = set(params) - set(known)
+    if unknown:
+        raise SettingsError(
+            f"unknown {what} settings: {', '.join(sorted(unknown))} "
+            f"(known: {', '.join(sorted(known))})"
+        )
+
+
+def check_scalar(params: Mapping[str, Any], name: str, kind: Any) -> Any:
+    """``params[name]`` checked against the annotation ``kind`` (see
+    :func:`src.settings.check_value`)."""
+    return check_value(params.get(name), kind, name)
+
+
+def check_folder(setting: str, value: Any, writable: bool = True) -> Path:
+    """The folder a path setting names (relative to where the command runs), refused if it
+    or a parent is a file, or (``writable``) if it cannot be created or written to."""
+    path = Path(check_value(value, str, setting))
+    path = path if path.is_absolute() else Path(os.getcwd(), path)
+    if path.exists() and not path.is_dir():
+        raise setting_error(setting, f"{path} is a file, not a folder")
+    existing = path
+    while not existing.exists():
+        existing = existing.parent
+    if not existing.is_dir():
+        raise setting_error(setting, f"{existing} is a file, not a folder")
+    if writable and not os.access(existing, os.W_OK | os.X_OK):
+        raise setting_error(setting, f"{existing} is not writable")
+    return path
+
+
+def check_jobs(params: Mapping[str, Any], name: str = "n_jobs") -> int:
+    """A worker count: a positive integer, or ``-1`` for every core."""
+    n = check_scalar(params, name, int)
+    if n == 0 or n < -1:
+        raise setting_error(name, f"must be a positive integer or -1 (every core), got {n}")
+    return n
+
+
+def hydra_cli(main: Callable[[], Any]) -> None:
+    """Run the ``@hydra.main`` function ``main`` so that a config Hydra cannot compose (an
+    unknown config group option, a malformed override) exits with status 2 and Hydra's
+    message, like every other invalid setting, rather than Hydra's status 1.
+
+    Hydra's ``HYDRA_FULL_ERROR`` makes it re-raise composition errors instead of exiting;
+    the jobs themselves never raise (they report through their outcomes).
+    """
+    from hydra.errors import (
+        ConfigCompositionException,
+        MissingConfigException,
+        OverrideParseException,
+    )
+
+    os.environ["HYDRA_FULL_ERROR"] = "1"
+    try:
+        main()
+    except (ConfigCompositionException, MissingConfigException, OverrideParseException) as exc:
+        message = str(exc).strip()
+        if exc.__cause__ is not None:
+            message += f"\n{exc.__cause__}"
+        print(f"invalid settings: {message}", file=sys.stderr)
+        sys.exit(EXIT_INVALID)
+
+
+def exit_invalid(exc: Exception) -> None:
+    """Report a refused setting in one line (standard error) and exit with status 2."""
+    print(f"invalid settings: {exc}", file=sys.stderr)
+    sys.exit(EXIT_INVALID)
+
+
+@functools.cache
+def _composed(config_name: str, overrides: tuple[str, ...], conf_dir: str) -> DictConfig:
+    from hydra import compose, initialize_config_dir
+
+    with initialize_config_dir(config_dir=conf_dir, version_base="1.3"):
+        return compose(config_name, overrides=list(overrides))
+
+
+def compose_config(
+    config_name: str = "config", overrides: Iterable[str] = (), conf_dir: Path = CONF_DIR
+) -> DictConfig:
+    """The config ``conf/<config_name>.yaml`` composed with ``overrides``, as the CLI would
+    (outside a running Hydra app: notebooks, tests, benchmarks). A copy; compositions are
+    kept per process."""
+    composed = _composed(config_name, tuple(overrides), str(Path(conf_dir).resolve()))
+    return OmegaConf.create(OmegaConf.to_container(composed))
+
+
+def solver_settings(
+    problem: str, method: str = "indirect", conf_dir: Path = CONF_DIR, **overrides: Any
+):
+    """The solver settings the CLIs use for ``problem`` (``conf/solver/<method>.yaml`` and the
+    problem's own values in ``conf/solver_defaults/<method>/<problem>.yaml``), with
+    ``overrides`` on top."""
+    from src.data.solver import solver_settings_from_dict
+
+    cfg = compose_config("data", [f"problem={problem}", f"solver={method}"], conf_dir)
+    return solver_settings_from_dict({**config_dict(cfg)["solver"], **overrides})
