@@ -1,13 +1,17 @@
+import contextlib
+import json
 import os
+import shutil
 import subprocess
 import sys
+import zipfile
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from src.config import solver_settings
 from src.data.cache import CorruptCacheFile, DatasetCache, load_dataset
-from src.data.solver import SolverSettings
 from src.problems import make_problem
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -15,7 +19,11 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def _cache(tmp_path, seed=0, split="train", **settings):
     return DatasetCache(
-        tmp_path, make_problem("van_der_pol"), split, seed, SolverSettings(**settings)
+        tmp_path,
+        make_problem("van_der_pol"),
+        split,
+        seed,
+        solver_settings("van_der_pol", **settings),
     )
 
 
@@ -53,7 +61,9 @@ def test_same_seed_is_bit_identical_whatever_the_worker_count(tmp_path):
 def test_key_covers_solver_settings_and_problem(tmp_path):
     a = _cache(tmp_path)
     b = _cache(tmp_path, tol=1e-6)
-    c = DatasetCache(tmp_path, make_problem("van_der_pol", mu=1.0), "train", 0, SolverSettings())
+    c = DatasetCache(
+        tmp_path, make_problem("van_der_pol", mu=1.0), "train", 0, solver_settings("van_der_pol")
+    )
     assert len({a.directory, b.directory, c.directory}) == 3
 
 
@@ -83,9 +93,10 @@ def test_corrupt_dataset_file_is_never_loaded(tmp_path, caplog):
 
 
 def test_bad_ntraj_is_a_clear_error(tmp_path):
-    for bad in (0, -3):
-        with pytest.raises(ValueError, match="ntraj must be a positive integer"):
+    for bad in (0, -3, 8.5, True, "4"):
+        with pytest.raises(ValueError, match="ntraj: must be a positive integer"):
             _cache(tmp_path).get(bad, progress=False)
+    assert not any(tmp_path.iterdir())  # nothing written
 
 
 def _cli(*args, cwd):
@@ -100,6 +111,7 @@ def _cli(*args, cwd):
     )
 
 
+@pytest.mark.slow
 def test_cli_generates_a_named_set_and_multiruns(tmp_path):
     out = _cli(
         "problem=van_der_pol", "split=test", "seed=3", "ntraj=2", "cache_dir=cache", cwd=tmp_path
@@ -116,15 +128,18 @@ def test_cli_generates_a_named_set_and_multiruns(tmp_path):
     assert len(sets) == 2
 
 
+@pytest.mark.slow
 def test_cli_bad_input_is_a_clear_error(tmp_path):
     out = _cli("problem=van_der_pol", "ntraj=0", "cache_dir=cache", cwd=tmp_path)
-    assert out.returncode != 0 and "ntraj must be a positive integer" in out.stdout + out.stderr
+    assert out.returncode == 2 and "ntraj: must be a positive integer" in out.stderr
     out = _cli("problem=pendulum", cwd=tmp_path)
-    assert out.returncode != 0 and "pendulum" in out.stderr
+    assert out.returncode == 2 and "pendulum" in out.stderr
     out = _cli("problem=van_der_pol", "solver.tol=1e-15", "cache_dir=cache", cwd=tmp_path)
-    assert out.returncode != 0 and "infeasible" in out.stdout + out.stderr
+    assert out.returncode == 2 and "solver.tol: must lie in" in out.stderr
+    assert not (tmp_path / "cache").exists()
 
 
+@pytest.mark.slow
 def test_cli_generates_the_monte_carlo_set_that_evaluation_reads(tmp_path):
     from src.evaluation import monte_carlo_set
     from src.problems import make_problem
@@ -140,7 +155,13 @@ def test_cli_generates_the_monte_carlo_set_that_evaluation_reads(tmp_path):
     assert out.returncode == 0, out.stderr
     path = Path(out.stdout.splitlines()[0])
     written = path.stat().st_mtime_ns
-    mc = monte_carlo_set(make_problem("van_der_pol"), tmp_path / "cache", count=2, progress=False)
+    mc = monte_carlo_set(
+        make_problem("van_der_pol"),
+        tmp_path / "cache",
+        count=2,
+        settings=solver_settings("van_der_pol"),
+        progress=False,
+    )
     assert mc.path == path and path.stat().st_mtime_ns == written  # read, not solved again
     np.testing.assert_allclose(np.linalg.norm(mc.x0, axis=1), 1.2, rtol=1e-12)
 
@@ -148,12 +169,13 @@ def test_cli_generates_the_monte_carlo_set_that_evaluation_reads(tmp_path):
 _CONCURRENT = """
 import sys, time
 from pathlib import Path
+from src.config import solver_settings
 from src.data.cache import DatasetCache
-from src.data.solver import SolverSettings
 from src.problems import make_problem
 
 root, me, other, ntraj = Path(sys.argv[1]), sys.argv[2], sys.argv[3], int(sys.argv[4])
-cache = DatasetCache(root / "cache", make_problem("van_der_pol"), "train", 0, SolverSettings())
+settings = solver_settings("van_der_pol")
+cache = DatasetCache(root / "cache", make_problem("van_der_pol"), "train", 0, settings)
 (root / me).touch()
 while not (root / other).exists():  # a barrier: both ask for their set at the same moment
     time.sleep(0.001)
@@ -162,6 +184,7 @@ print(dataset.metadata["newly_solved"])
 """
 
 
+@pytest.mark.slow
 def test_processes_asking_at_once_solve_each_trajectory_once(tmp_path):
     """Two processes (two sweep jobs) ask for 4 and 6 trajectories of one set at the same
     moment: with the set's lock they take turns and solve 6 between them, not 4 + 6."""
@@ -182,3 +205,147 @@ def test_processes_asking_at_once_solve_each_trajectory_once(tmp_path):
         assert job.returncode == 0, err[-2000:]
         solved.append(int(out.split()[-1]))
     assert sum(solved) == 6 and sorted(solved) in ([0, 6], [2, 4])
+
+
+def _zip_header_bytes(path):
+    """Positions of the bytes of a zip file's local headers and central directory (member
+    names, sizes, offsets: where a flip renames or hides an array)."""
+    with zipfile.ZipFile(path) as zf:
+        positions = set(range(zf.start_dir, path.stat().st_size))
+        for info in zf.infolist():
+            size = 30 + len(info.filename.encode()) + len(info.extra)
+            positions.update(range(info.header_offset, info.header_offset + size))
+    return positions
+
+
+def _flip_bytes_of_a_trajectory_file(tmp_path, stride):
+    """Flip, in turn, every zip header byte and every ``stride``-th byte of a cached
+    trajectory: loading never raises and never returns other data — either the very
+    trajectory (a byte nothing reads) or nothing (the file discarded)."""
+    cache = _cache(tmp_path)
+    cache.get(1, progress=False)
+    path = cache.trajectory_path(0)
+    original = path.read_bytes()
+    good = cache.load_trajectory(0)
+    discarded = 0
+    positions = sorted(_zip_header_bytes(path) | set(range(0, len(original), stride)))
+    for i in positions:
+        data = bytearray(original)
+        data[i] ^= 0xFF
+        path.write_bytes(bytes(data))
+        got = cache.load_trajectory(0)
+        if got is None:
+            discarded += 1
+            assert not path.exists()
+            continue
+        for name in ("t", "x", "lam", "u", "V"):
+            np.testing.assert_array_equal(
+                getattr(got.trajectory, name), getattr(good.trajectory, name)
+            )
+        assert (got.trajectory.horizon, got.trajectory.info) == (
+            good.trajectory.horizon,
+            good.trajectory.info,
+        )
+        assert (got.rejected, got.seconds, got.failures) == (
+            good.rejected,
+            good.seconds,
+            good.failures,
+        )
+    assert discarded > len(positions) // 2  # most bytes are read (headers, data)
+
+
+def test_byte_flips_of_a_trajectory_file_are_caught(tmp_path):
+    _flip_bytes_of_a_trajectory_file(tmp_path, stride=23)
+
+
+@pytest.mark.slow
+def test_every_single_byte_flip_of_a_trajectory_file_is_caught(tmp_path):
+    _flip_bytes_of_a_trajectory_file(tmp_path, stride=1)
+
+
+def test_a_sidecar_edited_or_of_another_set_is_not_trusted(tmp_path, caplog):
+    """The checksum covers the sidecar's metadata (counts, key) as well as the arrays."""
+    cache = _cache(tmp_path)
+    good, path = cache.get(2, progress=False)
+    sidecar = path.with_suffix(".json")
+    meta = json.loads(sidecar.read_text())
+    meta["rejected"] += 1
+    sidecar.write_text(json.dumps(meta))
+    with pytest.raises(CorruptCacheFile, match="checksum"):
+        load_dataset(path)
+    again, _ = cache.get(2, progress=False)
+    assert (
+        "corrupt dataset file" in caplog.text
+        and again.metadata["rejected"] == good.metadata["rejected"]
+    )
+    # a whole, valid set copied under another set's name is not served either
+    other = _cache(tmp_path, seed=1)
+    other.get(2, progress=False)
+    for suffix in (".npz", ".json"):
+        shutil.copy(path.with_suffix(suffix), other.dataset_path(2).with_suffix(suffix))
+    caplog.clear()
+    theirs, _ = other.get(2, progress=False)
+    assert "sidecar of another set" in caplog.text
+    assert not np.array_equal(theirs.x0, good.x0)
+
+
+def test_a_garbage_file_is_reported_as_not_an_archive(tmp_path):
+    path = tmp_path / "ntraj1.npz"
+    path.write_bytes(b"garbage that is no zip file")
+    with pytest.raises(CorruptCacheFile, match=r"not an \.npz \(zip\) archive"):
+        load_dataset(path)
+
+
+def test_split_and_seed_name_a_folder_inside_the_cache(tmp_path):
+    for split in ("../../escape", "a/b", "", ".hidden"):
+        with pytest.raises(ValueError, match="split: must be a name"):
+            _cache(tmp_path, split=split)
+    for seed in (1.5, -1, None, True):
+        with pytest.raises(ValueError, match="seed: must be a non-negative integer"):
+            _cache(tmp_path, seed=seed)
+    assert not any(tmp_path.iterdir())
+
+
+@contextlib.contextmanager
+def _read_only(folder):
+    """``folder`` read-only for this process: a read-only bind mount for root (who ignores
+    permission bits), the permission bits otherwise."""
+    if os.geteuid() != 0:
+        modes = {p: p.stat().st_mode for p in [folder, *folder.rglob("*")] if p.is_dir()}
+        for p in modes:
+            p.chmod(0o555)
+        try:
+            yield folder
+        finally:
+            for p, mode in modes.items():
+                p.chmod(mode)
+        return
+    view = folder.with_name(folder.name + "-ro")
+    view.mkdir()
+    done = subprocess.run(
+        ["mount", "--bind", "-o", "ro", str(folder), str(view)], capture_output=True
+    )
+    if done.returncode != 0:
+        pytest.skip(f"cannot make a read-only view here: {done.stderr.decode().strip()}")
+    try:
+        yield view
+    finally:
+        subprocess.run(["umount", str(view)], check=True)
+
+
+def test_a_read_only_cache_serves_what_it_holds(tmp_path):
+    """Every trajectory present but not the assembled set asked for: assembled in memory
+    without the lock file it cannot create; a set it lacks trajectories of is a clear error."""
+    cache = _cache(tmp_path / "cache")
+    full, path = cache.get(3, progress=False)
+    path.unlink()
+    path.with_suffix(".json").unlink()
+    (cache.directory / ".lock").unlink()
+    with _read_only(tmp_path / "cache") as view:
+        reader = _cache(view)
+        again, _ = reader.get(3, progress=False)
+        _same(again, full)
+        small, _ = reader.get(2, progress=False)
+        np.testing.assert_array_equal(small.x0, full.x0[:2])
+        with pytest.raises(ValueError, match=r"cache_dir: .* is read-only and lacks 1 of the 4"):
+            reader.get(4, progress=False)

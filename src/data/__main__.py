@@ -10,53 +10,97 @@ multirun, which Hydra's launchers can spread over processes or a cluster.
 from __future__ import annotations
 
 import logging
-import sys
 
 import hydra
 from hydra.utils import to_absolute_path
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
+from src.config import (
+    check_folder,
+    check_jobs,
+    check_keys,
+    check_scalar,
+    config_dict,
+    exit_invalid,
+    hydra_cli,
+)
 from src.data.cache import DatasetCache
-from src.data.solver import SolverSettings
+from src.data.solver import solver_settings_from_dict
 from src.problems import make_problem
+from src.settings import SettingsError
 
 log = logging.getLogger("src.data")
+
+#: The settings of ``conf/data.yaml``.
+SETTINGS = (
+    "problem",
+    "solver",
+    "split",
+    "seed",
+    "ntraj",
+    "radius",
+    "n_jobs",
+    "cache_dir",
+    "progress",
+)
+
+
+def _cache(cfg: DictConfig) -> tuple[DatasetCache, dict]:
+    """The cache entry ``cfg`` names and its plain settings, every setting checked."""
+    params = config_dict(cfg)
+    check_keys(params, SETTINGS)
+    problem_params = dict(params["problem"])
+    problem = make_problem(problem_params.pop("name"), **problem_params)
+    settings = solver_settings_from_dict(params["solver"])
+    check_scalar(params, "ntraj", int)
+    if params["ntraj"] < 1:
+        raise SettingsError(f"ntraj: must be a positive integer, got {params['ntraj']}")
+    check_scalar(params, "radius", float | None)
+    check_scalar(params, "progress", bool)
+    check_jobs(params)
+    check_folder("cache_dir", params["cache_dir"], writable=False)
+    cache = DatasetCache(
+        to_absolute_path(params["cache_dir"]),
+        problem,
+        params["split"],
+        params["seed"],
+        settings,
+        radius=params["radius"],
+    )
+    return cache, params
 
 
 def generate(cfg: DictConfig) -> str:
     """Generate (or load from the cache) the set ``cfg`` names; return its path."""
-    problem_cfg = OmegaConf.to_container(cfg.problem, resolve=True)
-    problem = make_problem(problem_cfg.pop("name"), **problem_cfg)
-    settings = SolverSettings.from_dict(OmegaConf.to_container(cfg.solver, resolve=True))
-    cache = DatasetCache(
-        to_absolute_path(cfg.cache_dir),
-        problem,
-        cfg.split,
-        cfg.seed,
-        settings,
-        radius=cfg.get("radius"),
-    )
-    dataset, path = cache.get(cfg.ntraj, n_jobs=cfg.n_jobs, progress=cfg.progress)
+    cache, params = _cache(cfg)
+    return _generate(cache, params)
+
+
+def _generate(cache: DatasetCache, params: dict) -> str:
+    dataset, path = cache.get(params["ntraj"], n_jobs=params["n_jobs"], progress=params["progress"])
     meta = dataset.metadata
     summary = (
         f"{path}\n"
-        f"  {problem.name} {cfg.split} seed {cfg.seed}: {dataset.n_trajectories} trajectories, "
-        f"{dataset.n_points} points, {meta['rejected']} rejected, "
+        f"  {cache.problem.name} {cache.split} seed {cache.seed}: {dataset.n_trajectories} "
+        f"trajectories, {dataset.n_points} points, {meta['rejected']} rejected, "
         f"{meta['seconds_per_trajectory_median']:.3f} s per trajectory (median), "
-        f"{meta['newly_solved']} newly solved in {meta['wall_seconds_new']:.1f} s"
+        f"{meta.get('newly_solved', 0)} newly solved in {meta.get('wall_seconds_new', 0.0):.1f} s"
     )
     print(summary)
     return str(path)
 
 
 @hydra.main(config_path="../../conf", config_name="data", version_base="1.3")
-def main(cfg: DictConfig) -> str:
+def main(cfg: DictConfig) -> str | None:
     try:
-        return generate(cfg)
-    except ValueError as exc:
-        log.error("%s", exc)
-        sys.exit(2)
+        cache, params = _cache(cfg)
+    except (ValueError, TypeError) as exc:  # nothing solved, nothing written
+        exit_invalid(exc)
+    try:
+        return _generate(cache, params)
+    except SettingsError as exc:  # e.g. a read-only cache that lacks trajectories
+        exit_invalid(exc)
 
 
 if __name__ == "__main__":
-    main()
+    hydra_cli(main)

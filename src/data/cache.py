@@ -17,16 +17,18 @@ a trajectory is solved once however many sweep jobs need it.
 
 from __future__ import annotations
 
+import errno
 import fcntl
 import hashlib
 import json
 import logging
+import re
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -36,16 +38,27 @@ from src.data.solver import SolverSettings
 from src.data.trajectory import Trajectory
 from src.files import atomic_write
 from src.problems.base import OptimalControlProblem
+from src.provenance import code_version
+from src.settings import setting_error
 
 log = logging.getLogger(__name__)
 
-#: Bump when the stored content or its meaning changes: old caches then miss.
-FORMAT_VERSION = 1
+#: Bump when the stored content or its meaning changes (a code change that changes what the
+#: solvers return included): old caches then miss.
+FORMAT_VERSION = 2
 _TRAJ_ARRAYS = ("x0", "t", "x", "lam", "u", "V")
+#: Every array of a trajectory file; ``digest`` is the sha256 of the others.
+_TRAJ_FILE_ARRAYS = (*_TRAJ_ARRAYS, "index", "rejected", "seconds", "horizon", "failures", "info")
+#: A split names a folder of the cache: letters, digits, ``_``, ``-``, ``.`` (not leading).
+_SPLIT_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
 
 
 class CorruptCacheFile(RuntimeError):
     """A cache file exists but cannot be read back whole."""
+
+
+class ReadOnlyCache(RuntimeError):
+    """The cache folder cannot be written to (no lock file can be made)."""
 
 
 @dataclass
@@ -61,6 +74,9 @@ class Dataset:
     x0: np.ndarray
     metadata: dict[str, Any] = field(default_factory=dict)
 
+    #: The arrays of a set, in file order.
+    ARRAYS: ClassVar[tuple[str, ...]] = ("x", "lam", "u", "V", "t", "traj", "x0")
+
     @property
     def n_points(self) -> int:
         return int(self.x.shape[0])
@@ -70,7 +86,7 @@ class Dataset:
         return int(self.x0.shape[0])
 
     def arrays(self) -> dict[str, np.ndarray]:
-        return {k: getattr(self, k) for k in ("x", "lam", "u", "V", "t", "traj", "x0")}
+        return {k: getattr(self, k) for k in self.ARRAYS}
 
 
 def cache_key(
@@ -80,7 +96,9 @@ def cache_key(
     settings: SolverSettings,
     radius: float | None = None,
 ) -> dict[str, Any]:
-    """Everything that determines a set's trajectories (the number of them excepted)."""
+    """Everything that determines a set's trajectories (the number of them excepted): the
+    problem's parameters, the split, the seed, every setting of the solver's method and the
+    format version."""
     key = {
         "format_version": FORMAT_VERSION,
         "problem": problem.config(),
@@ -110,6 +128,9 @@ def save_json(path: Path, payload: dict[str, Any]) -> None:
 
 def load_npz(path: Path, required: tuple[str, ...]) -> dict[str, np.ndarray]:
     """Read every array of ``path`` (the zip CRCs are checked); raise :class:`CorruptCacheFile`."""
+    with open(path, "rb") as f:
+        if f.read(4) != b"PK\x03\x04":
+            raise CorruptCacheFile(f"{path}: not an .npz (zip) archive")
     try:
         with np.load(path, allow_pickle=False) as data:
             arrays = {k: data[k] for k in data.files}
@@ -121,11 +142,15 @@ def load_npz(path: Path, required: tuple[str, ...]) -> dict[str, np.ndarray]:
     return arrays
 
 
-def _digest_arrays(arrays: dict[str, np.ndarray]) -> str:
+def _digest_arrays(arrays: dict[str, np.ndarray], metadata: dict[str, Any] | None = None) -> str:
+    """sha256 of the arrays (names, dtypes, shapes, bytes) and of ``metadata`` as JSON."""
     h = hashlib.sha256()
     for k in sorted(arrays):
-        h.update(k.encode())
-        h.update(np.ascontiguousarray(arrays[k]).tobytes())
+        a = np.ascontiguousarray(arrays[k])
+        h.update(f"{k}:{a.dtype.str}:{a.shape}".encode())
+        h.update(a.tobytes())
+    if metadata is not None:
+        h.update(json.dumps(metadata, sort_keys=True).encode())
     return h.hexdigest()
 
 
@@ -146,8 +171,18 @@ class DatasetCache:
         settings: SolverSettings,
         radius: float | None = None,
     ) -> None:
-        if radius is not None and not radius > 0:
-            raise ValueError(f"radius must be positive, got {radius}")
+        if not isinstance(split, str) or not _SPLIT_NAME.fullmatch(split):
+            raise setting_error(
+                "split",
+                f"must be a name of letters, digits, '_', '-' and '.' (a folder of the cache), "
+                f"got {split!r}",
+            )
+        if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+            raise setting_error("seed", f"must be a non-negative integer, got {seed!r}")
+        if radius is not None and (
+            isinstance(radius, bool) or not isinstance(radius, int | float) or not radius > 0
+        ):
+            raise setting_error("radius", f"must be a positive number or null, got {radius!r}")
         self.problem = problem
         self.split = split
         self.seed = int(seed)
@@ -182,6 +217,7 @@ class DatasetCache:
             "failures": np.array(json.dumps(solved.failures)),
             "info": np.array(json.dumps(traj.info)),
         }
+        arrays["digest"] = np.array(_digest_arrays(arrays))
         save_npz(self.trajectory_path(solved.index), arrays)
 
     def load_trajectory(self, index: int) -> SolvedTrajectory | None:
@@ -190,40 +226,61 @@ class DatasetCache:
         if not path.exists():
             return None
         try:
-            a = load_npz(path, (*_TRAJ_ARRAYS, "index", "rejected", "seconds"))
-            n, m = self.problem.n_states, self.problem.n_controls
-            M = a["t"].shape[0]
-            shapes_ok = (
-                int(a["index"]) == index
-                and a["x0"].shape == (n,)
-                and a["x"].shape == (M, n)
-                and a["lam"].shape == (M, n)
-                and a["u"].shape == (M, m)
-                and a["V"].shape == (M,)
-            )
-            if not shapes_ok:
-                raise CorruptCacheFile(f"{path}: arrays of the wrong shape or index")
+            return self._read_trajectory(path, index)
         except CorruptCacheFile as exc:
             log.warning("corrupt cache file, solving it again: %s", exc)
-            path.unlink(missing_ok=True)
+            self._discard(path)
             return None
-        traj = Trajectory(
-            t=a["t"],
-            x=a["x"],
-            lam=a["lam"],
-            u=a["u"],
-            V=a["V"],
-            horizon=float(a["horizon"]),
-            info=json.loads(str(a["info"])),
+
+    def _read_trajectory(self, path: Path, index: int) -> SolvedTrajectory:
+        """Trajectory ``index`` from ``path``, every array present, of the right shape and
+        matching its digest; raise :class:`CorruptCacheFile` otherwise."""
+        a = load_npz(path, (*_TRAJ_FILE_ARRAYS, "digest"))
+        digest = str(a.pop("digest"))
+        if set(a) != set(_TRAJ_FILE_ARRAYS) or digest != _digest_arrays(a):
+            raise CorruptCacheFile(f"{path}: content does not match its digest")
+        n, m = self.problem.n_states, self.problem.n_controls
+        M = a["t"].shape[0]
+        shapes_ok = (
+            a["index"].shape == ()
+            and int(a["index"]) == index
+            and a["x0"].shape == (n,)
+            and a["t"].shape == (M,)
+            and a["x"].shape == (M, n)
+            and a["lam"].shape == (M, n)
+            and a["u"].shape == (M, m)
+            and a["V"].shape == (M,)
         )
-        return SolvedTrajectory(
-            index,
-            a["x0"],
-            traj,
-            int(a["rejected"]),
-            float(a["seconds"]),
-            json.loads(str(a["failures"])),
-        )
+        if not shapes_ok:
+            raise CorruptCacheFile(f"{path}: arrays of the wrong shape or index")
+        try:
+            traj = Trajectory(
+                t=a["t"],
+                x=a["x"],
+                lam=a["lam"],
+                u=a["u"],
+                V=a["V"],
+                horizon=float(a["horizon"]),
+                info=json.loads(str(a["info"])),
+            )
+            return SolvedTrajectory(
+                index,
+                a["x0"],
+                traj,
+                int(a["rejected"]),
+                float(a["seconds"]),
+                json.loads(str(a["failures"])),
+            )
+        except (TypeError, ValueError) as exc:
+            raise CorruptCacheFile(f"{path}: unreadable metadata ({exc})") from exc
+
+    @staticmethod
+    def _discard(path: Path) -> None:
+        """Delete a corrupt file; in a read-only cache it stays, and is not used."""
+        try:
+            path.unlink(missing_ok=True)
+        except OSError as exc:
+            log.warning("cannot delete %s: %s", path, exc)
 
     # ----------------------------------------------------------------------- a set
     def get(self, ntraj: int, n_jobs: int = 1, progress: bool = True) -> tuple[Dataset, Path]:
@@ -231,27 +288,73 @@ class DatasetCache:
 
         Returns the dataset and the path of its assembled ``.npz`` (sidecar beside it).
         """
-        if int(ntraj) <= 0:
-            raise ValueError(f"ntraj must be a positive integer, got {ntraj}")
+        if isinstance(ntraj, bool) or not isinstance(ntraj, int | np.integer) or ntraj <= 0:
+            raise setting_error("ntraj", f"must be a positive integer, got {ntraj!r}")
         ntraj = int(ntraj)
         path = self.dataset_path(ntraj)
         # read without the lock (a process solving another size must not block readers),
         # then again under it: another process may have assembled the set meanwhile
-        dataset = _load_assembled(path)
+        dataset = self._load_assembled(path, ntraj)
         if dataset is None:
-            with self._exclusive():
-                dataset = _load_assembled(path)
-                if dataset is None:
-                    return self._solve_and_assemble(ntraj, path, n_jobs, progress)
+            try:
+                with self._exclusive():
+                    dataset = self._load_assembled(path, ntraj)
+                    if dataset is None:
+                        return self._solve_and_assemble(ntraj, path, n_jobs, progress)
+            except ReadOnlyCache:
+                return self._assemble_read_only(ntraj), path
         return dataset, path
+
+    def _assemble_read_only(self, ntraj: int) -> Dataset:
+        """The set from the trajectories of a cache this process cannot write to, assembled in
+        memory; a clear error if any is missing (it cannot be solved into that cache)."""
+        solved = [self.load_trajectory(i) for i in range(ntraj)]
+        missing = [i for i, s in enumerate(solved) if s is None]
+        if missing:
+            raise setting_error(
+                "cache_dir",
+                f"{self.directory} is read-only and lacks {len(missing)} of the {ntraj} "
+                "trajectories asked for",
+            )
+        log.info("read-only cache %s: set of %d assembled in memory", self.directory, ntraj)
+        dataset = assemble(self.problem, solved)
+        dataset.metadata.update({"key": self.key, "ntraj": ntraj})
+        return dataset
+
+    def _load_assembled(self, path: Path, ntraj: int) -> Dataset | None:
+        """The assembled set at ``path``, or ``None`` if there is none; one that is corrupt or
+        whose sidecar names another key or size is reported and deleted, never used."""
+        if not path.exists():
+            return None
+        try:
+            dataset = load_dataset(path)
+            meta = dataset.metadata
+            if meta.get("key") != self.key or meta.get("ntraj") != ntraj:
+                raise CorruptCacheFile(f"{path}: sidecar of another set (key or size)")
+            if dataset.n_trajectories != ntraj:
+                raise CorruptCacheFile(
+                    f"{path}: {dataset.n_trajectories} trajectories, not {ntraj}"
+                )
+        except CorruptCacheFile as exc:
+            log.warning("corrupt dataset file, assembling it again: %s", exc)
+            self._discard(path)
+            return None
+        return dataset
 
     @contextmanager
     def _exclusive(self) -> Iterator[None]:
         """Hold this set's lock file: processes asking for the same set at once (parallel
         sweep jobs) take turns, so each missing trajectory is solved once; the second finds
-        the first's trajectories on disk."""
-        self.directory.mkdir(parents=True, exist_ok=True)
-        with open(self.directory / ".lock", "a") as lock:
+        the first's trajectories on disk. Raises :class:`ReadOnlyCache` where the lock file
+        cannot be created."""
+        try:
+            self.directory.mkdir(parents=True, exist_ok=True)
+            lock = open(self.directory / ".lock", "a")
+        except OSError as exc:
+            if exc.errno in (errno.EACCES, errno.EPERM, errno.EROFS):
+                raise ReadOnlyCache(str(exc)) from exc
+            raise
+        with lock:
             try:
                 fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except BlockingIOError:
@@ -307,23 +410,11 @@ class DatasetCache:
                 "wall_seconds_new": wall,
                 "n_jobs": n_jobs,
                 "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+                "code": code_version(),
             }
         )
         save_dataset(path, dataset)
         return dataset, path
-
-
-def _load_assembled(path: Path) -> Dataset | None:
-    """The assembled set at ``path``, or ``None`` if there is none; a corrupt one is reported
-    and deleted, never used."""
-    if not path.exists():
-        return None
-    try:
-        return load_dataset(path)
-    except CorruptCacheFile as exc:
-        log.warning("corrupt dataset file, assembling it again: %s", exc)
-        path.unlink(missing_ok=True)
-        return None
 
 
 def assemble(problem: OptimalControlProblem, solved: list[SolvedTrajectory]) -> Dataset:
@@ -353,25 +444,30 @@ def assemble(problem: OptimalControlProblem, solved: list[SolvedTrajectory]) -> 
 
 
 def save_dataset(path: Path, dataset: Dataset) -> None:
-    """Write the arrays and a JSON sidecar (``.json`` beside) holding metadata and a checksum.
+    """Write the arrays and a JSON sidecar (``.json`` beside) holding the metadata and a
+    checksum of both.
 
     The sidecar is written first, so a set whose ``.npz`` exists always has its sidecar.
     """
     arrays = dataset.arrays()
-    meta = dict(dataset.metadata, sha256=_digest_arrays(arrays))
+    meta = dict(dataset.metadata, sha256=_digest_arrays(arrays, dataset.metadata))
     save_json(path.with_suffix(".json"), meta)
     save_npz(path, arrays)
 
 
 def load_dataset(path: str | Path) -> Dataset:
-    """Load a set written by :func:`save_dataset`, verifying its checksum."""
+    """Load a set written by :func:`save_dataset`, verifying its checksum (arrays and
+    metadata)."""
     path = Path(path)
-    arrays = load_npz(path, ("x", "lam", "u", "V", "t", "traj", "x0"))
+    arrays = load_npz(path, tuple(Dataset.ARRAYS))
     sidecar = path.with_suffix(".json")
     try:
         meta = json.loads(sidecar.read_text())
     except (OSError, ValueError) as exc:
         raise CorruptCacheFile(f"{sidecar}: unreadable sidecar ({exc})") from exc
-    if meta.get("sha256") != _digest_arrays(arrays):
+    if not isinstance(meta, dict):
+        raise CorruptCacheFile(f"{sidecar}: not a sidecar")
+    checksum = meta.pop("sha256", None)
+    if set(arrays) != set(Dataset.ARRAYS) or checksum != _digest_arrays(arrays, meta):
         raise CorruptCacheFile(f"{path}: checksum does not match its sidecar")
-    return Dataset(**arrays, metadata=meta)
+    return Dataset(**arrays, metadata=dict(meta, sha256=checksum))

@@ -1,4 +1,4 @@
-"""Acceptance checks of an open-loop optimal trajectory (SPEC 2)."""
+"""Acceptance checks of an open-loop optimal trajectory (protocol §2)."""
 
 from __future__ import annotations
 

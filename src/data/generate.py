@@ -1,4 +1,4 @@
-"""Drawing initial conditions and solving them, with rejection and redraw (SPEC 2).
+"""Drawing initial conditions and solving them, with rejection and redraw (protocol §2).
 
 Reproducibility: trajectory ``i`` of a set draws its initial conditions from its own random
 stream ``default_rng([seed, split_id, i])``, redrawing from the same stream after each

@@ -65,7 +65,7 @@ def lqr_warm_start(
     rtol: float = 1e-8,
     atol: float = 1e-10,
 ) -> tuple[Trajectory, float]:
-    """Simulate the LQR closed loop from ``x0`` on ``[0, t_final]`` (SPEC 2, LQR warm start).
+    """Simulate the LQR closed loop from ``x0`` on ``[0, t_final]`` (protocol §2, LQR warm start).
 
     Returns the trajectory, with ``λ = 2Pe`` and ``V`` the accumulated cost-to-go, and the
     LQR cost ``J_lqr = ∫_0^T L dt + V^LQR(x(T))`` (the last term prices the tail). The
@@ -109,7 +109,7 @@ def lqr_warm_start(
     x, cost = z[:, :n], z[:, n]
     # The LQR cost-to-go of the end state accounts for the tail beyond t_final.
     J_lqr = float(cost[-1]) + float(lqr.value(x[-1])[0])
-    # The warm-start costate and value are LQR's (SPEC 2); V is the cost-to-go.
+    # The warm-start costate and value are LQR's (protocol §2); V is the cost-to-go.
     traj = Trajectory(
         t=t,
         x=x,
