@@ -10,6 +10,7 @@ exits non-zero if anything failed. A single run that fails exits with status 1.
 
 from __future__ import annotations
 
+import functools
 import json
 import logging
 import sys
@@ -25,41 +26,87 @@ from hydra.utils import to_absolute_path
 from omegaconf import DictConfig, OmegaConf
 from threadpoolctl import threadpool_limits
 
-from src.data.solver import SolverSettings
+from src.config import (
+    check_folder,
+    check_jobs,
+    check_keys,
+    check_scalar,
+    config_dict,
+    exit_invalid,
+    hydra_cli,
+)
+from src.control import solve_lqr
+from src.data.solver import solver_settings_from_dict
 from src.evaluation.simulate import SimulationSettings
 from src.files import atomic_write
-from src.settings import settings_from_dict
-from src.tracking import Tracker, tracking_from_config
+from src.models import make_controller
+from src.problems import make_problem
+from src.settings import SettingsError, settings_from_dict
+from src.tracking import Tracker, check_store, tracking_from_config
 from src.training import TrainSettings
 from src.trial import EvaluationSpec, TrialOutcome, TrialSpec, run_trial
 
 log = logging.getLogger("src.run")
 
 OUTCOME_FILE = "outcome.json"
-
-
-def _container(node: Any) -> dict[str, Any]:
-    return OmegaConf.to_container(node, resolve=True)
+#: The settings of ``conf/config.yaml``: its groups and its own keys.
+GROUPS = ("problem", "arch", "solver", "train", "eval", "tracking")
+RUN_SETTINGS = ("ntraj", "seed", "threads", "n_jobs", "cache_dir", "models_dir", "progress")
+#: What a sweep's summary counts.
+STATUSES = ("finished", "skipped", "running", "failed")
 
 
 def spec_from_config(cfg: DictConfig) -> TrialSpec:
     """The trial a config describes (its ``problem``, ``arch``, ``train``, ``solver`` and
-    ``eval`` groups, ``ntraj`` and ``seed``)."""
-    evaluation = _container(cfg.eval)
-    simulation = settings_from_dict(
-        SimulationSettings, evaluation.pop("simulation", {}), "simulation"
-    )
+    ``eval`` groups, ``ntraj`` and ``seed``), every setting checked by type and value."""
+    params = config_dict(cfg)
+    evaluation = dict(params["eval"])
+    simulation = settings_from_dict(SimulationSettings, evaluation.pop("simulation", {}))
     return TrialSpec(
-        problem=_container(cfg.problem),
-        arch=_container(cfg.arch),
-        ntraj=int(cfg.ntraj),
-        seed=int(cfg.seed),
-        train=TrainSettings.from_dict(_container(cfg.train)),
-        solver=SolverSettings.from_dict(_container(cfg.solver)),
-        evaluation=settings_from_dict(
-            EvaluationSpec, {**evaluation, "simulation": simulation}, "evaluation"
-        ),
+        problem=params["problem"],
+        arch=params["arch"],
+        ntraj=params["ntraj"],
+        seed=params["seed"],
+        train=settings_from_dict(TrainSettings, params["train"]),
+        solver=solver_settings_from_dict(params["solver"]),
+        evaluation=settings_from_dict(EvaluationSpec, {**evaluation, "simulation": simulation}),
     )
+
+
+def check_config(cfg: DictConfig) -> TrialSpec:
+    """The trial ``cfg`` describes, with everything else a job reads checked before any work:
+    no unknown top-level key, the problem and the architecture buildable from their settings,
+    the folders usable, the MLflow store readable. A refused setting is a
+    :class:`~src.settings.SettingsError` naming it."""
+    params = config_dict(cfg)
+    check_keys(params, (*GROUPS, *RUN_SETTINGS))
+    spec = spec_from_config(cfg)
+    if check_scalar(params, "threads", int) < 1:
+        raise SettingsError(f"threads: must be at least 1, got {params['threads']}")
+    check_jobs(params)
+    check_scalar(params, "progress", bool)
+    check_folder("cache_dir", params["cache_dir"], writable=False)  # a read-only cache serves
+    check_folder("models_dir", params["models_dir"])
+    _check_buildable(
+        json.dumps(spec.problem, sort_keys=True), json.dumps(spec.arch, sort_keys=True)
+    )
+    check_store(tracking_from_config(cfg))
+    return spec
+
+
+@functools.cache
+def _check_buildable(problem_json: str, arch_json: str) -> None:
+    """Build the problem and an untrained controller of the architecture (kept per process:
+    a sweep's jobs share them)."""
+    problem_params, arch_params = json.loads(problem_json), json.loads(arch_json)
+    problem = make_problem(problem_params.pop("name"), **problem_params)
+    make_controller(arch_params.pop("name"), problem, _lqr(problem_json), **arch_params)
+
+
+@functools.cache
+def _lqr(problem_json: str):
+    params = json.loads(problem_json)
+    return solve_lqr(make_problem(params.pop("name"), **params))
 
 
 def run_job(cfg: DictConfig, spec: TrialSpec) -> TrialOutcome:
@@ -90,13 +137,13 @@ def main(cfg: DictConfig) -> dict[str, Any]:
     hydra_cfg = HydraConfig.get()
     multirun = hydra_cfg.mode == RunMode.MULTIRUN
     try:
-        spec = spec_from_config(cfg)
-    except ValueError as exc:  # settings that describe no trial: nothing to run or record
-        log.error("invalid trial settings: %s", exc)
+        spec = check_config(cfg)
+    except (ValueError, TypeError) as exc:  # settings that describe no trial: nothing recorded
         if not multirun:
-            sys.exit(2)
+            exit_invalid(exc)
+        log.error("invalid settings: %s", exc)
         name = " ".join(hydra_cfg.overrides.task)
-        outcome = TrialOutcome(name, "", "failed", None, error=f"invalid trial settings: {exc}")
+        outcome = TrialOutcome(name, "", "failed", None, error=f"invalid settings: {exc}")
     else:
         outcome = run_job(cfg, spec)
     record = vars(outcome)
@@ -104,9 +151,20 @@ def main(cfg: DictConfig) -> dict[str, Any]:
     text = json.dumps(record, indent=2).encode()
     atomic_write(output_dir / OUTCOME_FILE, lambda f: f.write(text))
     log.info("%s: %s (run %s)%s", outcome.name, outcome.status, outcome.run_id, _headline(outcome))
-    if outcome.status == "failed" and not multirun:
-        sys.exit(1)
+    if not multirun:
+        _print_where(cfg, outcome)
+        if outcome.status == "failed":
+            sys.exit(1)
     return record
+
+
+def _print_where(cfg: DictConfig, outcome: TrialOutcome) -> None:
+    """A single run's figures of merit, and how to look at its run in the MLflow UI."""
+    headline = _headline(outcome).removeprefix(": ")
+    print(f"{outcome.name}: {outcome.status}" + (f"\n  {headline}" if headline else ""))
+    uri = tracking_from_config(cfg).uri
+    if outcome.run_id:
+        print(f"  MLflow run {outcome.run_id}: mlflow ui --backend-store-uri {uri}")
 
 
 def _headline(outcome: TrialOutcome) -> str:
@@ -122,11 +180,24 @@ def _headline(outcome: TrialOutcome) -> str:
 
 
 class SweepCallback(Callback):
-    """A multirun's bookkeeping in the launching process: the MLflow store is created before
-    the jobs start (parallel workers would otherwise race to create its tables), and at the
-    end what each job did is summarised from the jobs' ``outcome.json``."""
+    """A multirun's bookkeeping in the launching process. Before any job starts, every job's
+    config is composed and checked (:func:`check_config`; for Hydra's basic sweeper, which
+    expands the sweep up front): one invalid job stops the sweep with status 2, nothing run
+    or recorded. Then the MLflow store is created (parallel workers would otherwise race to
+    create its tables). At the end what each job did is summarised from the jobs'
+    ``outcome.json``."""
 
     def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
+        errors = []
+        for overrides in _sweep_jobs(config):
+            try:
+                check_config(_job_config(config, overrides))
+            except (ValueError, TypeError) as exc:
+                errors.append(f"{' '.join(overrides) or '(defaults)'}: {exc}")
+        if errors:
+            for error in errors:
+                log.error("invalid settings: %s", error)
+            sys.exit(2)
         Tracker(tracking_from_config(config))
 
     def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
@@ -136,9 +207,7 @@ class SweepCallback(Callback):
             outcomes.append(json.loads(path.read_text()))
         jobs = [p for p in sweep_dir.iterdir() if p.is_dir() and (p / ".hydra").exists()]
         missing = len(jobs) - len(outcomes)
-        counts = {
-            s: sum(o["status"] == s for o in outcomes) for s in ("finished", "skipped", "failed")
-        }
+        counts = {s: sum(o["status"] == s for o in outcomes) for s in STATUSES}
         summary = {"counts": counts, "missing_outcomes": missing, "outcomes": outcomes}
         atomic_write(
             sweep_dir / "summary.json", lambda f: f.write(json.dumps(summary, indent=2).encode())
@@ -146,6 +215,7 @@ class SweepCallback(Callback):
         print(
             f"sweep {sweep_dir}: {counts['finished']} finished, {counts['skipped']} skipped "
             f"(finished before), {counts['failed']} failed"
+            + (f", {counts['running']} running elsewhere" if counts["running"] else "")
             + (f", {missing} without an outcome" if missing else "")
         )
         for o in outcomes:
@@ -155,5 +225,25 @@ class SweepCallback(Callback):
             sys.exit(1)
 
 
+def _sweep_jobs(config: DictConfig) -> list[list[str]]:
+    """The override lists of a multirun's jobs, as Hydra's basic sweeper expands them; an
+    empty list for another sweeper (its jobs are checked as they start)."""
+    from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    if not str(config.hydra.sweeper.get("_target_", "")).endswith("BasicSweeper"):
+        return []
+    overrides = OmegaConf.to_container(config.hydra.overrides.task, resolve=False)
+    parsed = OverridesParser.create().parse_overrides(overrides)
+    return [job for batch in BasicSweeper.split_arguments(parsed, None) for job in batch]
+
+
+def _job_config(config: DictConfig, overrides: list[str]) -> DictConfig:
+    """The config of the sweep job with ``overrides``, composed as the launcher will."""
+    from hydra.core.global_hydra import GlobalHydra
+
+    return GlobalHydra.instance().config_loader().load_sweep_config(config, overrides)
+
+
 if __name__ == "__main__":
-    main()
+    hydra_cli(main)

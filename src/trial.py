@@ -1,12 +1,12 @@
-"""One trial of the paper's protocol: data → train → evaluate → MLflow run (SPEC 2–4).
+"""One trial of the paper's protocol: data → train → evaluate → MLflow run (protocol §2–4).
 
 A trial is fixed by a :class:`TrialSpec` (problem, architecture, training-set size and seed,
 training and solver settings, the evaluation sets); its key hashes all of it, so a rerun of
 the same spec finds the finished run and skips it. The trained model is kept under
 ``models_dir`` by a key that leaves the evaluation out: a trial whose evaluation failed (or
 was changed) retrains nothing. The seed draws both the training set's initial conditions
-and the network's weights (SPEC 2: "ten trials each with different random initial
-conditions (and weight initialisations)").
+and the network's weights ("ten trials each with different random initial
+conditions (and weight initialisations)", protocol §2).
 """
 
 from __future__ import annotations
@@ -17,13 +17,14 @@ import json
 import logging
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
 from src.control import solve_lqr
 from src.control.lqr import LQR
 from src.data.cache import Dataset, DatasetCache
+from src.data.indirect import IndirectSettings
 from src.data.solver import SolverSettings
 from src.evaluation import evaluate, monte_carlo_set
 from src.evaluation.simulate import SimulationSettings
@@ -31,21 +32,27 @@ from src.models import Controller, Scaling, make_controller
 from src.models.io import load_controller_with_extra, save_controller
 from src.problems import make_problem
 from src.problems.base import OptimalControlProblem
-from src.tracking import TrackedRun, Tracker
+from src.settings import SettingsError, check_fields, require
+from src.tracking import TrackedRun, Tracker, run_metrics
+from src.tracking.store import PROCESS_TAG
 from src.training import TrainSettings, train
 
 log = logging.getLogger(__name__)
 
-#: Bump when what a trial computes changes meaning: old runs and models then miss.
-TRIAL_VERSION = 1
+#: Bump when what a trial computes changes (a code change that changes its metrics included):
+#: old runs and models then miss. ``tests/test_golden.py`` fails when a small fixed trial's
+#: metrics change while this does not.
+TRIAL_VERSION = 2
 #: Training settings that do not change the result (left out of the keys).
 _NOT_IN_KEY = ("threads", "progress")
 
 
 @dataclass(frozen=True)
 class EvaluationSpec:
-    """The evaluation sets (SPEC 2, 4): a test set of ``test_ntraj`` trajectories and the
-    Monte Carlo set of ``mc_count`` initial conditions at ``‖x0 - x_f‖ = mc_radius``."""
+    """The evaluation sets (protocol §2, §4): a test set of ``test_ntraj`` trajectories and
+    the Monte Carlo set of ``mc_count`` initial conditions at ``‖x0 - x_f‖ = mc_radius``."""
+
+    config_path: ClassVar[str] = "eval"
 
     test_ntraj: int = 400
     test_seed: int = 0
@@ -55,10 +62,14 @@ class EvaluationSpec:
     simulation: SimulationSettings = field(default_factory=SimulationSettings)
 
     def __post_init__(self) -> None:
-        if self.test_ntraj < 1 or self.mc_count < 1:
-            raise ValueError("the test and Monte Carlo sets need at least one trajectory")
-        if not self.mc_radius > 0:
-            raise ValueError(f"mc_radius must be positive, got {self.mc_radius}")
+        check_fields(self)
+        require(self.test_ntraj >= 1, self, "test_ntraj", "must be at least 1")
+        require(self.mc_count >= 1, self, "mc_count", "must be at least 1")
+        require(self.mc_radius > 0, self, "mc_radius", "must be positive")
+        require(self.test_seed >= 0, self, "test_seed", "must be non-negative")
+        require(self.mc_seed >= 0, self, "mc_seed", "must be non-negative")
+        if not isinstance(self.simulation, SimulationSettings):
+            raise TypeError("EvaluationSpec.simulation must be SimulationSettings")
 
 
 @dataclass(frozen=True)
@@ -71,17 +82,22 @@ class TrialSpec:
     ntraj: int
     seed: int
     train: TrainSettings = field(default_factory=TrainSettings)
-    solver: SolverSettings = field(default_factory=SolverSettings)
+    solver: SolverSettings = field(default_factory=IndirectSettings)
     evaluation: EvaluationSpec = field(default_factory=EvaluationSpec)
 
     def __post_init__(self) -> None:
         for group in ("problem", "arch"):
-            if "name" not in getattr(self, group):
-                raise ValueError(f"the {group} settings need a name")
-        if int(self.ntraj) < 1:
-            raise ValueError(f"ntraj must be a positive integer, got {self.ntraj}")
-        if int(self.seed) < 0:
-            raise ValueError(f"seed must be non-negative, got {self.seed}")
+            if not isinstance(getattr(self, group), dict) or "name" not in getattr(self, group):
+                raise SettingsError(f"{group}: the settings need a name")
+        for name in ("ntraj", "seed"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | np.integer):
+                raise SettingsError(f"{name}: must be an integer, got {value!r}")
+            object.__setattr__(self, name, int(value))
+        if self.ntraj < 1:
+            raise SettingsError(f"ntraj: must be a positive integer, got {self.ntraj}")
+        if self.seed < 0:
+            raise SettingsError(f"seed: must be non-negative, got {self.seed}")
 
     @property
     def name(self) -> str:
@@ -122,8 +138,9 @@ def _digest(identity: dict[str, Any]) -> str:
 
 @dataclass
 class TrialOutcome:
-    """``status``: ``finished`` (run now), ``skipped`` (a finished run of the key exists) or
-    ``failed`` (recorded as a failed run; ``error`` says why)."""
+    """``status``: ``finished`` (run now), ``skipped`` (a finished run of the key exists),
+    ``running`` (a live process elsewhere runs it) or ``failed`` (recorded as a failed run;
+    ``error`` says why)."""
 
     name: str
     key: str
@@ -150,7 +167,7 @@ def trained_model(
         try:
             model, extra = load_controller_with_extra(path, problem, arch=name)
             return model, extra["training"], path, True
-        except (ValueError, KeyError) as exc:
+        except (ValueError, KeyError) as exc:  # a corrupt file included (CorruptModelFile)
             log.warning("%s: %s; training again", path, exc)
             path.unlink(missing_ok=True)
     scaling = Scaling.from_data(train_set.x, train_set.lam, train_set.u, train_set.V)
@@ -173,12 +190,35 @@ def run_trial(
 
     A trial that raises is recorded as a failed run (the error as its tag and ``error.txt``)
     and returned as a ``failed`` outcome; an interrupt propagates (the run is marked killed).
+    The trial runs under the store's lock of its key (:meth:`Tracker.trial_lock`), so two
+    processes never run it at once: the second waits and finds the finished run; a run of
+    the key still ``running`` in a live process elsewhere makes this one a ``running``
+    outcome, nothing done.
     """
+    with tracker.trial_lock(spec.key()):
+        return _run_unless_done(spec, tracker, cache_dir, models_dir, n_jobs, progress)
+
+
+def _run_unless_done(
+    spec: TrialSpec,
+    tracker: Tracker,
+    cache_dir: str | Path,
+    models_dir: str | Path,
+    n_jobs: int,
+    progress: bool,
+) -> TrialOutcome:
     key = spec.key()
     done = tracker.finished_run(key)
     if done is not None:
         log.info("%s: finished before (run %s), skipped", spec.name, done.info.run_id)
-        return TrialOutcome(spec.name, key, "skipped", done.info.run_id, dict(done.data.metrics))
+        return TrialOutcome(spec.name, key, "skipped", done.info.run_id, run_metrics(done))
+    live = tracker.running_run(key)
+    if live is not None:
+        where = live.data.tags.get(PROCESS_TAG, "?")
+        log.warning("%s: running in another process (%s), left to it", spec.name, where)
+        return TrialOutcome(
+            spec.name, key, "running", live.info.run_id, error=f"running in process {where}"
+        )
     tags = {
         "arch": spec.arch["name"],
         "problem": spec.problem["name"],
@@ -217,7 +257,14 @@ def _execute(
     train_set = data_set("train", spec.seed, spec.ntraj)
     test_set = data_set("test", ev.test_seed, ev.test_ntraj)
     mc_set = monte_carlo_set(
-        problem, cache_dir, ev.mc_seed, ev.mc_count, ev.mc_radius, spec.solver, n_jobs, progress
+        problem,
+        cache_dir,
+        seed=ev.mc_seed,
+        count=ev.mc_count,
+        radius=ev.mc_radius,
+        settings=spec.solver,
+        n_jobs=n_jobs,
+        progress=progress,
     )
     model, training, model_path, reused = trained_model(spec, problem, lqr, train_set, models_dir)
     run.log_tags({"model_reused": reused})

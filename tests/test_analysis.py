@@ -153,6 +153,7 @@ def test_figures_show_one_marker_per_model_and_the_reference_lines(store, tmp_pa
     assert image.ndim == 3 and image.shape[0] > 300 and image.shape[1] > 300
 
 
+@pytest.mark.slow
 def test_the_cli_writes_tables_and_figures(store, tmp_path):
     root, _ = store
     env = {**os.environ, "MLFLOW_DISABLE_TELEMETRY": "true"}
@@ -182,7 +183,7 @@ def test_the_cli_writes_tables_and_figures(store, tmp_path):
         [*command, "problem=van_der_pol"], cwd=tmp_path, env=env, capture_output=True, text=True
     )
     assert other.returncode == 2
-    assert "no finished trials of problem 'van_der_pol'" in other.stdout + other.stderr
+    assert "problem: no finished trials of 'van_der_pol'" in other.stderr
 
 
 def test_the_closed_loop_figure_draws_the_state_over_space_and_time():

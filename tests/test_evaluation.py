@@ -1,10 +1,12 @@
-"""The closed-loop tests (SPEC 4): integrator, simulator vs reference, stability, Monte Carlo."""
+"""The closed-loop tests (protocol §4): integrator, simulator vs reference, stability,
+Monte Carlo."""
 
 import numpy as np
 import pytest
 from scipy.interpolate import CubicSpline
 from scipy.linalg import expm
 
+from src.config import solver_settings
 from src.control import solve_lqr
 from src.data.cache import load_dataset
 from src.evaluation import (
@@ -24,6 +26,8 @@ from src.models import Scaling, make_controller
 from src.problems import make_problem
 from src.training import TrainSettings, train
 
+BURGERS, VDP = solver_settings("burgers"), solver_settings("van_der_pol")
+
 
 def _trained(arch, problem, data, max_iter):
     scaling = Scaling.from_data(data.x, data.lam, data.u, data.V)
@@ -36,12 +40,11 @@ def _trained(arch, problem, data, max_iter):
 def burgers16(tmp_path_factory):
     """Burgers with 16 states: problem, Monte Carlo set (4 ICs), a trained u-QRnet."""
     from src.data.cache import DatasetCache
-    from src.data.solver import SolverSettings
 
     root = tmp_path_factory.mktemp("burgers16")
     problem = make_problem("burgers", n_states=16)
-    mc = monte_carlo_set(problem, root, seed=0, count=4, progress=False)
-    data, _ = DatasetCache(root, problem, "train", 0, SolverSettings()).get(4, progress=False)
+    mc = monte_carlo_set(problem, root, seed=0, count=4, settings=BURGERS, progress=False)
+    data, _ = DatasetCache(root, problem, "train", 0, BURGERS).get(4, progress=False)
     return problem, mc, data, _trained("u_qrnet", problem, data, 200)
 
 
@@ -49,7 +52,9 @@ def burgers16(tmp_path_factory):
 def van_der_pol(van_der_pol_data, tmp_path_factory):
     """Van der Pol: problem, Monte Carlo set (4 ICs), test set, a trained λ-QRnet."""
     problem, train_set, test_set = van_der_pol_data
-    mc = monte_carlo_set(problem, tmp_path_factory.mktemp("vdp-mc"), count=4, progress=False)
+    mc = monte_carlo_set(
+        problem, tmp_path_factory.mktemp("vdp-mc"), count=4, settings=VDP, progress=False
+    )
     return problem, mc, test_set, _trained("lambda_qrnet", problem, train_set, 200)
 
 
@@ -119,6 +124,7 @@ def test_batched_radau_solves_a_stiff_linear_system_to_its_tolerance():
 
 
 # ---------------------------------------------------------- simulator against the reference
+@pytest.mark.slow
 @pytest.mark.parametrize("case", ["burgers16", "van_der_pol"])
 @pytest.mark.parametrize("which", ["lqr", "trained"])
 def test_batched_simulator_matches_the_reference_integrator(case, which, request):
@@ -223,14 +229,16 @@ def test_a_failed_root_search_is_reported_not_stable():
 # ------------------------------------------------------------------------------ Monte Carlo
 def test_monte_carlo_set_is_fixed_by_its_seed(burgers16, tmp_path):
     problem, mc = burgers16[:2]
-    again = monte_carlo_set(problem, mc.path.parents[3], seed=0, count=4, progress=False)
+    again = monte_carlo_set(
+        problem, mc.path.parents[3], seed=0, count=4, settings=BURGERS, progress=False
+    )
     np.testing.assert_array_equal(again.x0, mc.x0)
     np.testing.assert_array_equal(again.V0, mc.V0)
     # the same draw solved from scratch in another cache is bit-identical too
-    fresh = monte_carlo_set(problem, tmp_path, seed=0, count=2, progress=False)
+    fresh = monte_carlo_set(problem, tmp_path, seed=0, count=2, settings=BURGERS, progress=False)
     np.testing.assert_array_equal(fresh.x0, mc.x0[:2])
     np.testing.assert_array_equal(fresh.V0, mc.V0[:2])
-    other = monte_carlo_set(problem, tmp_path, seed=1, count=2, progress=False)
+    other = monte_carlo_set(problem, tmp_path, seed=1, count=2, settings=BURGERS, progress=False)
     assert not np.allclose(other.x0, mc.x0[:2])
     np.testing.assert_allclose(problem.norm(mc.x0), 1.2, rtol=1e-12)
     assert np.all(mc.V0 > 0)
@@ -330,10 +338,16 @@ def test_bad_simulation_inputs_are_clear_errors():
         simulate(loop, np.zeros((2, 3)))
     with pytest.raises(ValueError, match="finite"):
         simulate(loop, np.array([[np.nan, 0.0]]))
-    with pytest.raises(ValueError, match="positive"):
+    with pytest.raises(ValueError, match=r"eval\.simulation\.t_final: must be positive"):
         SimulationSettings(t_final=0)
+    with pytest.raises(ValueError, match=r"eval\.simulation\.max_steps: must be at least 1"):
+        SimulationSettings(max_steps=0)
+    with pytest.raises(ValueError, match=r"eval\.simulation\.rtol: must be positive"):
+        SimulationSettings(rtol=-1.0)
+    with pytest.raises(ValueError, match=r"eval\.simulation\.f_tol: must be a number"):
+        SimulationSettings(f_tol="small")
     with pytest.raises(ValueError, match="radius"):
-        monte_carlo_set(problem, "/nonexistent", radius=-1.0)
+        monte_carlo_set(problem, "/nonexistent", radius=-1.0, settings=VDP)
 
 
 # -------------------------------------------------------------------------------- accuracy

@@ -18,7 +18,7 @@ from src.control import solve_lqr
 from src.problems import make_problem
 from src.run import spec_from_config
 from src.tracking import Tracker, TrackingSettings, tracking_from_config
-from src.tracking.store import ERROR_TAG, TRIAL_KEY_TAG
+from src.tracking.store import ERROR_TAG, PROCESS_TAG, TRIAL_KEY_TAG, this_process
 from src.training import TrainSettings
 from src.trial import EvaluationSpec, TrialSpec, run_trial
 
@@ -89,13 +89,13 @@ def test_the_default_config_is_the_paper_trial():
 
 
 def test_bad_trial_settings_are_clear_errors():
-    with pytest.raises(ValueError, match="unknown evaluation settings: colour"):
+    with pytest.raises(ValueError, match="unknown eval settings: colour"):
         spec_from_config(_compose("+eval.colour=1"))
-    with pytest.raises(ValueError, match="unknown simulation settings: colour"):
+    with pytest.raises(ValueError, match=r"unknown eval\.simulation settings: colour"):
         spec_from_config(_compose("+eval.simulation.colour=1"))
-    with pytest.raises(ValueError, match="ntraj must be a positive integer"):
+    with pytest.raises(ValueError, match="ntraj: must be a positive integer"):
         spec_from_config(_compose("ntraj=0"))
-    with pytest.raises(ValueError, match="mc_radius must be positive"):
+    with pytest.raises(ValueError, match=r"eval\.mc_radius: must be positive"):
         spec_from_config(_compose("eval.mc_radius=-1"))
 
 
@@ -139,6 +139,11 @@ def test_a_trial_logs_params_metrics_and_artifacts(tmp_path, cache_dir):
     assert metrics["max_real_eigenvalue"] == pytest.approx(expected, abs=1e-10)
     assert metrics["equilibrium_distance"] < 1e-12 and metrics["mc_stable"] == 1.0
     assert metrics["train_iterations"] == 0
+    commit = subprocess.run(
+        ["git", "rev-parse", "HEAD"], cwd=CONF, capture_output=True, text=True
+    ).stdout.strip()
+    assert run.data.tags["mlflow.source.git.commit"] == commit
+    assert run.data.tags["qrlab.git_dirty"] in ("True", "False")
     artifacts = {a.path for a in tracker.client.list_artifacts(outcome.run_id)}
     assert artifacts == {"model", "result.json"}
     result = json.loads(
@@ -187,10 +192,27 @@ def test_a_corrupt_model_file_is_trained_again(tmp_path, cache_dir, caplog):
 def test_a_run_left_running_by_a_dead_process_is_marked_killed(tmp_path, cache_dir):
     tracker = _tracker(tmp_path)
     spec = _small_spec("lqr")
-    stale = tracker.client.create_run(tracker.experiment_id, tags={TRIAL_KEY_TAG: spec.key()})
+    gone = subprocess.run(
+        [sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True
+    )
+    dead = f"{this_process().split(':')[0]}:{int(gone.stdout)}:1"
+    stale = tracker.client.create_run(
+        tracker.experiment_id, tags={TRIAL_KEY_TAG: spec.key(), PROCESS_TAG: dead}
+    )
     outcome = run_trial(spec, tracker, cache_dir, tmp_path / "models", progress=False)
     assert outcome.status == "finished"
     assert tracker.client.get_run(stale.info.run_id).info.status == KILLED
+
+
+def test_a_trial_running_in_a_live_process_is_left_to_it(tmp_path, cache_dir):
+    tracker = _tracker(tmp_path)
+    spec = _small_spec("lqr")
+    live = tracker.client.create_run(
+        tracker.experiment_id, tags={TRIAL_KEY_TAG: spec.key(), PROCESS_TAG: this_process()}
+    )
+    outcome = run_trial(spec, tracker, cache_dir, tmp_path / "models", progress=False)
+    assert outcome.status == "running" and outcome.run_id == live.info.run_id
+    assert [r.info.status for r in tracker.runs(spec.key())] == ["RUNNING"]
 
 
 def _metrics_by_name(cwd):
@@ -201,6 +223,7 @@ def _metrics_by_name(cwd):
     }
 
 
+@pytest.mark.slow
 def test_a_sweep_logs_every_trial_a_rerun_skips_them_and_workers_change_nothing(
     tmp_path, cache_dir
 ):
@@ -223,7 +246,7 @@ def test_a_sweep_logs_every_trial_a_rerun_skips_them_and_workers_change_nothing(
     assert all(r.info.status == FINISHED for r in runs)
     assert all(np.isfinite(r.data.metrics["u_relative_mean_l2"]) for r in runs)
     assert (parallel / "data" / "models").is_dir() and (parallel / "mlartifacts").is_dir()
-    assert _summary(parallel)["counts"] == {"finished": 4, "skipped": 0, "failed": 0}
+    assert _summary(parallel)["counts"] == {"finished": 4, "skipped": 0, "running": 0, "failed": 0}
 
     rerun = _sweep(parallel, *sweep, cache_dir=cache_dir)
     assert rerun.returncode == 0, rerun.stderr[-3000:]
@@ -239,21 +262,28 @@ def test_a_sweep_logs_every_trial_a_rerun_skips_them_and_workers_change_nothing(
         assert got[name] == pytest.approx(metrics, nan_ok=True, rel=0, abs=0), name
 
 
+#: A job whose settings are valid but whose training set cannot be solved (a 10-node mesh):
+#: a failure at run time, which the sweep records and goes past.
+UNSOLVABLE = "solver.max_nodes=10,1500"
+
+
+@pytest.mark.slow
 def test_a_failed_job_is_recorded_and_the_sweep_goes_on(tmp_path, cache_dir):
-    done = _sweep(tmp_path, "arch=u_qrnet", "arch.neurons=0,8", cache_dir=cache_dir)
+    done = _sweep(tmp_path, "arch=u_qrnet", UNSOLVABLE, cache_dir=cache_dir)
     assert done.returncode == 1
     assert "1 finished, 0 skipped (finished before), 1 failed" in done.stdout
-    assert "MLP sizes must be positive" in done.stdout
+    assert "TooManyRejections" in done.stdout
     summary = _summary(tmp_path)
-    assert summary["counts"] == {"finished": 1, "skipped": 0, "failed": 1}
+    assert summary["counts"] == {"finished": 1, "skipped": 0, "running": 0, "failed": 1}
     tracker = Tracker(TrackingSettings(f"sqlite:///{tmp_path}/mlflow.db"))
     (failed,) = tracker.runs(status=FAILED)
-    assert "MLP sizes must be positive" in failed.data.tags[ERROR_TAG]
+    assert "max_nodes=10" in failed.data.tags[ERROR_TAG]
     assert any(a.path == "error.txt" for a in tracker.client.list_artifacts(failed.info.run_id))
     (finished,) = tracker.runs(status=FINISHED)
-    assert finished.data.params["arch.neurons"] == "8"
+    assert finished.data.params["solver.max_nodes"] == "1500"
 
 
+@pytest.mark.slow
 def test_a_sweep_through_submitit_runs_locally_and_the_slurm_launcher_composes(tmp_path, cache_dir):
     """Submitit is the engine of the cluster launcher (SLURM cannot run here): its local
     executor runs the sweep, failure included; the SLURM launcher's config composes."""
@@ -262,11 +292,12 @@ def test_a_sweep_through_submitit_runs_locally_and_the_slurm_launcher_composes(t
         "hydra/launcher=submitit_local",
         "hydra.launcher.timeout_min=10",
         "arch=u_qrnet",
-        "arch.neurons=0,8",
+        UNSOLVABLE,
         cache_dir=cache_dir,
     )
     assert done.returncode == 1  # one job failed, and the sweep says so
-    assert _summary(tmp_path)["counts"] == {"finished": 1, "skipped": 0, "failed": 1}
+    counts = _summary(tmp_path)["counts"]
+    assert counts == {"finished": 1, "skipped": 0, "running": 0, "failed": 1}
     tracker = Tracker(TrackingSettings(f"sqlite:///{tmp_path}/mlflow.db"))
     assert sorted(r.info.status for r in tracker.runs()) == [FAILED, FINISHED]
     with initialize_config_dir(config_dir=CONF, version_base="1.3"):
@@ -277,3 +308,47 @@ def test_a_sweep_through_submitit_runs_locally_and_the_slurm_launcher_composes(t
         )
     assert cfg.hydra.launcher._target_.endswith("SlurmLauncher")
     assert cfg.hydra.launcher.partition == "cpu"
+
+
+@pytest.mark.slow
+def test_sweeps_started_at_once_on_a_new_store_run_each_trial_once(tmp_path, cache_dir):
+    """Two identical sweeps launched together in one folder, on a store that does not exist
+    yet: the store is created once (no schema-migration race), every trial has exactly one
+    FINISHED run and none is killed while alive (per-trial lock), and each sweep has its own
+    folder and summary."""
+    env = {**os.environ, "MLFLOW_DISABLE_TELEMETRY": "true"}
+    command = [
+        sys.executable,
+        "-m",
+        "src.run",
+        "-m",
+        *SMALL,
+        f"cache_dir={cache_dir}",
+        "arch=u_qrnet,lqr",
+        "ntraj=3",
+        "hydra.launcher.n_jobs=1",
+    ]
+    sweeps = [
+        subprocess.Popen(
+            command,
+            cwd=tmp_path,
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for _ in range(2)
+    ]
+    outputs = [s.communicate(timeout=600) for s in sweeps]
+    for sweep, (out, err) in zip(sweeps, outputs, strict=True):
+        assert sweep.returncode == 0, err[-3000:]
+        assert "OperationalError" not in out + err
+    summaries = sorted(tmp_path.glob("multirun/run/*/*/summary.json"))
+    assert len(summaries) == 2 and summaries[0].parent != summaries[1].parent
+    counts = [json.loads(p.read_text())["counts"] for p in summaries]
+    assert sum(c["finished"] for c in counts) == 2 and sum(c["skipped"] for c in counts) == 2
+    runs = Tracker(TrackingSettings(f"sqlite:///{tmp_path}/mlflow.db")).runs()
+    assert sorted((r.info.run_name, r.info.status) for r in runs) == [
+        ("lqr-van_der_pol-n3-s0", FINISHED),
+        ("u_qrnet-van_der_pol-n3-s0", FINISHED),
+    ]

@@ -10,7 +10,7 @@ NETWORKS = sorted(set(ARCHITECTURES) - {"lqr"})
 
 
 def _relative_error(model, data):
-    """Mean ``‖û - u*‖₂`` over the set divided by the largest ``‖u*‖₂`` (SPEC 4.1)."""
+    """Mean ``‖û - u*‖₂`` over the set divided by the largest ``‖u*‖₂`` (protocol §4.1)."""
     err = np.linalg.norm(model.control(data.x) - data.u, axis=1)
     return err.mean() / np.linalg.norm(data.u, axis=1).max()
 

@@ -11,12 +11,10 @@ worst Monte Carlo initial condition, replayed), ``fig2_training_time``, ``fig3_e
 from __future__ import annotations
 
 import logging
-import sys
 from pathlib import Path
 
 import hydra
 import pandas as pd
-from hydra.utils import to_absolute_path
 from omegaconf import DictConfig
 
 from src.analysis import (
@@ -30,7 +28,10 @@ from src.analysis import (
     trial_statistics,
 )
 from src.analysis.closed_loop import least_stable_run, replay
+from src.config import check_folder, check_keys, config_dict, exit_invalid, hydra_cli
 from src.files import atomic_write
+from src.problems import PROBLEMS
+from src.settings import SettingsError, setting_error
 from src.tracking import Tracker, results_table, tracking_from_config
 
 log = logging.getLogger("src.analysis")
@@ -41,18 +42,27 @@ def _write_csv(table: pd.DataFrame, path: Path) -> None:
     atomic_write(path, lambda f: f.write(text))
 
 
+#: The settings of ``conf/analysis.yaml``.
+SETTINGS = ("problem", "tracking", "out_dir")
+
+
 def analyse(cfg: DictConfig) -> Path:
     """Write the tables and figures of the finished trials of ``cfg.problem``; return
-    ``out_dir``."""
+    ``out_dir``. Reads the store only: a missing store or experiment is an error, never
+    created."""
+    params = config_dict(cfg)
+    check_keys(params, SETTINGS)
+    problem = params["problem"].get("name")
+    if problem not in PROBLEMS:
+        raise setting_error("problem.name", f"unknown problem {problem!r}")
+    out = check_folder("out_dir", params["out_dir"])
     tracking = tracking_from_config(cfg)
-    problem = cfg.problem.name
-    tracker = Tracker(tracking)
+    tracker = Tracker(tracking, create=False)
     table = results_table(tracker)
     if not table.empty:
         table = table[table["problem"] == problem]
     if table.empty:
-        raise ValueError(f"no finished trials of problem {problem!r} in {tracking.uri}")
-    out = Path(to_absolute_path(cfg.out_dir))
+        raise SettingsError(f"problem: no finished trials of {problem!r} in {tracking.uri}")
     stats = trial_statistics(table, "train_seconds")
     summary = architecture_summary(table)
     _write_csv(table, out / "results.csv")
@@ -87,10 +97,9 @@ def analyse(cfg: DictConfig) -> Path:
 def main(cfg: DictConfig) -> None:
     try:
         analyse(cfg)
-    except ValueError as exc:
-        log.error("%s", exc)
-        sys.exit(2)
+    except SettingsError as exc:
+        exit_invalid(exc)
 
 
 if __name__ == "__main__":
-    main()
+    hydra_cli(main)

@@ -1,4 +1,4 @@
-"""Statistics over the trials of each architecture and training-set size (SPEC 5)."""
+"""Statistics over the trials of each architecture and training-set size (protocol §5)."""
 
 from __future__ import annotations
 

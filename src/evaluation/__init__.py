@@ -1,4 +1,4 @@
-"""The closed-loop tests of the paper (SPEC 4): accuracy, linear stability, Monte Carlo
+"""The closed-loop tests of the paper (protocol §4): accuracy, linear stability, Monte Carlo
 stability and optimality, with the batched closed-loop simulator they run on."""
 
 from src.evaluation.accuracy import Accuracy, accuracy

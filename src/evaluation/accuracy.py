@@ -1,4 +1,4 @@
-"""Test accuracy (`sec: test accuracy`, SPEC 4.1): mean and max ℓ² errors on a test set.
+"""Test accuracy (`sec: test accuracy`, protocol §4.1): mean and max ℓ² errors on a test set.
 
 For the control, ``mean ℓ²`` (`eq: ML2`), ``max ℓ²`` (`eq: max L2`, the paper's ``δ_N``) and
 the relative mean ℓ² (the mean error over ``max ‖u*‖₂`` on the test set), the x-axis of the

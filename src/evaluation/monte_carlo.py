@@ -1,4 +1,4 @@
-"""The Monte Carlo set and the Monte Carlo stability and optimality tests (SPEC 4.3–4.4).
+"""The Monte Carlo set and the Monte Carlo stability and optimality tests (protocol §4.3–4.4).
 
 The set is ``count`` (100) initial conditions drawn from the problem's distribution and
 rescaled to ``‖x0 - x_f‖ = radius`` (1.2, `sec: numerical semi-global stability`), solved by
@@ -16,12 +16,13 @@ from typing import Any
 import numpy as np
 
 from src.data.cache import Dataset, DatasetCache
+from src.data.indirect import IndirectSettings
 from src.data.solver import SolverSettings
 from src.evaluation.simulate import Simulation
 from src.problems.base import OptimalControlProblem
 
 MONTE_CARLO_SPLIT = "montecarlo"
-#: The worst-case final norm below which a controller counts as stable (SPEC 4.3).
+#: The worst-case final norm below which a controller counts as stable (protocol §4.3).
 STABILITY_THRESHOLD = 1e-3
 
 
@@ -55,9 +56,10 @@ def monte_carlo_set(
     n_jobs: int = 1,
     progress: bool = True,
 ) -> MonteCarloSet:
-    """The Monte Carlo set from the dataset cache under ``cache_dir``, solved where missing."""
+    """The Monte Carlo set from the dataset cache under ``cache_dir``, solved where missing
+    (``settings``: the solver's; default the generic indirect settings)."""
     cache = DatasetCache(
-        cache_dir, problem, MONTE_CARLO_SPLIT, seed, settings or SolverSettings(), radius=radius
+        cache_dir, problem, MONTE_CARLO_SPLIT, seed, settings or IndirectSettings(), radius=radius
     )
     dataset, path = cache.get(count, n_jobs=n_jobs, progress=progress)
     return MonteCarloSet.from_dataset(dataset, radius, seed, path)
@@ -66,7 +68,7 @@ def monte_carlo_set(
 @dataclass
 class MonteCarloStability:
     """``worst_final_norm = max_i ‖x(t_f; x0_i)‖``; a trajectory failed if its final norm is
-    not below ``threshold``; ``stable`` iff none failed (SPEC 4.3)."""
+    not below ``threshold``; ``stable`` iff none failed (protocol §4.3)."""
 
     worst_final_norm: float
     n_failed: int
@@ -106,7 +108,7 @@ class MonteCarloOptimality:
 def monte_carlo_optimality(
     simulation: Simulation, V0: np.ndarray, stable: bool
 ) -> MonteCarloOptimality:
-    """Accumulated costs against the optimal costs ``V0`` (SPEC 4.4)."""
+    """Accumulated costs against the optimal costs ``V0`` (protocol §4.4)."""
     V0 = np.asarray(V0, dtype=np.float64)
     if V0.shape != simulation.cost.shape:
         raise ValueError(f"{V0.shape[0]} optimal costs for {simulation.cost.shape[0]} simulations")

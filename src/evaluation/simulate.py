@@ -1,4 +1,4 @@
-"""Closed-loop simulation from a batch of initial conditions (SPEC 4.3).
+"""Closed-loop simulation from a batch of initial conditions (protocol §4.3).
 
 Each trajectory runs until the closed loop reaches a steady state, ``‖f(x, û(x))‖₂ < f_tol``
 (default ``1e-5``; the Euclidean norm of the vector field), or ``t = t_final`` (150), or its
@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 from scipy.integrate import solve_ivp
@@ -25,13 +26,16 @@ from scipy.integrate import solve_ivp
 from src.evaluation.closed_loop import ClosedLoop
 from src.evaluation.radau import BatchedRadau
 from src.runtime import reuse_freed_memory
+from src.settings import check_fields, require
 
 CONVERGED, TIME_LIMIT, DIVERGED, FAILED = "converged", "time_limit", "diverged", "failed"
 
 
 @dataclass(frozen=True)
 class SimulationSettings:
-    """Stopping rules (SPEC 4.3) and integrator tolerances of the batched simulator."""
+    """Stopping rules (protocol §4.3) and integrator tolerances of the batched simulator."""
+
+    config_path: ClassVar[str] = "eval.simulation"
 
     t_final: float = 150.0
     f_tol: float = 1e-5
@@ -41,8 +45,11 @@ class SimulationSettings:
     max_steps: int = 100_000
 
     def __post_init__(self) -> None:
-        if self.t_final <= 0 or self.f_tol <= 0 or self.divergence_norm <= 0:
-            raise ValueError("t_final, f_tol and divergence_norm must be positive")
+        check_fields(self)
+        for name in ("t_final", "f_tol", "divergence_norm", "rtol", "atol"):
+            require(getattr(self, name) > 0, self, name, "must be positive")
+        require(self.rtol < 1, self, "rtol", "must be below 1")
+        require(self.max_steps >= 1, self, "max_steps", "must be at least 1")
 
 
 #: The reference path's tolerances: tight, the figure the batched simulator is checked against.

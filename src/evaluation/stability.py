@@ -1,4 +1,4 @@
-"""Linear stability at the closed-loop equilibrium (`sec: local stability`, SPEC 4.2).
+"""Linear stability at the closed-loop equilibrium (`sec: local stability`, protocol §4.2).
 
 The equilibrium ``x̄`` of ``ẋ = f(x, û(x))`` is found by root finding from ``x_f`` with the
 exact closed-loop Jacobian ``𝒜 = f_x + f_u ∂û/∂x`` (`eq: general linearized closed loop

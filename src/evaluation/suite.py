@@ -1,4 +1,4 @@
-"""All four closed-loop tests of SPEC 4 on one controller, timed, as one report."""
+"""All four closed-loop tests of protocol §4 on one controller, timed, as one report."""
 
 from __future__ import annotations
 

@@ -5,7 +5,9 @@ from src.tracking.store import (
     TrackedRun,
     Tracker,
     TrackingSettings,
+    check_store,
     flatten,
+    run_metrics,
     tracking_from_config,
 )
 
@@ -13,7 +15,9 @@ __all__ = [
     "TrackedRun",
     "Tracker",
     "TrackingSettings",
+    "check_store",
     "flatten",
     "results_table",
+    "run_metrics",
     "tracking_from_config",
 ]

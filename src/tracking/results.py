@@ -5,7 +5,7 @@ from __future__ import annotations
 import pandas as pd
 from mlflow.entities import RunStatus
 
-from src.tracking.store import TRIAL_KEY_TAG, Tracker
+from src.tracking.store import TRIAL_KEY_TAG, Tracker, run_metrics
 
 #: Params read into typed columns of the table (the rest stay in MLflow).
 _PARAM_COLUMNS = {
@@ -18,7 +18,8 @@ _PARAM_COLUMNS = {
 
 def results_table(tracker: Tracker) -> pd.DataFrame:
     """One row per trial with a finished run (the newest, if a trial has several): ``run_id``,
-    ``name``, ``key``, ``arch``, ``problem``, ``ntraj``, ``seed`` and every metric."""
+    ``name``, ``key``, ``arch``, ``problem``, ``ntraj``, ``seed`` and every metric (an infinite
+    one read back as infinite)."""
     rows = []
     seen = set()
     for run in tracker.runs(status=RunStatus.to_string(RunStatus.FINISHED)):  # newest first
@@ -30,7 +31,7 @@ def results_table(tracker: Tracker) -> pd.DataFrame:
         for param, (column, kind) in _PARAM_COLUMNS.items():
             value = run.data.params.get(param)
             row[column] = None if value is None else kind(value)
-        row.update(run.data.metrics)
+        row.update(run_metrics(run))
         rows.append(row)
     table = pd.DataFrame(rows)
     if table.empty:

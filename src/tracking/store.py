@@ -9,15 +9,23 @@ with the error, never dropped.
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import json
+import logging
+import math
 import os
+import socket
+import sqlite3
+import sys
 import time
 import traceback
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
+from urllib.parse import urlparse
 
 os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
 
@@ -25,13 +33,25 @@ from mlflow import MlflowClient
 from mlflow.entities import Metric, Param, Run, RunStatus, RunTag
 from mlflow.exceptions import MlflowException
 
-from src.settings import settings_from_dict
+from src.provenance import code_version
+from src.settings import check_fields, setting_error, settings_from_dict
+
+log = logging.getLogger(__name__)
 
 #: The tag holding a run's trial key.
 TRIAL_KEY_TAG = "qrlab.trial_key"
 #: The tag holding the error of a failed run.
 ERROR_TAG = "qrlab.error"
+#: MLflow's tag of the commit the run's code is at (the UI's version column).
+COMMIT_TAG = "mlflow.source.git.commit"
+#: Whether the checkout had uncommitted changes (``True``/``False``; absent outside git).
+DIRTY_TAG = "qrlab.git_dirty"
+#: Where a run's process lives: ``<host>:<pid>:<start>`` (its start time in clock ticks since
+#: boot, so that a reused pid is told apart).
+PROCESS_TAG = "qrlab.process"
 _PARAM_VALUE_LIMIT = 6000  # MLflow's limit on a param's string value
+#: URI schemes MLflow has tracking stores for.
+_SCHEMES = ("sqlite", "file", "http", "https", "postgresql", "mysql", "mssql", "databricks")
 
 
 def tracking_from_config(cfg: Any) -> TrackingSettings:
@@ -49,9 +69,29 @@ class TrackingSettings:
     """Where runs go: ``uri`` (e.g. ``sqlite:///mlflow.db``), the experiment name, and the
     artifact root of a new experiment (``None``: MLflow's default)."""
 
+    config_path: ClassVar[str] = "tracking"
+
     uri: str
     experiment: str = "qrlab"
     artifact_location: str | None = None
+
+    def __post_init__(self) -> None:
+        check_fields(self)
+        scheme = urlparse(self.uri).scheme
+        if scheme and scheme not in _SCHEMES and "+" not in scheme:
+            raise setting_error(
+                "tracking.uri",
+                f"no MLflow tracking store for scheme {scheme!r} in {self.uri!r} "
+                f"(known: {', '.join(_SCHEMES)})",
+            )
+        if not self.experiment.strip():
+            raise setting_error("tracking.experiment", "must be a non-empty name")
+
+    @property
+    def sqlite_path(self) -> Path | None:
+        """The database file of a ``sqlite:///`` store, else ``None``."""
+        prefix = "sqlite:///"
+        return Path(self.uri[len(prefix) :]) if self.uri.startswith(prefix) else None
 
     @classmethod
     def from_dict(cls, params: Mapping[str, Any], base_dir: str | Path) -> TrackingSettings:
@@ -112,6 +152,7 @@ class TrackedRun:
             self.client.log_batch(self.run_id, metrics=entries[start : start + 1000])
 
     def log_tags(self, tags: Mapping[str, Any]) -> None:
+        """Tags, values as strings."""
         self.client.log_batch(
             self.run_id, tags=[RunTag(key, str(value)) for key, value in tags.items()]
         )
@@ -132,25 +173,114 @@ def _jsonable(value: Any) -> Any:
     raise TypeError(f"not JSON serialisable: {type(value).__name__}")
 
 
-class Tracker:
-    """Runs of one experiment in one store, created on first use."""
+def metric_value(value: float) -> float:
+    """A metric as logged: MLflow's SQL stores keep ``±inf`` as ``±1.797e308`` (the largest
+    double), which no figure of merit reaches, so that reads back as ``±inf``."""
+    return math.copysign(math.inf, value) if abs(value) >= sys.float_info.max else value
 
-    def __init__(self, settings: TrackingSettings) -> None:
+
+def run_metrics(run: Run) -> dict[str, float]:
+    """The metrics of ``run``, infinities restored (:func:`metric_value`)."""
+    return {k: metric_value(v) for k, v in run.data.metrics.items()}
+
+
+def _process_start(pid: int) -> str:
+    """The start time of process ``pid`` in clock ticks since boot (Linux), or ``""``."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return ""
+    return stat.rsplit(")", 1)[1].split()[19]
+
+
+def this_process() -> str:
+    """``<host>:<pid>:<start>`` of this process (the value of :data:`PROCESS_TAG`)."""
+    return f"{socket.gethostname()}:{os.getpid()}:{_process_start(os.getpid())}"
+
+
+def process_gone(process: str) -> bool:
+    """Whether the process a :data:`PROCESS_TAG` names has ended: only decidable on its own
+    host; a process elsewhere counts as alive."""
+    host, _, rest = process.partition(":")
+    pid, _, start = rest.partition(":")
+    if host != socket.gethostname() or not pid.isdigit():
+        return False
+    try:
+        os.kill(int(pid), 0)
+    except ProcessLookupError:
+        return True
+    except PermissionError:
+        return False
+    return bool(start) and _process_start(int(pid)) != start  # the pid was reused
+
+
+class Tracker:
+    """Runs of one experiment in one store.
+
+    ``create``: make the store and the experiment if missing (the trial runner); without it
+    (readers such as the analysis) a missing store or experiment is an error and nothing is
+    written. An SQLite store that exists but is empty or unreadable is refused either way, so
+    that a damaged file is never silently replaced by an empty store. Processes on one
+    machine serialise on lock files beside an SQLite store (``<db>.locks/``): creating the
+    store (MLflow's schema migration is not safe to run twice at once) and each trial
+    (:meth:`trial_lock`).
+    """
+
+    def __init__(self, settings: TrackingSettings, create: bool = True) -> None:
         self.settings = settings
+        self.create = create
+        check_store(settings, create)
         self.client = MlflowClient(tracking_uri=settings.uri)
-        self.experiment_id = self._experiment_id()
+        with self._lock("store"):
+            self.experiment_id = self._experiment_id()
+
+    @property
+    def lock_dir(self) -> Path | None:
+        """Where this store's lock files live (beside an SQLite file; else none)."""
+        path = self.settings.sqlite_path
+        return None if path is None else path.with_name(path.name + ".locks")
+
+    @contextmanager
+    def _lock(self, name: str) -> Iterator[None]:
+        """Hold the lock file ``name`` of this store (a no-op for stores without one)."""
+        if self.lock_dir is None or not self.create:
+            yield
+            return
+        self.lock_dir.mkdir(parents=True, exist_ok=True)
+        with open(self.lock_dir / f"{name}.lock", "a") as lock:
+            try:
+                fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                log.info("waiting for another process holding %s", lock.name)
+                fcntl.flock(lock, fcntl.LOCK_EX)
+            try:
+                yield
+            finally:
+                fcntl.flock(lock, fcntl.LOCK_UN)
+
+    def trial_lock(self, key: str) -> contextlib.AbstractContextManager[None]:
+        """Exclusive to one process on this machine while it runs trial ``key``: a second
+        waits, then finds the first's finished run."""
+        return self._lock(f"trial-{self.experiment_id}-{key}")
 
     def _experiment_id(self) -> str:
         name = self.settings.experiment
         experiment = self.client.get_experiment_by_name(name)
         if experiment is not None:
             return experiment.experiment_id
+        if not self.create:
+            names = [e.name for e in self.client.search_experiments()]
+            raise setting_error(
+                "tracking.experiment",
+                f"no experiment {name!r} in {self.settings.uri} "
+                f"(experiments: {', '.join(names) or 'none'})",
+            )
         try:
             return self.client.create_experiment(
                 name, artifact_location=self.settings.artifact_location
             )
         except MlflowException:
-            # another sweep worker created it in between
+            # another process created it in between (a store without lock files)
             experiment = self.client.get_experiment_by_name(name)
             if experiment is None:
                 raise
@@ -177,19 +307,34 @@ class Tracker:
         runs = self.runs(key, RunStatus.to_string(RunStatus.FINISHED))
         return runs[0] if runs else None
 
+    def running_run(self, key: str) -> Run | None:
+        """A run of trial ``key`` still running in a live process, if any; runs marked
+        ``RUNNING`` whose process has ended are marked ``KILLED`` (so the store tells the
+        truth)."""
+        live = None
+        for run in self.runs(key, RunStatus.to_string(RunStatus.RUNNING)):
+            if process_gone(run.data.tags.get(PROCESS_TAG, "")):
+                self.client.set_terminated(run.info.run_id, RunStatus.to_string(RunStatus.KILLED))
+            else:
+                live = live or run
+        return live
+
     @contextmanager
     def start(
         self, key: str, run_name: str, tags: Mapping[str, Any] | None = None
     ) -> Iterator[TrackedRun]:
         """A new run of trial ``key``: ``FINISHED`` when the block ends, ``FAILED`` with the
-        error (tag and ``error.txt``) when it raises; the exception propagates.
-
-        A run of ``key`` still marked ``RUNNING`` is from a process that died (a sweep runs
-        a trial once at a time): it is marked ``KILLED`` first, so the store tells the truth.
-        """
-        for stale in self.runs(key, RunStatus.to_string(RunStatus.RUNNING)):
-            self.client.set_terminated(stale.info.run_id, RunStatus.to_string(RunStatus.KILLED))
-        all_tags = {TRIAL_KEY_TAG: key, **{k: str(v) for k, v in (tags or {}).items()}}
+        error (tag and ``error.txt``) when it raises; the exception propagates. The run is
+        tagged with the commit of the code (:func:`src.provenance.code_version`) and with this
+        process (:data:`PROCESS_TAG`)."""
+        code = code_version()
+        all_tags = {
+            TRIAL_KEY_TAG: key,
+            PROCESS_TAG: this_process(),
+            **({COMMIT_TAG: code["commit"], DIRTY_TAG: code["dirty"]} if code["commit"] else {}),
+            **(tags or {}),
+        }
+        all_tags = {k: str(v) for k, v in all_tags.items()}
         run = self.client.create_run(self.experiment_id, tags=all_tags, run_name=run_name)
         tracked = TrackedRun(self.client, run)
         try:
@@ -206,3 +351,41 @@ class Tracker:
                 self.client.set_terminated(run.info.run_id, RunStatus.to_string(status))
             raise
         self.client.set_terminated(run.info.run_id, RunStatus.to_string(RunStatus.FINISHED))
+
+
+def check_store(settings: TrackingSettings, create: bool = True) -> None:
+    """Refuse an SQLite store that exists but is empty or unreadable, or (``create`` off) one
+    that does not exist; a message naming ``tracking.uri`` says which and what to do. Other
+    stores are checked when first used."""
+    path = settings.sqlite_path
+    if path is None:
+        return
+    if not path.exists():
+        if not create:
+            raise setting_error("tracking.uri", f"no MLflow store at {path}")
+        if path.parent.exists() and not path.parent.is_dir():
+            raise setting_error("tracking.uri", f"{path.parent} is a file, not a folder")
+        return
+    if not path.is_file():
+        raise setting_error("tracking.uri", f"{path} is not a file")
+    if path.stat().st_size == 0:
+        raise setting_error(
+            "tracking.uri",
+            f"the MLflow store {path} exists but is empty (0 bytes): refusing to start a new "
+            "store over it (restore it, or delete it to start afresh)",
+        )
+    try:
+        with contextlib.closing(
+            sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro", uri=True)
+        ) as db:
+            (verdict,) = db.execute("PRAGMA quick_check").fetchone()
+            tables = {row[0] for row in db.execute("SELECT name FROM sqlite_master")}
+    except sqlite3.Error as exc:
+        verdict, tables = str(exc), set()
+    if verdict != "ok" or "experiments" not in tables:
+        reason = verdict if verdict != "ok" else "it holds no MLflow tables"
+        raise setting_error(
+            "tracking.uri",
+            f"the MLflow store {path} is unreadable ({reason}): refusing to use it "
+            "(restore it, or delete it to start afresh)",
+        )

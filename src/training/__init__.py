@@ -1,4 +1,4 @@
-"""Training of the network controllers: full-batch L-BFGS on the scaled losses (SPEC 3)."""
+"""Training of the network controllers: full-batch L-BFGS on the scaled losses (protocol §3)."""
 
 from src.training.lbfgs import (
     TrainResult,

@@ -2,7 +2,7 @@
 
 The optimiser is scipy's L-BFGS-B driven by torch's loss and gradient, the optimiser the
 paper's experiments ran, so its stopping rule is scipy's: the loss change relative to
-``max(|f_k|, |f_{k+1}|, 1)`` below ``ftol`` (default ``2.2e-9``, SPEC 3), or the iteration cap.
+``max(|f_k|, |f_{k+1}|, 1)`` below ``ftol`` (default ``2.2e-9``, protocol §3), or the iteration cap.
 ``gtol`` defaults to a value that keeps the projected-gradient test out of the way.
 """
 
@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import scipy.optimize
@@ -21,13 +21,15 @@ from tqdm.auto import tqdm
 
 from src.models.base import Controller
 from src.runtime import reuse_freed_memory
-from src.settings import settings_from_dict
+from src.settings import check_fields, require, settings_from_dict
 
 
 @dataclass(frozen=True)
 class TrainSettings:
     """L-BFGS options; ``threads``: torch and BLAS threads while training (sweeps run one
     process per core)."""
+
+    config_path: ClassVar[str] = "train"
 
     max_iter: int = 2000
     ftol: float = 2.220446049250313e-09
@@ -37,12 +39,12 @@ class TrainSettings:
     progress: bool = False
 
     def __post_init__(self) -> None:
-        if self.max_iter < 1:
-            raise ValueError(f"max_iter must be at least 1, got {self.max_iter}")
-        if self.ftol <= 0 or self.gtol < 0:
-            raise ValueError("ftol must be positive and gtol non-negative")
-        if self.threads < 1 or self.history < 1:
-            raise ValueError("threads and history must be at least 1")
+        check_fields(self)
+        require(self.max_iter >= 1, self, "max_iter", "must be at least 1")
+        require(self.ftol > 0, self, "ftol", "must be positive")
+        require(self.gtol >= 0, self, "gtol", "must be non-negative")
+        require(self.history >= 1, self, "history", "must be at least 1")
+        require(self.threads >= 1, self, "threads", "must be at least 1")
 
     @classmethod
     def from_dict(cls, params: dict[str, Any]) -> TrainSettings:
