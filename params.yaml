@@ -1,9 +1,9 @@
-# The paper's protocol (SPEC 2-5) for `dvc repro`: change a value here and dvc reruns only
+# The paper's protocol (protocol §2–5) for `dvc repro`: change a value here and dvc reruns only
 # what depends on it; the sweep itself skips every trial that already has a finished run.
 problem: burgers
 n_jobs: 2                 # BVP workers of the data stages
 sweep:
-  archs: v_nn,qrnet,sqrnet,lambda_nn,lambda_qrnet,u_nn,u_qrnet   # SPEC 3; LQR: seed 0 only
+  archs: v_nn,qrnet,sqrnet,lambda_nn,lambda_qrnet,u_nn,u_qrnet   # protocol §3; LQR: seed 0 only
   sizes: 8,16,32,64,128   # training trajectories
   seeds: 0,1,2,3,4,5,6,7,8,9   # ten trials per size
   max_iter: 2000          # L-BFGS iteration cap

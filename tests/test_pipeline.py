@@ -61,6 +61,7 @@ def test_the_paper_params_are_those_of_the_spec():
     }
 
 
+@pytest.mark.slow
 def test_dvc_repro_runs_the_protocol_and_a_rerun_resumes(repo):
     out = _dvc(repo, "repro")
     for stage in ("test_set", "montecarlo_set", "train_sets", "sweep", "aggregate"):

@@ -1,5 +1,5 @@
-# Costate model (SPEC 3): λ̂ → u*(x; λ̂).
+# Costate model (protocol §3): λ̂ → u*(x; λ̂).
 name: lambda_jac_qrnet
 hidden_layers: 5
 neurons: 32
-costate_weight: 0.0       # loss_λ weight; 0 for Burgers (SPEC 3)
+costate_weight: 0.0       # loss_λ weight; 0 for Burgers (protocol §3)

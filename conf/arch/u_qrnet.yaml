@@ -1,4 +1,4 @@
-# Control model (SPEC 3): û = σ(...) directly.
+# Control model (protocol §3): û = σ(...) directly.
 name: u_qrnet
 hidden_layers: 5
 neurons: 32

@@ -1,4 +1,4 @@
-# The evaluation sets and the closed-loop simulation of SPEC 2 and 4.
+# The evaluation sets and the closed-loop simulation of protocol §2 and 4.
 test_ntraj: 400         # one independent test set (seed below), the same for every trial
 test_seed: 0
 mc_count: 100           # the Monte Carlo initial conditions at ‖x0 - x_f‖ = mc_radius

@@ -1,4 +1,4 @@
-# The unstable Burgers'-type PDE of the paper (SPEC 1.1). Keys are Burgers' constructor arguments.
+# The unstable Burgers'-type PDE of the paper (protocol §1.1). Keys are Burgers' constructor arguments.
 name: burgers
 n_states: 64
 nu: 0.02

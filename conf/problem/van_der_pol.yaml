@@ -1,4 +1,4 @@
-# Van der Pol with a saturated control (SPEC 1.2).
+# Van der Pol with a saturated control (protocol §1.2).
 name: van_der_pol
 mu: 2.0
 b: 1.5

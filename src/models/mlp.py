@@ -1,4 +1,4 @@
-"""The multilayer perceptron ``N(x; θ)`` of every network controller (SPEC 3)."""
+"""The multilayer perceptron ``N(x; θ)`` of every network controller (protocol §3)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from torch import nn
 class MLP(nn.Module):
     """``hidden_layers`` tanh layers of ``neurons`` units and a linear output, float64.
 
-    Weights are Glorot-normal and biases zero (SPEC 3), drawn from ``generator``.
+    Weights are Glorot-normal and biases zero (protocol §3), drawn from ``generator``.
     """
 
     def __init__(

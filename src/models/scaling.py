@@ -1,4 +1,4 @@
-"""Affine scaling of inputs and targets to ``[-1, 1]`` from the training data (SPEC 3).
+"""Affine scaling of inputs and targets to ``[-1, 1]`` from the training data (protocol §3).
 
 Per component ``z̃ = (z - center) / half_range`` with the training set's min/max; the value
 is scaled as ``Ṽ = 2V/V_max - 1``. A component with no spread keeps ``half_range = 1``.

@@ -1,4 +1,4 @@
-"""Value-function models: ``V̂(x)``, ``λ̂ = ∇V̂`` by autograd, ``û = u*(x; ∇V̂)`` (SPEC 3)."""
+"""Value-function models: ``V̂(x)``, ``λ̂ = ∇V̂`` by autograd, ``û = u*(x; ∇V̂)`` (protocol §3)."""
 
 from __future__ import annotations
 

@@ -1,0 +1,138 @@
+"""The guard of the keys' rule "a result-changing change bumps the version".
+
+A small fixed trial (Van der Pol, two architectures) is run from scratch and its metrics and
+data compared with ``tests/data/golden_trial.json``. Trial and dataset keys hold settings,
+not code, so a code change that changes results must bump ``TRIAL_VERSION`` (src/trial.py)
+or, for the data, ``FORMAT_VERSION`` (src/data/cache.py): otherwise finished runs and cached
+sets computed by the old code would be served as if current. This test fails when the
+numbers change while the versions do not.
+
+After a deliberate change: bump the version, then regenerate the file with
+``QRLAB_UPDATE_GOLDEN=1 pytest tests/test_golden.py`` (refused while the versions and the
+trial's settings are those of the file).
+"""
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from src.data import cache as data_cache
+from src.data.indirect import IndirectSettings
+from src.evaluation.simulate import SimulationSettings
+from src.tracking import Tracker, TrackingSettings
+from src.training import TrainSettings
+from src.trial import TRIAL_VERSION, EvaluationSpec, TrialSpec, run_trial
+
+GOLDEN = Path(__file__).resolve().parent / "data" / "golden_trial.json"
+#: Agreement asked of a rerun on another machine of the same kind (BLAS rounding aside).
+RTOL = 1e-7
+PROBLEM = {"name": "van_der_pol", "mu": 2.0, "b": 1.5, "u_max": 1.0, "x_bounds": [3.0, 4.0]}
+ARCHS = {
+    "u_qrnet": {"name": "u_qrnet", "hidden_layers": 2, "neurons": 8},
+    "qrnet": {"name": "qrnet", "hidden_layers": 2, "neurons": 8, "value_weight": 0.2},
+}
+
+
+def _spec(arch: str) -> TrialSpec:
+    """Every setting written out, so that a changed default elsewhere does not move it."""
+    return TrialSpec(
+        problem=PROBLEM,
+        arch=ARCHS[arch],
+        ntraj=3,
+        seed=1,
+        train=TrainSettings(max_iter=30, ftol=2.220446049250313e-09, gtol=1e-12, history=10),
+        solver=IndirectSettings(tol=1e-5, horizon_initial=20.0, horizon_max=120.0),
+        evaluation=EvaluationSpec(
+            test_ntraj=4, test_seed=0, mc_count=4, mc_radius=1.2, mc_seed=0,
+            simulation=SimulationSettings(),
+        ),
+    )  # fmt: skip
+
+
+def _data_summary(cache_dir: Path) -> dict:
+    """Per assembled set: points and the sums of its arrays (what the trial read)."""
+    summary = {}
+    for path in sorted(cache_dir.rglob("ntraj*.npz")):
+        data = data_cache.load_dataset(path)
+        name = f"{path.parts[-3]}/{path.name}"
+        summary[name] = {k: float(np.sum(v)) for k, v in data.arrays().items()}
+        summary[name]["n_points"] = data.n_points
+    return summary
+
+
+def _close(a, b) -> bool:
+    return a == b or (np.isnan(a) and np.isnan(b)) or abs(a - b) <= RTOL * max(abs(a), abs(b))
+
+
+def _changed(expected: dict, got: dict) -> list[str]:
+    keys = sorted(set(expected) | set(got))
+    return [
+        f"{k}: {expected.get(k)} -> {got.get(k)}"
+        for k in keys
+        if k not in expected or k not in got or not _close(expected[k], got[k])
+    ]
+
+
+@pytest.fixture(scope="module")
+def golden_run(tmp_path_factory):
+    root = tmp_path_factory.mktemp("golden")
+    tracker = Tracker(TrackingSettings(f"sqlite:///{root}/mlflow.db", "golden"))
+    trials = {}
+    for arch in ARCHS:
+        outcome = run_trial(_spec(arch), tracker, root / "cache", root / "models", progress=False)
+        assert outcome.status == "finished", outcome.error
+        trials[arch] = {
+            "key": outcome.key,
+            "metrics": {k: v for k, v in outcome.metrics.items() if "seconds" not in k},
+        }
+    return {
+        "trial_version": TRIAL_VERSION,
+        "data_format_version": data_cache.FORMAT_VERSION,
+        "trials": trials,
+        "data": _data_summary(root / "cache"),
+    }
+
+
+def test_results_change_only_with_a_version_bump(golden_run):
+    golden = json.loads(GOLDEN.read_text()) if GOLDEN.exists() else None
+    stale = (
+        golden is None
+        or golden["trial_version"] != TRIAL_VERSION
+        or golden["data_format_version"] != data_cache.FORMAT_VERSION
+        or {a: t["key"] for a, t in golden["trials"].items()}
+        != {a: t["key"] for a, t in golden_run["trials"].items()}
+    )
+    if os.environ.get("QRLAB_UPDATE_GOLDEN"):
+        if not stale:
+            _compare(golden, golden_run)  # same versions and settings: only if unchanged
+        GOLDEN.write_text(json.dumps(golden_run, indent=1, sort_keys=True) + "\n")
+        return
+    assert not stale, (
+        f"{GOLDEN.name} is of other versions or settings than the code: regenerate it with "
+        "QRLAB_UPDATE_GOLDEN=1 pytest tests/test_golden.py"
+    )
+    _compare(golden, golden_run)
+
+
+def _compare(golden: dict, run: dict) -> None:
+    data = [
+        f"{name} {change}"
+        for name in sorted(set(golden["data"]) | set(run["data"]))
+        for change in _changed(golden["data"].get(name, {}), run["data"].get(name, {}))
+    ]
+    assert not data, (
+        "the data changed while FORMAT_VERSION (src/data/cache.py) did not; bump it:\n  "
+        + "\n  ".join(data)
+    )
+    metrics = [
+        f"{arch} {change}"
+        for arch in golden["trials"]
+        for change in _changed(golden["trials"][arch]["metrics"], run["trials"][arch]["metrics"])
+    ]
+    assert not metrics, (
+        "the golden trial's metrics changed while TRIAL_VERSION (src/trial.py) did not; bump "
+        "it:\n  " + "\n  ".join(metrics)
+    )

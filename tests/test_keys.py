@@ -1,0 +1,47 @@
+"""Keys change exactly when what they name would change: a problem's solver defaults are in
+the dataset and trial keys, another method's settings are not (real configs, composed from a
+copy of conf/ with one value edited)."""
+
+import shutil
+from pathlib import Path
+
+import yaml
+
+from src.config import CONF_DIR, compose_config, solver_settings
+from src.data.cache import cache_key, key_digest
+from src.problems import make_problem
+from src.run import spec_from_config
+
+OVERRIDES = ["problem=van_der_pol", "ntraj=3", "eval.test_ntraj=4", "eval.mc_count=4"]
+
+
+def _edited_conf(tmp_path: Path, relative: str, key: str, value) -> Path:
+    """A copy of conf/ whose file ``relative`` has ``key: value``."""
+    conf = tmp_path / "conf"
+    shutil.copytree(CONF_DIR, conf)
+    path = conf / relative
+    content = yaml.safe_load(path.read_text())
+    path.write_text(yaml.safe_dump({**content, key: value}))
+    return conf
+
+
+def _keys(conf: Path, method: str = "indirect") -> tuple[str, str, str]:
+    """(dataset key of the training set, trial key, model key) of the small trial."""
+    settings = solver_settings("van_der_pol", method, conf_dir=conf)
+    dataset = key_digest(cache_key(make_problem("van_der_pol"), "train", 0, settings))
+    spec = spec_from_config(compose_config("config", [*OVERRIDES, f"solver={method}"], conf))
+    return dataset, spec.key(), spec.model_key()
+
+
+def test_a_problems_solver_default_is_in_the_dataset_and_trial_keys(tmp_path):
+    base = _keys(CONF_DIR)
+    assert solver_settings("van_der_pol").tol == 1e-5  # the problem's own value, resolved
+    edited = _keys(_edited_conf(tmp_path, "solver_defaults/indirect/van_der_pol.yaml", "tol", 2e-5))
+    assert all(a != b for a, b in zip(base, edited, strict=True))
+
+
+def test_another_methods_settings_are_in_no_key(tmp_path):
+    conf = _edited_conf(tmp_path, "solver/direct.yaml", "intervals", 80)
+    assert _keys(conf) == _keys(CONF_DIR)  # indirect data, trial and model: unchanged
+    assert _keys(conf, "direct") != _keys(CONF_DIR, "direct")  # the direct ones change
+    assert "intervals" not in solver_settings("van_der_pol").to_dict()
