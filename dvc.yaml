@@ -7,7 +7,8 @@ stages:
     cmd: >-
       python -m src.data problem=${problem} split=test seed=${eval.test_seed}
       ntraj=${eval.test_ntraj} n_jobs=${n_jobs} progress=false
-    deps: [src/data, src/problems, src/control, conf/data.yaml, conf/problem, conf/solver]
+    deps: [src/data, src/problems, src/control, src/settings.py, src/config.py, src/files.py,
+           src/provenance.py, conf/data.yaml, conf/problem, conf/solver, conf/solver_defaults]
     params: [problem, eval.test_seed, eval.test_ntraj]
     outs:
       - data/cache/${problem}/test:
@@ -16,7 +17,8 @@ stages:
     cmd: >-
       python -m src.data problem=${problem} split=montecarlo seed=${eval.mc_seed}
       ntraj=${eval.mc_count} radius=${eval.mc_radius} n_jobs=${n_jobs} progress=false
-    deps: [src/data, src/problems, src/control, conf/data.yaml, conf/problem, conf/solver]
+    deps: [src/data, src/problems, src/control, src/settings.py, src/config.py, src/files.py,
+           src/provenance.py, conf/data.yaml, conf/problem, conf/solver, conf/solver_defaults]
     params: [problem, eval.mc_seed, eval.mc_count, eval.mc_radius]
     outs:
       - data/cache/${problem}/montecarlo:
@@ -27,7 +29,8 @@ stages:
     cmd: >-
       python -m src.data -m problem=${problem} split=train seed=${sweep.seeds}
       ntraj=${sweep.sizes} n_jobs=${n_jobs} progress=false
-    deps: [src/data, src/problems, src/control, conf/data.yaml, conf/problem, conf/solver]
+    deps: [src/data, src/problems, src/control, src/settings.py, src/config.py, src/files.py,
+           src/provenance.py, conf/data.yaml, conf/problem, conf/solver, conf/solver_defaults]
     params: [problem, sweep.seeds, sweep.sizes]
     outs:
       - data/cache/${problem}/train:
@@ -54,6 +57,8 @@ stages:
       - src/run.py
       - src/runtime.py
       - src/settings.py
+      - src/config.py
+      - src/provenance.py
       - src/files.py
       - conf
       - data/cache/${problem}/test
@@ -71,7 +76,7 @@ stages:
     cmd: python -m src.analysis problem=${problem} out_dir=experiments/${problem}
     # Fig. 1 replays a model: the code that simulates it is a dependency too
     deps: [mlflow.db, src/analysis, src/tracking, src/evaluation, src/models, src/problems,
-           conf/analysis.yaml]
+           src/settings.py, src/config.py, conf/analysis.yaml]
     params: [problem]
     outs:
       - experiments/${problem}:

@@ -96,17 +96,18 @@ def check_config(cfg: DictConfig) -> TrialSpec:
 
 @functools.cache
 def _check_buildable(problem_json: str, arch_json: str) -> None:
-    """Build the problem and an untrained controller of the architecture (kept per process:
+    """Build an untrained controller of the architecture for the problem (kept per process:
     a sweep's jobs share them)."""
-    problem_params, arch_params = json.loads(problem_json), json.loads(arch_json)
-    problem = make_problem(problem_params.pop("name"), **problem_params)
-    make_controller(arch_params.pop("name"), problem, _lqr(problem_json), **arch_params)
+    problem, lqr = _problem_and_lqr(problem_json)
+    arch = json.loads(arch_json)
+    make_controller(arch.pop("name"), problem, lqr, **arch)
 
 
 @functools.cache
-def _lqr(problem_json: str):
+def _problem_and_lqr(problem_json: str):
     params = json.loads(problem_json)
-    return solve_lqr(make_problem(params.pop("name"), **params))
+    problem = make_problem(params.pop("name"), **params)
+    return problem, solve_lqr(problem)
 
 
 def run_job(cfg: DictConfig, spec: TrialSpec) -> TrialOutcome:
