@@ -21,3 +21,7 @@ hydra:
   sweep:
     dir: multirun/data/${now:%Y-%m-%d}/${now:%H-%M-%S}-${process_id:}
     subdir: ${hydra.job.num}
+  callbacks:
+    check:  # every job of a multirun checked before any starts
+      _target_: src.config.CheckJobs
+      check: src.data.__main__.check_config

@@ -12,6 +12,7 @@ status.
 from __future__ import annotations
 
 import functools
+import json
 import logging
 import os
 import sys
@@ -19,6 +20,7 @@ from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
+from hydra.experimental.callback import Callback
 from omegaconf import DictConfig, ListConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
@@ -85,6 +87,33 @@ def check_folder(setting: str, value: Any, writable: bool = True) -> Path:
     return path
 
 
+def check_buildable(problem: Mapping[str, Any], arch: Mapping[str, Any]) -> None:
+    """Build the problem and an untrained controller of the architecture from their settings
+    (``{"name": …, **parameters}``), so that a bad parameter is refused before any work."""
+    _check_buildable(json.dumps(problem, sort_keys=True), json.dumps(arch, sort_keys=True))
+
+
+@functools.cache
+def _check_buildable(problem_json: str, arch_json: str) -> None:
+    # kept per process (a sweep's jobs share problems and architectures); here, not in the
+    # CLI's own module, which Hydra's joblib workers receive as __main__ by value
+    from src.models import make_controller
+
+    problem, lqr = _problem_and_lqr(problem_json)
+    params = json.loads(arch_json)
+    make_controller(params.pop("name"), problem, lqr, **params)
+
+
+@functools.cache
+def _problem_and_lqr(problem_json: str) -> tuple[Any, Any]:
+    from src.control import solve_lqr
+    from src.problems import make_problem
+
+    params = json.loads(problem_json)
+    problem = make_problem(params.pop("name"), **params)
+    return problem, solve_lqr(problem)
+
+
 def check_jobs(params: Mapping[str, Any], name: str = "n_jobs") -> int:
     """A worker count: a positive integer, or ``-1`` for every core."""
     n = check_scalar(params, name, int)
@@ -116,6 +145,53 @@ def hydra_cli(main: Callable[[], Any]) -> None:
             message += f"\n{exc.__cause__}"
         print(f"invalid settings: {message}", file=sys.stderr)
         sys.exit(EXIT_INVALID)
+
+
+class CheckJobs(Callback):
+    """A multirun's check before any job starts: every job's config, composed as the launcher
+    will compose it, is checked by the function ``check`` names (dotted path; it raises
+    ``ValueError`` or ``TypeError`` on a refused setting). One invalid job stops the multirun
+    with status 2, each refusal on standard error. Only for Hydra's basic sweeper, which
+    expands the sweep up front; under another sweeper the jobs check themselves as they
+    start."""
+
+    def __init__(self, check: str) -> None:
+        self.check = check
+
+    def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
+        from hydra.utils import get_method
+
+        check = get_method(self.check)
+        errors = []
+        for overrides in _sweep_jobs(config):
+            try:
+                check(_job_config(config, overrides))
+            except (ValueError, TypeError) as exc:
+                errors.append(f"{' '.join(overrides) or '(defaults)'}: {exc}")
+        for error in errors:
+            print(f"invalid settings: {error}", file=sys.stderr)
+        if errors:
+            sys.exit(EXIT_INVALID)
+
+
+def _sweep_jobs(config: DictConfig) -> list[list[str]]:
+    """The override lists of a multirun's jobs, as Hydra's basic sweeper expands them; an
+    empty list for another sweeper."""
+    from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    if not str(config.hydra.sweeper.get("_target_", "")).endswith("BasicSweeper"):
+        return []
+    overrides = OmegaConf.to_container(config.hydra.overrides.task, resolve=False)
+    parsed = OverridesParser.create().parse_overrides(overrides)
+    return [job for batch in BasicSweeper.split_arguments(parsed, None) for job in batch]
+
+
+def _job_config(config: DictConfig, overrides: list[str]) -> DictConfig:
+    """The config of the multirun job with ``overrides``, composed as the launcher will."""
+    from hydra.core.global_hydra import GlobalHydra
+
+    return GlobalHydra.instance().config_loader().load_sweep_config(config, overrides)
 
 
 def exit_invalid(exc: Exception) -> None:

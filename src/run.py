@@ -10,7 +10,6 @@ exits non-zero if anything failed. A single run that fails exits with status 1.
 
 from __future__ import annotations
 
-import functools
 import json
 import logging
 import sys
@@ -20,13 +19,14 @@ from typing import Any
 import hydra
 import torch
 from hydra.core.hydra_config import HydraConfig
-from hydra.experimental.callback import Callback
 from hydra.types import RunMode
 from hydra.utils import to_absolute_path
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 from threadpoolctl import threadpool_limits
 
 from src.config import (
+    CheckJobs,
+    check_buildable,
     check_folder,
     check_jobs,
     check_keys,
@@ -35,12 +35,9 @@ from src.config import (
     exit_invalid,
     hydra_cli,
 )
-from src.control import solve_lqr
 from src.data.solver import solver_settings_from_dict
 from src.evaluation.simulate import SimulationSettings
 from src.files import atomic_write
-from src.models import make_controller
-from src.problems import make_problem
 from src.settings import SettingsError, settings_from_dict
 from src.tracking import Tracker, check_store, tracking_from_config
 from src.training import TrainSettings
@@ -87,27 +84,9 @@ def check_config(cfg: DictConfig) -> TrialSpec:
     check_scalar(params, "progress", bool)
     check_folder("cache_dir", params["cache_dir"], writable=False)  # a read-only cache serves
     check_folder("models_dir", params["models_dir"])
-    _check_buildable(
-        json.dumps(spec.problem, sort_keys=True), json.dumps(spec.arch, sort_keys=True)
-    )
+    check_buildable(spec.problem, spec.arch)
     check_store(tracking_from_config(cfg))
     return spec
-
-
-@functools.cache
-def _check_buildable(problem_json: str, arch_json: str) -> None:
-    """Build an untrained controller of the architecture for the problem (kept per process:
-    a sweep's jobs share them)."""
-    problem, lqr = _problem_and_lqr(problem_json)
-    arch = json.loads(arch_json)
-    make_controller(arch.pop("name"), problem, lqr, **arch)
-
-
-@functools.cache
-def _problem_and_lqr(problem_json: str):
-    params = json.loads(problem_json)
-    problem = make_problem(params.pop("name"), **params)
-    return problem, solve_lqr(problem)
 
 
 def run_job(cfg: DictConfig, spec: TrialSpec) -> TrialOutcome:
@@ -180,25 +159,18 @@ def _headline(outcome: TrialOutcome) -> str:
     )
 
 
-class SweepCallback(Callback):
+class SweepCallback(CheckJobs):
     """A multirun's bookkeeping in the launching process. Before any job starts, every job's
-    config is composed and checked (:func:`check_config`; for Hydra's basic sweeper, which
-    expands the sweep up front): one invalid job stops the sweep with status 2, nothing run
-    or recorded. Then the MLflow store is created (parallel workers would otherwise race to
-    create its tables). At the end what each job did is summarised from the jobs'
-    ``outcome.json``."""
+    config is checked (:class:`~src.config.CheckJobs` with :func:`check_config`): one invalid
+    job stops the sweep with status 2, nothing run or recorded. Then the MLflow store is
+    created (parallel workers would otherwise race to create its tables). At the end what
+    each job did is summarised from the jobs' ``outcome.json``."""
+
+    def __init__(self) -> None:
+        super().__init__(check="src.run.check_config")
 
     def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
-        errors = []
-        for overrides in _sweep_jobs(config):
-            try:
-                check_config(_job_config(config, overrides))
-            except (ValueError, TypeError) as exc:
-                errors.append(f"{' '.join(overrides) or '(defaults)'}: {exc}")
-        if errors:
-            for error in errors:
-                log.error("invalid settings: %s", error)
-            sys.exit(2)
+        super().on_multirun_start(config, **kwargs)
         Tracker(tracking_from_config(config))
 
     def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
@@ -224,26 +196,6 @@ class SweepCallback(Callback):
                 print(f"  FAILED {o['name']}: {o['error']}")
         if counts["failed"] or missing:
             sys.exit(1)
-
-
-def _sweep_jobs(config: DictConfig) -> list[list[str]]:
-    """The override lists of a multirun's jobs, as Hydra's basic sweeper expands them; an
-    empty list for another sweeper (its jobs are checked as they start)."""
-    from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
-    from hydra.core.override_parser.overrides_parser import OverridesParser
-
-    if not str(config.hydra.sweeper.get("_target_", "")).endswith("BasicSweeper"):
-        return []
-    overrides = OmegaConf.to_container(config.hydra.overrides.task, resolve=False)
-    parsed = OverridesParser.create().parse_overrides(overrides)
-    return [job for batch in BasicSweeper.split_arguments(parsed, None) for job in batch]
-
-
-def _job_config(config: DictConfig, overrides: list[str]) -> DictConfig:
-    """The config of the sweep job with ``overrides``, composed as the launcher will."""
-    from hydra.core.global_hydra import GlobalHydra
-
-    return GlobalHydra.instance().config_loader().load_sweep_config(config, overrides)
 
 
 if __name__ == "__main__":

@@ -13,6 +13,8 @@ import pytest
 from src.tracking import Tracker, TrackingSettings
 
 ROOT = Path(__file__).resolve().parents[1]
+#: Seconds a case may take: refusing a setting takes a few (imports); work would take more.
+TIMEOUT = 120
 #: Small settings every src.run / src.data case starts from (nothing heavy would run anyway).
 BASE = {
     "src.run": ["problem=van_der_pol", "ntraj=3", "eval.test_ntraj=4", "eval.mc_count=4"],
@@ -93,7 +95,9 @@ def _run(cli: str, overrides: list[str], cwd: Path) -> subprocess.CompletedProce
     command = [sys.executable, "-m", cli, *flags, *BASE[cli], "cache_dir=cache", *rest]
     if cli == "src.analysis":
         command.remove("cache_dir=cache")
-    return subprocess.run(command, cwd=cwd, env=env, capture_output=True, text=True, timeout=300)
+    return subprocess.run(
+        command, cwd=cwd, env=env, capture_output=True, text=True, timeout=TIMEOUT
+    )
 
 
 @pytest.mark.slow

@@ -84,6 +84,7 @@ def test_a_running_run_is_killed_only_when_its_process_is_gone(tmp_path):
     dead = this_process().split(":")[0] + f":{int(done.stdout)}:1"
     assert process_gone(dead) and not process_gone(this_process())
     assert not process_gone("elsewhere.example:1:1")  # another host: cannot tell, alive
+    assert process_gone("")  # a run from before the tag
     live = tracker.client.create_run(
         tracker.experiment_id, tags={TRIAL_KEY_TAG: "k", PROCESS_TAG: this_process()}
     )

@@ -45,7 +45,7 @@ SETTINGS = (
 )
 
 
-def _cache(cfg: DictConfig) -> tuple[DatasetCache, dict]:
+def check_config(cfg: DictConfig) -> tuple[DatasetCache, dict]:
     """The cache entry ``cfg`` names and its plain settings, every setting checked."""
     params = config_dict(cfg)
     check_keys(params, SETTINGS)
@@ -72,7 +72,7 @@ def _cache(cfg: DictConfig) -> tuple[DatasetCache, dict]:
 
 def generate(cfg: DictConfig) -> str:
     """Generate (or load from the cache) the set ``cfg`` names; return its path."""
-    cache, params = _cache(cfg)
+    cache, params = check_config(cfg)
     return _generate(cache, params)
 
 
@@ -93,7 +93,7 @@ def _generate(cache: DatasetCache, params: dict) -> str:
 @hydra.main(config_path="../../conf", config_name="data", version_base="1.3")
 def main(cfg: DictConfig) -> str | None:
     try:
-        cache, params = _cache(cfg)
+        cache, params = check_config(cfg)
     except (ValueError, TypeError) as exc:  # nothing solved, nothing written
         exit_invalid(exc)
     try:

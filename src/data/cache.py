@@ -18,7 +18,6 @@ a trajectory is solved once however many sweep jobs need it.
 from __future__ import annotations
 
 import errno
-import fcntl
 import hashlib
 import json
 import logging
@@ -36,7 +35,7 @@ from src.control.lqr import solve_lqr
 from src.data.generate import SolvedTrajectory, solve_many
 from src.data.solver import SolverSettings
 from src.data.trajectory import Trajectory
-from src.files import atomic_write
+from src.files import atomic_write, exclusive_lock
 from src.problems.base import OptimalControlProblem
 from src.provenance import code_version
 from src.settings import setting_error
@@ -347,23 +346,16 @@ class DatasetCache:
         sweep jobs) take turns, so each missing trajectory is solved once; the second finds
         the first's trajectories on disk. Raises :class:`ReadOnlyCache` where the lock file
         cannot be created."""
+        lock = self.directory / ".lock"
         try:
             self.directory.mkdir(parents=True, exist_ok=True)
-            lock = open(self.directory / ".lock", "a")
+            lock.touch()
         except OSError as exc:
             if exc.errno in (errno.EACCES, errno.EPERM, errno.EROFS):
                 raise ReadOnlyCache(str(exc)) from exc
             raise
-        with lock:
-            try:
-                fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
-                log.info("waiting for another process solving %s", self.directory)
-                fcntl.flock(lock, fcntl.LOCK_EX)
-            try:
-                yield
-            finally:
-                fcntl.flock(lock, fcntl.LOCK_UN)
+        with exclusive_lock(lock, f"solving {self.directory}"):
+            yield
 
     def _solve_and_assemble(
         self, ntraj: int, path: Path, n_jobs: int, progress: bool

@@ -10,7 +10,6 @@ with the error, never dropped.
 from __future__ import annotations
 
 import contextlib
-import fcntl
 import json
 import logging
 import math
@@ -33,6 +32,7 @@ from mlflow import MlflowClient
 from mlflow.entities import Metric, Param, Run, RunStatus, RunTag
 from mlflow.exceptions import MlflowException
 
+from src.files import exclusive_lock
 from src.provenance import code_version
 from src.settings import check_fields, setting_error, settings_from_dict
 
@@ -200,7 +200,9 @@ def this_process() -> str:
 
 def process_gone(process: str) -> bool:
     """Whether the process a :data:`PROCESS_TAG` names has ended: only decidable on its own
-    host; a process elsewhere counts as alive."""
+    host; a process elsewhere counts as alive. A run without the tag predates it: gone."""
+    if not process:
+        return True
     host, _, rest = process.partition(":")
     pid, _, start = rest.partition(":")
     if host != socket.gethostname() or not pid.isdigit():
@@ -230,8 +232,8 @@ class Tracker:
         self.settings = settings
         self.create = create
         check_store(settings, create)
-        self.client = MlflowClient(tracking_uri=settings.uri)
-        with self._lock("store"):
+        with self._lock("store"):  # the client makes a missing store's tables
+            self.client = MlflowClient(tracking_uri=settings.uri)
             self.experiment_id = self._experiment_id()
 
     @property
@@ -247,16 +249,8 @@ class Tracker:
             yield
             return
         self.lock_dir.mkdir(parents=True, exist_ok=True)
-        with open(self.lock_dir / f"{name}.lock", "a") as lock:
-            try:
-                fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
-                log.info("waiting for another process holding %s", lock.name)
-                fcntl.flock(lock, fcntl.LOCK_EX)
-            try:
-                yield
-            finally:
-                fcntl.flock(lock, fcntl.LOCK_UN)
+        with exclusive_lock(self.lock_dir / f"{name}.lock", f"holding the store's {name} lock"):
+            yield
 
     def trial_lock(self, key: str) -> contextlib.AbstractContextManager[None]:
         """Exclusive to one process on this machine while it runs trial ``key``: a second
