@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import functools
 import json
-import logging
 import os
 import sys
 from collections.abc import Callable, Iterable, Mapping
@@ -30,8 +29,6 @@ from src.settings import SettingsError, check_value, setting_error
 CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
 #: Exit status of a command whose settings describe nothing runnable.
 EXIT_INVALID = 2
-
-log = logging.getLogger(__name__)
 
 # ${process_id:} in the output folders' names (conf/*.yaml): commands started in the same
 # second get folders of their own
