@@ -3,8 +3,9 @@ from Python.
 
 The rule every CLI follows: a setting that describes nothing runnable is refused before any
 work, with one message that names it and exit status 2, and nothing is recorded. The
-settings dataclasses check their own fields (:mod:`src.settings`); here are the checks of a
-whole config (unknown top-level keys, folders) and :func:`hydra_cli`, which gives Hydra's own
+settings dataclasses check their own fields (:mod:`src.settings`, which also refuses unknown
+keys); here are the checks of a whole config (folders, worker counts, whether the problem and
+architecture build, every job of a sweep) and :func:`hydra_cli`, which gives Hydra's own
 composition errors (an unknown config group option, a malformed override) the same exit
 status.
 """
@@ -49,16 +50,6 @@ def config_dict(cfg: DictConfig) -> dict[str, Any]:
     except OmegaConfBaseException as exc:
         raise SettingsError(f"{exc}".splitlines()[0]) from exc
     return plain
-
-
-def check_keys(params: Mapping[str, Any], known: Iterable[str], what: str = "top-level") -> None:
-    """Refuse keys of ``params`` not in ``known`` (``+foo=1`` would otherwise be ignored)."""
-    unknown = set(params) - set(known)
-    if unknown:
-        raise SettingsError(
-            f"unknown {what} settings: {', '.join(sorted(unknown))} "
-            f"(known: {', '.join(sorted(known))})"
-        )
 
 
 def check_scalar(params: Mapping[str, Any], name: str, kind: Any) -> Any:

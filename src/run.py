@@ -29,7 +29,6 @@ from src.config import (
     check_buildable,
     check_folder,
     check_jobs,
-    check_keys,
     check_scalar,
     config_dict,
     exit_invalid,
@@ -38,7 +37,7 @@ from src.config import (
 from src.data.solver import solver_settings_from_dict
 from src.evaluation.simulate import SimulationSettings
 from src.files import atomic_write
-from src.settings import SettingsError, settings_from_dict
+from src.settings import SettingsError, check_known, settings_from_dict
 from src.tracking import Tracker, check_store, tracking_from_config
 from src.training import TrainSettings
 from src.trial import EvaluationSpec, TrialOutcome, TrialSpec, run_trial
@@ -76,7 +75,7 @@ def check_config(cfg: DictConfig) -> TrialSpec:
     the folders usable, the MLflow store readable. A refused setting is a
     :class:`~src.settings.SettingsError` naming it."""
     params = config_dict(cfg)
-    check_keys(params, (*GROUPS, *RUN_SETTINGS))
+    check_known(params, (*GROUPS, *RUN_SETTINGS), "top-level")
     spec = spec_from_config(cfg)
     if check_scalar(params, "threads", int) < 1:
         raise SettingsError(f"threads: must be at least 1, got {params['threads']}")

@@ -16,7 +16,7 @@ import inspect
 import math
 import types
 import typing
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from typing import Any, TypeVar
 
 T = TypeVar("T")
@@ -95,6 +95,18 @@ def require(condition: bool, obj: Any, name: str, message: str) -> None:
         raise setting_error(f"{prefix}.{name}", f"{message}, got {getattr(obj, name)!r}")
 
 
+def check_known(params: Mapping[str, Any], known: Iterable[str], what: str) -> None:
+    """Refuse keys of ``params`` not in ``known``, naming them and the known ones (a typo in a
+    config, or ``+foo=1``, would otherwise be dropped silently)."""
+    known = sorted(known)
+    unknown = set(params) - set(known)
+    if unknown:
+        raise SettingsError(
+            f"unknown {what} settings: {', '.join(sorted(map(str, unknown)))} "
+            f"(known: {', '.join(known)})"
+        )
+
+
 def settings_from_dict(cls: type[T], params: Mapping[str, Any], what: str | None = None) -> T:
     """``cls(**params)`` for a settings dataclass ``cls``, refusing keys it does not have (a
     typo in a config would otherwise be dropped silently). ``what`` names the settings in
@@ -102,13 +114,7 @@ def settings_from_dict(cls: type[T], params: Mapping[str, Any], what: str | None
     what = what or getattr(cls, "config_path", cls.__name__)
     if not isinstance(params, Mapping):
         raise setting_error(what, f"must be a group of settings, got {_describe(params)}")
-    names = {f.name for f in dataclasses.fields(cls)}
-    unknown = set(params) - names
-    if unknown:
-        raise SettingsError(
-            f"unknown {what} settings: {', '.join(sorted(map(str, unknown)))} "
-            f"(known: {', '.join(sorted(names))})"
-        )
+    check_known(params, [f.name for f in dataclasses.fields(cls)], what)
     return cls(**params)
 
 
@@ -140,10 +146,5 @@ def check_parameters(
     :func:`constructor_parameters`), normalised by :func:`check_value`; errors name
     ``<what>.<parameter>``."""
     known = constructor_parameters(cls, exclude)
-    unknown = set(params) - set(known)
-    if unknown:
-        raise SettingsError(
-            f"unknown {what} settings: {', '.join(sorted(map(str, unknown)))} "
-            f"(known: {', '.join(sorted(known))})"
-        )
+    check_known(params, known, what)
     return {k: check_value(v, known[k], f"{what}.{k}") for k, v in params.items()}

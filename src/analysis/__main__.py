@@ -28,10 +28,10 @@ from src.analysis import (
     trial_statistics,
 )
 from src.analysis.closed_loop import least_stable_run, replay
-from src.config import check_folder, check_keys, config_dict, exit_invalid, hydra_cli
+from src.config import check_folder, config_dict, exit_invalid, hydra_cli
 from src.files import atomic_write
 from src.problems import PROBLEMS
-from src.settings import SettingsError, setting_error
+from src.settings import SettingsError, check_known, setting_error
 from src.tracking import Tracker, results_table, tracking_from_config
 
 log = logging.getLogger("src.analysis")
@@ -51,7 +51,7 @@ def analyse(cfg: DictConfig) -> Path:
     ``out_dir``. Reads the store only: a missing store or experiment is an error, never
     created."""
     params = config_dict(cfg)
-    check_keys(params, SETTINGS)
+    check_known(params, SETTINGS, "top-level")
     problem = params["problem"].get("name")
     if problem not in PROBLEMS:
         raise setting_error("problem.name", f"unknown problem {problem!r}")

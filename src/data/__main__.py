@@ -18,7 +18,6 @@ from omegaconf import DictConfig
 from src.config import (
     check_folder,
     check_jobs,
-    check_keys,
     check_scalar,
     config_dict,
     exit_invalid,
@@ -27,7 +26,7 @@ from src.config import (
 from src.data.cache import DatasetCache
 from src.data.solver import solver_settings_from_dict
 from src.problems import make_problem
-from src.settings import SettingsError
+from src.settings import SettingsError, check_known
 
 log = logging.getLogger("src.data")
 
@@ -48,7 +47,7 @@ SETTINGS = (
 def check_config(cfg: DictConfig) -> tuple[DatasetCache, dict]:
     """The cache entry ``cfg`` names and its plain settings, every setting checked."""
     params = config_dict(cfg)
-    check_keys(params, SETTINGS)
+    check_known(params, SETTINGS, "top-level")
     problem_params = dict(params["problem"])
     problem = make_problem(problem_params.pop("name"), **problem_params)
     settings = solver_settings_from_dict(params["solver"])
@@ -70,13 +69,8 @@ def check_config(cfg: DictConfig) -> tuple[DatasetCache, dict]:
     return cache, params
 
 
-def generate(cfg: DictConfig) -> str:
-    """Generate (or load from the cache) the set ``cfg`` names; return its path."""
-    cache, params = check_config(cfg)
-    return _generate(cache, params)
-
-
-def _generate(cache: DatasetCache, params: dict) -> str:
+def generate(cache: DatasetCache, params: dict) -> str:
+    """Generate (or load from the cache) the set ``check_config`` gave; return its path."""
     dataset, path = cache.get(params["ntraj"], n_jobs=params["n_jobs"], progress=params["progress"])
     meta = dataset.metadata
     summary = (
@@ -97,7 +91,7 @@ def main(cfg: DictConfig) -> str | None:
     except (ValueError, TypeError) as exc:  # nothing solved, nothing written
         exit_invalid(exc)
     try:
-        return _generate(cache, params)
+        return generate(cache, params)
     except SettingsError as exc:  # e.g. a read-only cache that lacks trajectories
         exit_invalid(exc)
 
