@@ -36,8 +36,10 @@ stages:
       - data/cache/${problem}/train:
           persist: true
   sweep:
+    # jobs start in the order of the product, sizes outermost: with the sizes and the value
+    # models first in params.yaml, the longest trials start first and both cores stay busy
     cmd: >-
-      python -m src.run -m problem=${problem} arch=${sweep.archs} ntraj=${sweep.sizes}
+      python -m src.run -m problem=${problem} ntraj=${sweep.sizes} arch=${sweep.archs}
       seed=${sweep.seeds} train.max_iter=${sweep.max_iter} eval.test_seed=${eval.test_seed}
       eval.test_ntraj=${eval.test_ntraj} eval.mc_seed=${eval.mc_seed}
       eval.mc_count=${eval.mc_count} eval.mc_radius=${eval.mc_radius} progress=false

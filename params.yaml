@@ -4,7 +4,7 @@ problem: burgers
 n_jobs: 2                 # BVP workers of the data stages
 sweep:
   archs: v_nn,qrnet,sqrnet,lambda_nn,lambda_qrnet,u_nn,u_qrnet   # protocol §3; LQR: seed 0 only
-  sizes: 8,16,32,64,128   # training trajectories
+  sizes: 128,64,32,16,8   # training trajectories, largest first (the sweep starts the longest trials first)
   seeds: 0,1,2,3,4,5,6,7,8,9   # ten trials per size
   max_iter: 2000          # L-BFGS iteration cap
 eval:

@@ -1,17 +1,22 @@
-"""Training benchmark on Burgers 64, one torch thread (issue 3).
+"""Training benchmark on Burgers 64, one torch thread (issues 3 and 11).
 
 Per architecture and training-set size (trajectories of seed 0 from the dataset cache, solved
-if missing): milliseconds per loss-and-gradient evaluation, L-BFGS iterations and evaluations,
-seconds to train, final loss and stop reason, as a table; then the paper's claim that models
-which output λ or u train faster than the value models, as a ratio of median seconds.
+if missing): milliseconds per loss-and-gradient evaluation in float64 with the value models'
+input gradient by autograd (the reference: ``ms64 ag``), in float64 written out (``ms64``)
+and in float32 (``ms32``), measured side by side, and the ratio of each to the u-QRnet's
+float64 evaluation of the same size; then, unless ``--evals-only``, L-BFGS iterations and
+evaluations, seconds to train, final loss and stop reason at ``--dtype``, and the paper's
+claim that models which output λ or u train faster than the value models, as a ratio of
+median seconds.
 
     python benchmarks/train.py [--sizes 8 32 128] [--archs u_qrnet v_nn ...] [--max-iter 2000]
-        [--evals-only] [--cache-dir data/cache]
+        [--dtype float32] [--evals-only] [--cache-dir data/cache]
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
 import time
 
 import numpy as np
@@ -24,6 +29,7 @@ from src.models import ARCHITECTURES, Scaling, make_controller
 from src.problems import make_problem
 from src.runtime import reuse_freed_memory
 from src.training import TrainSettings, loss_and_gradient, train, training_tensors
+from src.training.lbfgs import DTYPES
 
 FAMILY_OF = {"value": "value models", "costate": "λ/u models", "control": "λ/u models"}
 
@@ -39,12 +45,26 @@ def ms_per_evaluation(model, tensors, repeats: int = 5) -> float:
     return 1e3 * float(np.median(times[1:]))
 
 
+def variants(model) -> dict[str, object]:
+    """The model as evaluated before issue 11 (float64, autograd input gradient), and in
+    float64 and float32 as trained now."""
+    reference = copy.deepcopy(model)
+    if hasattr(reference, "input_gradient"):
+        reference.input_gradient = "autograd"
+    return {
+        "ms64 ag": reference,
+        "ms64": model,
+        "ms32": copy.deepcopy(model).to(DTYPES["float32"]),
+    }
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[8, 32, 128])
     parser.add_argument("--archs", nargs="+", default=sorted(set(ARCHITECTURES) - {"lqr"}))
     parser.add_argument("--max-iter", type=int, default=2000)
     parser.add_argument("--evals-only", action="store_true", help="skip the training runs")
+    parser.add_argument("--dtype", default="float32", choices=sorted(DTYPES))
     parser.add_argument("--cache-dir", default="data/cache")
     parser.add_argument("--n-jobs", type=int, default=2, help="workers to solve missing data")
     args = parser.parse_args()
@@ -56,21 +76,31 @@ def main() -> None:
     lqr = solve_lqr(problem)
     cache = DatasetCache(args.cache_dir, problem, "train", 0, solver_settings("burgers"))
     rows = []
-    print(f"Burgers 64, training sets of seed 0, one torch thread, max_iter={args.max_iter}")
+    print(
+        f"Burgers 64, training sets of seed 0, one torch thread, max_iter={args.max_iter}, "
+        f"training in {args.dtype}; (×) = ms / u_qrnet's ms64 at the size"
+    )
     header = (
-        f"{'arch':18s} {'traj':>5s} {'points':>7s} {'ms/eval':>8s} {'iters':>6s} "
-        f"{'evals':>6s} {'seconds':>8s} {'final loss':>11s}  stop"
+        f"{'arch':18s} {'traj':>5s} {'points':>7s} {'ms64 ag':>13s} {'ms64':>13s} {'ms32':>13s} "
+        f"{'iters':>6s} {'evals':>6s} {'seconds':>8s} {'final loss':>11s}  stop"
     )
     print(header)
     for size in args.sizes:
         data, _ = cache.get(size, n_jobs=args.n_jobs, progress=True)
         scaling = Scaling.from_data(data.x, data.lam, data.u, data.V)
-        for arch in args.archs:
+        unit = None
+        for arch in sorted(args.archs, key=lambda a: a != "u_qrnet"):
             model = make_controller(arch, problem, lqr, scaling, seed=0)
-            ms = ms_per_evaluation(model, training_tensors(model, data))
+            times = {
+                label: ms_per_evaluation(variant, training_tensors(variant, data))
+                for label, variant in variants(model).items()
+            }
+            unit = unit or times["ms64"]
+            ms = times[{"float32": "ms32", "float64": "ms64"}[args.dtype]]
             row = {"arch": arch, "size": size, "ms": ms, "family": model.family}
             if not args.evals_only:
-                result = train(model, data, TrainSettings(max_iter=args.max_iter))
+                settings = TrainSettings(max_iter=args.max_iter, dtype=args.dtype)
+                result = train(model, data, settings)
                 row.update(
                     iters=result.iterations,
                     evals=result.evaluations,
@@ -79,8 +109,9 @@ def main() -> None:
                     stop=result.stop_reason,
                 )
             rows.append(row)
+            cells = " ".join(f"{t:7.1f} ({t / unit:3.1f})" for t in times.values())
             print(
-                f"{arch:18s} {size:5d} {data.n_points:7d} {ms:8.1f} "
+                f"{arch:18s} {size:5d} {data.n_points:7d} {cells} "
                 f"{row.get('iters', 0):6d} {row.get('evals', 0):6d} "
                 f"{row.get('seconds', np.nan):8.1f} {row.get('loss', np.nan):11.3e}  "
                 f"{row.get('stop', '')}",

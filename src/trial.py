@@ -15,6 +15,7 @@ import dataclasses
 import hashlib
 import json
 import logging
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar
@@ -254,6 +255,7 @@ def _execute(
         cache = DatasetCache(cache_dir, problem, split, seed, spec.solver)
         return cache.get(ntraj, n_jobs=n_jobs, progress=progress)[0]
 
+    start = time.perf_counter()
     train_set = data_set("train", spec.seed, spec.ntraj)
     test_set = data_set("test", ev.test_seed, ev.test_ntraj)
     mc_set = monte_carlo_set(
@@ -266,6 +268,7 @@ def _execute(
         n_jobs=n_jobs,
         progress=progress,
     )
+    seconds_data = time.perf_counter() - start
     model, training, model_path, reused = trained_model(spec, problem, lqr, train_set, models_dir)
     run.log_tags({"model_reused": reused})
     report = evaluate(problem, model, test_set, mc_set, ev.simulation)
@@ -273,6 +276,7 @@ def _execute(
     metrics = {
         **{f"train_{k}": float(v) for k, v in training.items() if _is_number(v)},
         **report.metrics(),
+        "seconds_data": seconds_data,
     }
     run.log_metrics(metrics)
     run.log_metric_history("train_loss", history)

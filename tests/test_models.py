@@ -114,6 +114,23 @@ def test_mlp_jacobian_at_a_point_is_autograd(rng):
     np.testing.assert_allclose(jac.detach(), expected, rtol=1e-12, atol=1e-14)
 
 
+def test_mlp_input_gradient_written_out_is_autograd(rng):
+    net = MLP(5, 1, hidden_layers=3, neurons=7, generator=torch.Generator().manual_seed(3))
+    center = torch.as_tensor(rng.normal(size=5))
+    half_range = torch.as_tensor(rng.uniform(0.5, 2.0, 5))
+    directions = torch.as_tensor(rng.normal(size=(5, 2)))
+    x = torch.as_tensor(rng.normal(size=(9, 5))).requires_grad_(True)
+    value, grad = net.value_and_input_gradient(x, center, half_range)
+    expected = net(x, center, half_range)[:, 0]
+    (expected_grad,) = torch.autograd.grad(expected.sum(), x)
+    np.testing.assert_allclose(value.detach(), expected.detach(), rtol=1e-14)
+    np.testing.assert_allclose(grad.detach(), expected_grad, rtol=1e-12, atol=1e-14)
+    _, projected = net.value_and_input_gradient(x, center, half_range, directions)
+    np.testing.assert_allclose(projected.detach(), expected_grad @ directions, rtol=1e-12)
+    with pytest.raises(ValueError, match="scalar network"):
+        MLP(5, 2, 2, 4).value_and_input_gradient(x, center, half_range)
+
+
 def test_scaling_maps_training_data_to_the_unit_box(rng):
     x, lam = rng.normal(size=(50, 3)), rng.normal(size=(50, 3))
     u, V = rng.normal(size=(50, 1)), rng.uniform(0, 4, 50)

@@ -66,6 +66,53 @@ def test_training_loss_and_gradient_are_those_of_the_prediction(
                 torch.testing.assert_close(p.grad, g, rtol=1e-11, atol=1e-13 * g.abs().max())
 
 
+@pytest.mark.parametrize("costate_weight", [0.0, 0.3])
+@pytest.mark.parametrize("arch", ["v_nn", "qrnet", "sqrnet"])
+def test_value_models_written_out_gradient_gives_autograds_loss(arch, costate_weight, burgers_data):
+    """The value models' ``∇N`` written out (the default) and by ``torch.autograd.grad`` (the
+    reference): the same loss and parameter gradient in float64, to 1e-12."""
+    problem, train_set, _ = burgers_data
+    results = []
+    for mode in ("autograd", "chain_rule"):
+        model = _fit(arch, problem, train_set, costate_weight=costate_weight)
+        model.input_gradient = mode
+        params = [p for p in model.parameters() if p.requires_grad]
+        loss = loss_and_gradient(model, training_tensors(model, train_set), params)
+        results.append((loss.item(), torch.cat([p.grad.reshape(-1) for p in params])))
+    (loss_a, grad_a), (loss_c, grad_c) = results
+    assert loss_c == pytest.approx(loss_a, rel=1e-12)
+    torch.testing.assert_close(grad_c, grad_a, rtol=1e-12, atol=1e-12 * grad_a.abs().max())
+
+
+@pytest.mark.parametrize("arch", ["u_qrnet", "qrnet"])
+def test_float32_training_hands_back_a_float64_model(arch, van_der_pol_data):
+    """A float32 run trains in float32 (its weights are float32 numbers) but the model stays
+    float64: buffers untouched bit for bit, and u-QRnet's ``û(x_f) = u_f`` to 1e-12."""
+    problem, train_set, test_set = van_der_pol_data
+    model = _fit(arch, problem, train_set)
+    buffers = {k: v.clone() for k, v in model.named_buffers()}
+    untrained = _relative_error(model, test_set)
+    result = train(model, train_set, TrainSettings(max_iter=100, dtype="float32"))
+    assert result.iterations > 0 and _relative_error(model, test_set) < untrained
+    for name, value in model.named_buffers():
+        assert value.dtype == torch.float64
+        assert torch.equal(value, buffers[name]), name
+    for p in model.parameters():
+        assert p.dtype == torch.float64
+        assert torch.equal(p, p.float().double())  # float32 numbers, exactly
+    if arch == "u_qrnet":
+        u_goal = model.control(problem.x_f[None, :])[0]
+        np.testing.assert_allclose(u_goal, problem.u_f, rtol=0, atol=1e-12)
+    float64 = _fit(arch, problem, train_set)
+    train(float64, train_set, TrainSettings(max_iter=100))
+    assert not torch.equal(next(float64.parameters()), next(model.parameters()))
+
+
+def test_training_precision_is_a_checked_setting():
+    with pytest.raises(ValueError, match=r"train\.dtype.*float32, float64"):
+        TrainSettings(dtype="float16")
+
+
 def test_training_is_reproducible_and_stops_on_the_cap(van_der_pol_data):
     problem, train_set, _ = van_der_pol_data
     results, controls = [], []

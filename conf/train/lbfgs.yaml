@@ -1,5 +1,6 @@
-# Full-batch L-BFGS (scipy L-BFGS-B on torch float64 losses), protocol §3.
+# Full-batch L-BFGS (scipy L-BFGS-B on torch losses), protocol §3.
 max_iter: 2000
+dtype: float64             # training precision (float32 | float64); models are evaluated in float64
 ftol: 2.220446049250313e-09   # scipy's default: relative loss change
 gtol: 1.0e-12                # keeps the projected-gradient test out of the way
 history: 10

@@ -33,7 +33,13 @@ CONVERGED, TIME_LIMIT, DIVERGED, FAILED = "converged", "time_limit", "diverged",
 
 @dataclass(frozen=True)
 class SimulationSettings:
-    """Stopping rules (protocol §4.3) and integrator tolerances of the batched simulator."""
+    """Stopping rules (protocol §4.3) and integrator tolerances of the batched simulator.
+
+    ``rtol``, ``atol`` hold until ``t = loose_after``; a trajectory still running then has
+    not reached its steady state in the time every stable controller needs, and continues to
+    ``t_final`` at ``loose_rtol``, ``loose_atol`` (``loose_after >= t_final``: never).
+    ``max_steps`` counts per stretch of one tolerance.
+    """
 
     config_path: ClassVar[str] = "eval.simulation"
 
@@ -42,14 +48,29 @@ class SimulationSettings:
     divergence_norm: float = 100.0
     rtol: float = 1e-8
     atol: float = 1e-10
+    loose_after: float = 150.0
+    loose_rtol: float = 1e-5
+    loose_atol: float = 1e-7
     max_steps: int = 100_000
 
     def __post_init__(self) -> None:
         check_fields(self)
-        for name in ("t_final", "f_tol", "divergence_norm", "rtol", "atol"):
+        for name in ("t_final", "f_tol", "divergence_norm", "rtol", "atol", "loose_after"):
             require(getattr(self, name) > 0, self, name, "must be positive")
-        require(self.rtol < 1, self, "rtol", "must be below 1")
+        for name in ("loose_rtol", "loose_atol"):
+            require(getattr(self, name) > 0, self, name, "must be positive")
+        for name in ("rtol", "loose_rtol"):
+            require(getattr(self, name) < 1, self, name, "must be below 1")
         require(self.max_steps >= 1, self, "max_steps", "must be at least 1")
+
+    def segments(self) -> list[tuple[float, float, float, float]]:
+        """``(t_start, t_end, rtol, atol)`` of each stretch of one tolerance."""
+        if self.loose_after >= self.t_final:
+            return [(0.0, self.t_final, self.rtol, self.atol)]
+        return [
+            (0.0, self.loose_after, self.rtol, self.atol),
+            (self.loose_after, self.t_final, self.loose_rtol, self.loose_atol),
+        ]
 
 
 #: The reference path's tolerances: tight, the figure the batched simulator is checked against.
@@ -157,20 +178,24 @@ def simulate(
 
     g = _field_norm(closed_loop, np.zeros(B), x0)
     status[g < s.f_tol] = CONVERGED
-    todo = g >= s.f_tol
-    if todo.any():
+    running = np.flatnonzero(g >= s.f_tol)  # the ICs still integrated, numbered in the batch
+    g_last = g.copy()
+    for t_start, t_end, rtol, atol in s.segments():
+        if running.size == 0:
+            break
         integrator = BatchedRadau(
             closed_loop.augmented,
             closed_loop.augmented_jacobian,
-            0.0,
-            z0[todo],
-            s.t_final,
-            rtol=s.rtol,
-            atol=s.atol,
+            t_start,
+            z_final[running],
+            t_end,
+            rtol=rtol,
+            atol=atol,
             max_steps=s.max_steps,
         )
-        g_last = g.copy()
-        batch_index = np.flatnonzero(todo)  # the integrator numbers only the ICs it was given
+        last = t_end >= s.t_final
+        batch_index, steps_before = running, n_steps[running].copy()
+        handed_over = []
         while integrator.n_active:
             accepted, failed = integrator.step()
             idx = batch_index[integrator.index]
@@ -186,7 +211,7 @@ def simulate(
                     norm = problem.norm(np.where(np.isfinite(x), x, np.inf))
                     blown |= ~(norm <= s.divergence_norm)
                 steady = ~blown & (g_new < s.f_tol)
-                at_end = ~blown & ~steady & (integrator.t[acc] >= s.t_final)
+                at_end = ~blown & ~steady & (integrator.t[acc] >= t_end)
                 if records is not None:
                     for k in np.flatnonzero(~steady):
                         records[idx[acc[k]]].append((integrator.t[acc[k]], z[k]))
@@ -205,12 +230,15 @@ def simulate(
                     which = acc[mask]
                     z_final[idx[which]], t_final[idx[which]] = z[mask], integrator.t[which]
                     status[idx[which]] = label
+                if not last:
+                    handed_over.append(idx[acc[at_end]])
                 g_last[idx[acc]] = g_new
                 done[acc[blown | steady | at_end]] = True
             for i in np.flatnonzero(failed):
                 z_final[idx[i]], t_final[idx[i]] = integrator.y[i], integrator.t[i]
-            n_steps[idx] = integrator.n_steps
+            n_steps[idx] = steps_before[integrator.index] + integrator.n_steps
             integrator.remove(done)
+        running = np.sort(np.concatenate([np.zeros(0, dtype=np.int64), *handed_over]))
     return _result(
         closed_loop, x0, z_final, t_final, status, n_steps, time.perf_counter() - start, records
     )

@@ -44,23 +44,53 @@ class MLP(nn.Module):
     ) -> torch.Tensor:
         """``N((x - center) / half_range)``; the input scaling is folded into the first
         layer's weights so that no scaled copy of a large batch is made."""
-        first = self.layers[0]
+        # unpacked, not sliced: a slice of a ModuleList builds a new ModuleList on every call
+        first, *hidden, last = self.layers
         if center is None:
             h = torch.tanh(first(x))
         else:
             weight = first.weight / half_range
             h = torch.tanh(torch.addmm(first.bias - weight @ center, x, weight.T))
-        for layer in self.layers[1:-1]:
+        for layer in hidden:
             h = torch.tanh(layer(h))
-        return self.layers[-1](h)
+        return last(h)
+
+    def value_and_input_gradient(
+        self,
+        x: torch.Tensor,
+        center: torch.Tensor,
+        half_range: torch.Tensor,
+        directions: torch.Tensor | None = None,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(N(x̃), ∂N/∂x)`` of a scalar network, shapes ``(N,)`` and ``(N, n_in)``, or
+        ``∂N/∂x · directions`` ``(N, k)`` where ``directions`` ``(n_in, k)`` is given.
+
+        The chain rule is written out (one forward pass, then one backward sweep with
+        ``tanh' = 1 - tanh²``) in ordinary differentiable operations, so a loss of the
+        gradient costs autograd one backward pass in ``θ`` instead of a double backward.
+        """
+        first, *hidden, last = self.layers
+        if last.out_features != 1:
+            raise ValueError("the input gradient is written out for a scalar network only")
+        weight = first.weight / half_range
+        h = torch.tanh(torch.addmm(first.bias - weight @ center, x, weight.T))
+        outputs = [h]
+        for layer in hidden:
+            h = torch.tanh(layer(h))
+            outputs.append(h)
+        value = last(h)[:, 0]
+        grad = (1.0 - h * h) * last.weight
+        for layer, h in zip(reversed(hidden), reversed(outputs[:-1]), strict=True):
+            grad = (grad @ layer.weight) * (1.0 - h * h)
+        return value, grad @ (weight if directions is None else weight @ directions)
 
     def jacobian_at(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """``(N(x), ∂N/∂x(x))`` at one point ``x`` of shape ``(n_in,)``, by forward propagation
         of the identity (differentiable in ``θ``; used by the jac variants at ``x_f``)."""
         h = x
         jac = torch.eye(x.numel(), dtype=x.dtype, device=x.device)
-        for layer in self.layers[:-1]:
+        *tanh_layers, last = self.layers
+        for layer in tanh_layers:
             h = torch.tanh(layer(h))
             jac = (1.0 - h * h)[:, None] * (layer.weight @ jac)
-        last = self.layers[-1]
         return last(h), last.weight @ jac

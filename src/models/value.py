@@ -59,16 +59,31 @@ class ValueModel(Controller):
         ``directions``, ``net_grad`` and the returned gradient are directional derivatives."""
         return net, net_grad
 
+    #: How ``∇N`` is formed: ``"chain_rule"`` (:meth:`MLP.value_and_input_gradient`, the
+    #: default) or ``"autograd"`` (``torch.autograd.grad`` of :meth:`network`, the reference).
+    input_gradient: str = "chain_rule"
+
     def _network_and_gradient(
-        self, x: torch.Tensor, create_graph: bool
+        self, x: torch.Tensor, create_graph: bool, directions: torch.Tensor | None = None
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """``(x, N(x), ∇N(x))``, ``x`` marked as requiring its gradient."""
+        """``(x, N(x), ∇N(x))``, or ``∇N(x) · directions``; on the autograd path ``x`` comes
+        back marked as requiring its gradient."""
+        if self.input_gradient == "chain_rule":
+            raw, grad = self.net.value_and_input_gradient(
+                x, self.scale_x_center, self.scale_x_half_range, directions
+            )
+            if not self.output_in_value_units:
+                return x, raw, grad
+            half = 0.5 * self.scale_V_max
+            return x, half * (raw + 1.0), half * grad
+        if self.input_gradient != "autograd":
+            raise ValueError(f"unknown input_gradient {self.input_gradient!r}")
         with torch.enable_grad():
             if not x.requires_grad:
                 x = x.detach().requires_grad_(True)
             net = self.network(x)
             (net_grad,) = torch.autograd.grad(net.sum(), x, create_graph=create_graph)
-        return x, net, net_grad
+        return x, net, net_grad if directions is None else net_grad @ directions
 
     def predict(
         self, x: torch.Tensor, create_graph: bool = False, lqr: LQRTerms | None = None
@@ -84,8 +99,8 @@ class ValueModel(Controller):
         if costate:
             return self.predict(x, create_graph=True, lqr=lqr)
         G = self.costate_to_control
-        _, net, net_grad = self._network_and_gradient(x, create_graph=True)
-        V, lam_G = self.combine(lqr, net, net_grad @ G, G)
+        _, net, net_grad_G = self._network_and_gradient(x, create_graph=True, directions=G)
+        V, lam_G = self.combine(lqr, net, net_grad_G, G)
         return Prediction(self.optimal_control_of_projection(lam_G), None, V)
 
 

@@ -13,12 +13,14 @@ _PARAM_COLUMNS = {
     "problem.name": ("problem", str),
     "ntraj": ("ntraj", int),
     "seed": ("seed", int),
+    "train.dtype": ("dtype", str),
 }
 
 
 def results_table(tracker: Tracker) -> pd.DataFrame:
     """One row per trial with a finished run (the newest, if a trial has several): ``run_id``,
-    ``name``, ``key``, ``arch``, ``problem``, ``ntraj``, ``seed`` and every metric (an infinite
+    ``name``, ``key``, ``arch``, ``problem``, ``ntraj``, ``seed``, ``dtype`` (the training
+    precision; ``None`` for runs from before it was a setting) and every metric (an infinite
     one read back as infinite)."""
     rows = []
     seen = set()

@@ -1,13 +1,21 @@
-"""Full-batch L-BFGS training (`sec: model training`) in float64.
+"""Full-batch L-BFGS training (`sec: model training`).
 
 The optimiser is scipy's L-BFGS-B driven by torch's loss and gradient, the optimiser the
 paper's experiments ran, so its stopping rule is scipy's: the loss change relative to
 ``max(|f_k|, |f_{k+1}|, 1)`` below ``ftol`` (default ``2.2e-9``, protocol §3), or the iteration cap.
 ``gtol`` defaults to a value that keeps the projected-gradient test out of the way.
+
+``dtype`` is the precision of the loss and its gradient while training (the authors' own
+implementation trained float32 networks through the same scipy optimiser). Whatever it is,
+the controller handed back is float64: a float32 run trains a float32 copy of the model and
+writes its parameters back (exactly: every float32 is a float64), so the model's buffers
+(``x_f``, LQR's ``P`` and ``K``, the scaling) never lose digits and the closed-loop tests
+evaluate the trained weights in float64.
 """
 
 from __future__ import annotations
 
+import copy
 import time
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
@@ -23,15 +31,19 @@ from src.models.base import Controller
 from src.runtime import reuse_freed_memory
 from src.settings import check_fields, require, settings_from_dict
 
+#: The training precisions.
+DTYPES = {"float32": torch.float32, "float64": torch.float64}
+
 
 @dataclass(frozen=True)
 class TrainSettings:
-    """L-BFGS options; ``threads``: torch and BLAS threads while training (sweeps run one
-    process per core)."""
+    """L-BFGS options; ``dtype``: the training precision (``float32`` or ``float64``);
+    ``threads``: torch and BLAS threads while training (sweeps run one process per core)."""
 
     config_path: ClassVar[str] = "train"
 
     max_iter: int = 2000
+    dtype: str = "float64"
     ftol: float = 2.220446049250313e-09
     gtol: float = 1e-12
     history: int = 10
@@ -45,6 +57,7 @@ class TrainSettings:
         require(self.gtol >= 0, self, "gtol", "must be non-negative")
         require(self.history >= 1, self, "history", "must be at least 1")
         require(self.threads >= 1, self, "threads", "must be at least 1")
+        require(self.dtype in DTYPES, self, "dtype", f"must be one of {', '.join(DTYPES)}")
 
     @classmethod
     def from_dict(cls, params: dict[str, Any]) -> TrainSettings:
@@ -68,8 +81,9 @@ class TrainResult:
 
 def training_tensors(model: Controller, data: Any) -> dict[str, Any]:
     """The arguments of ``model.loss``: ``x, u, lam, V`` of a data set (anything with those
-    arrays) as float64 tensors, checked against the model's dimensions, and ``lqr``, the
-    model's LQR terms at ``x`` (built on the first evaluation, then kept: constants)."""
+    arrays) as tensors of the model's precision, checked against the model's dimensions, and
+    ``lqr``, the model's LQR terms at ``x`` (built on the first evaluation, then kept:
+    constants)."""
     x, u = np.asarray(data.x), np.asarray(data.u)
     if x.ndim != 2 or x.shape[0] == 0:
         raise ValueError("the training data are empty")
@@ -79,10 +93,10 @@ def training_tensors(model: Controller, data: Any) -> dict[str, Any]:
         )
     if u.shape != (x.shape[0], model.n_controls):
         raise ValueError(f"controls of shape {u.shape} do not match {x.shape[0]} states")
-    device = model.x_f.device
+    device, dtype = model.x_f.device, model.x_f.dtype
     out = {
-        "x": torch.as_tensor(x, dtype=torch.float64, device=device),
-        "u": torch.as_tensor(u, dtype=torch.float64, device=device),
+        "x": torch.as_tensor(x, dtype=dtype, device=device),
+        "u": torch.as_tensor(u, dtype=dtype, device=device),
     }
     for key, shape in (("lam", x.shape), ("V", (x.shape[0],))):
         value = getattr(data, key, None)
@@ -90,7 +104,7 @@ def training_tensors(model: Controller, data: Any) -> dict[str, Any]:
             value = np.asarray(value)
             if value.shape != shape:
                 raise ValueError(f"{key} of shape {value.shape} does not match {shape}")
-            out[key] = torch.as_tensor(value, dtype=torch.float64, device=device)
+            out[key] = torch.as_tensor(value, dtype=dtype, device=device)
     out["lqr"] = model.lqr_terms(out["x"])
     return out
 
@@ -111,8 +125,21 @@ def loss_and_gradient(
 
 
 def train(model: Controller, data: Any, settings: TrainSettings | None = None) -> TrainResult:
-    """Fit ``model`` to ``data`` (``x, u`` and, for the optional losses, ``lam, V``)."""
+    """Fit ``model`` to ``data`` (``x, u`` and, for the optional losses, ``lam, V``) in the
+    precision ``settings.dtype``; ``model`` keeps its own precision (see the module)."""
     settings = settings or TrainSettings()
+    dtype = DTYPES[settings.dtype]
+    if dtype == model.x_f.dtype:
+        return _train(model, data, settings)
+    working = copy.deepcopy(model).to(dtype)
+    result = _train(working, data, settings)
+    with torch.no_grad():
+        for target, trained in zip(model.parameters(), working.parameters(), strict=True):
+            target.copy_(trained)
+    return result
+
+
+def _train(model: Controller, data: Any, settings: TrainSettings) -> TrainResult:
     tensors = training_tensors(model, data)
     params = [p for p in model.parameters() if p.requires_grad]
     if not params:
@@ -133,11 +160,12 @@ def train(model: Controller, data: Any, settings: TrainSettings | None = None) -
         nonlocal evaluations
         evaluations += 1
         with torch.no_grad():
-            vector_to_parameters(torch.from_numpy(theta), params)
+            vector_to_parameters(torch.from_numpy(theta).to(dtype), params)
         loss = loss_and_gradient(model, tensors, params)
         grad = torch.cat([p.grad.reshape(-1) for p in params])
         return float(loss.detach()), grad.cpu().numpy().astype(np.float64, copy=False)
 
+    dtype = params[0].dtype
     bar = tqdm(total=settings.max_iter, desc=f"train {model.name}", disable=not settings.progress)
 
     def callback(intermediate_result: scipy.optimize.OptimizeResult) -> None:
@@ -148,7 +176,7 @@ def train(model: Controller, data: Any, settings: TrainSettings | None = None) -
     model.train()
     start = time.perf_counter()
     try:
-        theta0 = parameters_to_vector(params).detach().cpu().numpy().copy()
+        theta0 = parameters_to_vector(params).detach().cpu().numpy().astype(np.float64)
         initial = loss_and_grad(theta0)[0]
         result = scipy.optimize.minimize(
             loss_and_grad,
@@ -165,7 +193,7 @@ def train(model: Controller, data: Any, settings: TrainSettings | None = None) -
             },
         )
         with torch.no_grad():
-            vector_to_parameters(torch.from_numpy(result.x), params)
+            vector_to_parameters(torch.from_numpy(result.x).to(dtype), params)
     finally:
         bar.close()
         blas_limits.restore_original_limits()
