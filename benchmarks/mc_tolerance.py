@@ -1,11 +1,14 @@
 """The Monte Carlo simulator's tolerances, chosen by convergence against the reference (issue 11).
 
 For a panel of trained Burgers controllers (``--models arch:ntraj:seed``, trained here with
-the protocol's settings, or loaded from ``--models-dir`` when trained before) and LQR: the
-reference path (scipy ``solve_ivp``, Radau, rtol 1e-10, one trajectory at a time) on the first
-``--reference-count`` Monte Carlo initial conditions, then the batched simulator at every
-``--rtols`` (``atol = rtol / 100``) on the same initial conditions. Per model and tolerance:
-seconds (scaled to the 100 ICs), mean steps per IC, whether every trajectory's status and
+the protocol's settings, or loaded from ``--models-dir`` when trained before) and LQR: a
+reference simulation of the first ``--reference-count`` Monte Carlo initial conditions, then
+the batched simulator at every ``--rtols`` (``atol = rtol / 100``) on the same initial
+conditions. The reference is the reference path (``--reference solve_ivp``: scipy's Radau at
+rtol 1e-10, one trajectory at a time, about 20 s per Burgers trajectory) or the batched
+simulator itself at rtol 1e-10, atol 1e-12 (``--reference batched``; checked against the
+reference path by the test suite), which affords all 100 initial conditions. Per model and
+tolerance: seconds (scaled to the 100 ICs), mean steps per IC, whether every trajectory's status and
 failure verdict (final norm ≥ 1e-3) equal the reference's, the largest relative cost
 difference (trajectories that reach the steady state in both), and the relative difference
 of the worst final norm. The last lines name the loosest tolerance at which the whole panel
@@ -83,6 +86,7 @@ def main() -> None:
     parser.add_argument("--models", nargs="+", default=["lqr:0:0", *DEFAULT_MODELS])
     parser.add_argument("--rtols", type=float, nargs="+", default=[1e-8, 1e-7, 1e-6, 1e-5])
     parser.add_argument("--reference-count", type=int, default=100)
+    parser.add_argument("--reference", choices=["solve_ivp", "batched"], default="batched")
     parser.add_argument("--loose-after", type=float, default=150.0, help="eval.simulation's")
     parser.add_argument("--loose-rtol", type=float, default=1e-5, help="(loose_atol: /100)")
     parser.add_argument("--dtype", default="float32", help="training precision of the panel")
@@ -101,7 +105,8 @@ def main() -> None:
     )
     print(
         f"Burgers Monte Carlo, {k} of {len(mc.x0)} ICs (seconds scaled ×{scale:g}); reference: "
-        f"solve_ivp Radau rtol 1e-10; batched simulator at atol = rtol/100"
+        + ("solve_ivp Radau" if args.reference == "solve_ivp" else "batched simulator")
+        + " at rtol 1e-10; batched simulator at atol = rtol/100"
         + (
             f", from t = {base.loose_after:g} at rtol {base.loose_rtol:g}"
             if base.loose_after < base.t_final
@@ -117,7 +122,11 @@ def main() -> None:
         model = trained(problem, lqr, spec, Path(args.models_dir), args.dtype, args.cache_dir)
         loop = ClosedLoop.feedback(problem, model)
         start = time.perf_counter()
-        ref = simulate_reference(loop, x0)
+        if args.reference == "solve_ivp":
+            ref = simulate_reference(loop, x0, base)
+        else:
+            tight = dataclasses.replace(base, rtol=1e-10, atol=1e-12, loose_after=base.t_final)
+            ref = simulate(loop, x0, tight)
         ref_seconds = (time.perf_counter() - start) * scale
         names, counts = np.unique(ref.status, return_counts=True)
         statuses = ", ".join(f"{s} {c}" for s, c in zip(names, counts, strict=True))

@@ -3,8 +3,9 @@
 Reads an MLflow store holding the same sweep trained in each precision (every other setting
 equal), for example::
 
-    python -m src.run -m ntraj=128,32,8 arch=v_nn,qrnet,sqrnet,lambda_nn,lambda_qrnet,u_nn,u_qrnet \\
-        seed=0,1,2 train.dtype=float64,float32 tracking.uri=sqlite:///panel.db \\
+    python -m src.run -m ntraj=128,32,8 \\
+        arch=v_nn,qrnet,sqrnet,lambda_nn,lambda_qrnet,u_nn,u_qrnet seed=0,1,2 \\
+        train.dtype=float64,float32 tracking.uri=sqlite:///panel.db \\
         tracking.artifact_location=panel-artifacts progress=false
     python benchmarks/precision.py sqlite:///panel.db
 
@@ -93,12 +94,17 @@ def main() -> None:
             f"{errors_agree} -> {'agree' if ok else 'DISAGREE'}"
         )
         time64, time32 = a["train_seconds"].sum(), b["train_seconds"].sum()
-        print(f"  {arch}: training seconds float64 {time64:.0f}, float32 {time32:.0f} "
-              f"(×{time64 / time32:.2f})")
+        print(
+            f"  {arch}: training seconds float64 {time64:.0f}, float32 {time32:.0f} "
+            f"(×{time64 / time32:.2f})"
+        )
     print(
         "\nfloat32 "
-        + ("may be the default: every architecture agrees" if all(verdicts) else
-           "must not be the default: some architecture disagrees")
+        + (
+            "may be the default: every architecture agrees"
+            if all(verdicts)
+            else "must not be the default: some architecture disagrees"
+        )
     )
 
 

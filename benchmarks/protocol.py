@@ -4,7 +4,10 @@ Runs a sample of trials (every architecture × ``--sizes``, seed ``--seed``) thr
 :func:`src.trial.run_trial` exactly as a sweep job does (a temporary SQLite MLflow store and
 models folder, one thread), and reads each trial's phases off its metrics: data (the training,
 test and Monte Carlo sets from the cache), training, accuracy, equilibrium and eigenvalues,
-Monte Carlo simulation; "logging and overhead" is the rest of the trial's wall time. Then it
+Monte Carlo simulation; "logging and overhead" is the rest of the trial's wall time. With
+``--store`` it runs nothing and reads the finished runs of a sweep instead (the median over
+seeds per architecture and size; ``--dtype`` picks one training precision of a mixed store;
+the overhead is the run's wall time in MLflow less its phases). Then it
 extrapolates the full protocol (``--protocol-sizes`` × ``--protocol-seeds`` per architecture,
 LQR once per size): a phase's seconds at a size not sampled are interpolated linearly in
 ``log(size)`` between the sampled sizes (and held constant beyond them). The figures are
@@ -13,6 +16,7 @@ the cores.
 
     python benchmarks/protocol.py [--sizes 8 32 128] [--archs ...] [--seed 0]
         [--set train.dtype=float32 eval.simulation.rtol=1e-6 ...] [--cache-dir data/cache]
+    python benchmarks/protocol.py --store sqlite:///panel.db [--dtype float32]
 
 ``--set`` takes the sweep's own overrides (any ``train.*`` or ``eval.*`` setting), so the same
 script times the protocol before and after a change of settings; run two at once, one per
@@ -32,7 +36,7 @@ import numpy as np
 from src.config import compose_config
 from src.models import ARCHITECTURES
 from src.run import spec_from_config
-from src.tracking import Tracker, TrackingSettings
+from src.tracking import Tracker, TrackingSettings, run_metrics
 from src.trial import run_trial
 
 PHASES = {
@@ -55,10 +59,32 @@ def trial_phases(overrides: list[str], store: Path, models: Path, cache_dir: str
     wall = time.perf_counter() - start
     if outcome.status != "finished":
         raise RuntimeError(f"{spec.name}: {outcome.status} {outcome.error}")
-    m = outcome.metrics
-    phases = {phase: float(m.get(key, 0.0)) for phase, key in PHASES.items()}
+    return {"phases": phases_of(outcome.metrics, wall), "metrics": outcome.metrics, "wall": wall}
+
+
+def phases_of(metrics: dict[str, float], wall: float) -> dict[str, float]:
+    phases = {phase: float(metrics.get(key, 0.0)) for phase, key in PHASES.items()}
     phases[OVERHEAD] = wall - sum(phases.values())
-    return {"phases": phases, "metrics": m, "wall": wall}
+    return phases
+
+
+def stored_sample(uri: str, dtype: str | None) -> dict[str, dict[int, dict[str, float]]]:
+    """Median phases per architecture and size of a store's finished runs."""
+    tracker = Tracker(TrackingSettings(uri=uri), create=False)
+    rows: dict[tuple[str, int], list[dict[str, float]]] = {}
+    for run in tracker.runs(status="FINISHED"):
+        params = run.data.params
+        if dtype is not None and params.get("train.dtype", dtype) != dtype:
+            continue
+        wall = (run.info.end_time - run.info.start_time) / 1e3
+        key = (params["arch.name"], int(params["ntraj"]))
+        rows.setdefault(key, []).append(phases_of(run_metrics(run), wall))
+    sample: dict[str, dict[int, dict[str, float]]] = {}
+    for (arch, size), phases in sorted(rows.items()):
+        sample.setdefault(arch, {})[size] = {
+            n: float(np.median([p[n] for p in phases])) for n in phases[0]
+        }
+    return sample
 
 
 def interpolate(sizes: list[int], values: list[float], at: int) -> float:
@@ -77,15 +103,32 @@ def main() -> None:
     parser.add_argument("--protocol-seeds", type=int, default=10)
     parser.add_argument("--cores", type=int, default=2)
     parser.add_argument("--cache-dir", default="data/cache")
+    parser.add_argument("--store", help="read a sweep's runs from this tracking URI instead")
+    parser.add_argument("--dtype", help="with --store: the runs of this training precision")
     args = parser.parse_args()
     os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
+    names = [*PHASES, OVERHEAD]
+    if args.store:
+        sample = stored_sample(args.store, args.dtype)
+        print(f"runs of {args.store}" + (f", trained in {args.dtype}" if args.dtype else ""))
+        print(f"{'arch':18s} {'traj':>5s} " + " ".join(f"{n[:10]:>10s}" for n in names))
+        for arch, by_size in sample.items():
+            for size, phases in by_size.items():
+                cells = " ".join(f"{phases[n]:10.2f}" for n in names)
+                print(f"{arch:18s} {size:5d} {cells}")
+    else:
+        sample = run_sample(args, names)
+    extrapolate(sample, names, args)
+
+
+def run_sample(args: argparse.Namespace, names: list[str]) -> dict:
+    """Run the sample trials from scratch; their phases per architecture and size."""
     sizes = sorted(args.sizes)
     cache_dir = str(Path(args.cache_dir).resolve())
     print(
         f"{args.problem}: sample of {len(args.archs)} architectures × sizes {sizes}, seed "
         f"{args.seed}, one thread; settings: {' '.join(args.set) or 'the defaults'}"
     )
-    names = [*PHASES, OVERHEAD]
     print(f"{'arch':18s} {'traj':>5s} " + " ".join(f"{n[:10]:>10s}" for n in names) + "  iters")
     sample: dict[str, dict[int, dict[str, float]]] = {}
     with tempfile.TemporaryDirectory() as tmp:
@@ -109,6 +152,11 @@ def main() -> None:
                     + f"  {int(result['metrics'].get('train_iterations', 0)):5d}",
                     flush=True,
                 )
+    return sample
+
+
+def extrapolate(sample: dict, names: list[str], args: argparse.Namespace) -> None:
+    """Print the protocol's core-seconds per phase extrapolated from ``sample``."""
     totals = dict.fromkeys(names, 0.0)
     for arch, by_size in sample.items():
         measured = sorted(by_size)

@@ -1,12 +1,14 @@
 """The closed-loop tests (protocol §4): integrator, simulator vs reference, stability,
 Monte Carlo."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 from scipy.interpolate import CubicSpline
 from scipy.linalg import expm
 
-from src.config import solver_settings
+from src.config import compose_config, solver_settings
 from src.control import solve_lqr
 from src.data.cache import load_dataset
 from src.evaluation import (
@@ -329,6 +331,63 @@ def test_simulations_record_trajectories_for_plots(burgers16):
         np.testing.assert_allclose(traj.x[-1], sim.x_final[k])
         assert np.all(np.diff(traj.t) > 0) and np.all(np.diff(traj.cost) >= 0)
         assert traj.u.shape == (len(traj.t), problem.n_controls)
+
+
+def _free_oscillator(problem):
+    """Van der Pol left alone (``u = u_f``): every state off the goal ends on the limit cycle."""
+    m = problem.n_controls
+    return ClosedLoop(
+        problem,
+        lambda _t, x: np.repeat(problem.u_f[None, :], len(x), axis=0),
+        lambda _t, x: np.zeros((len(x), m, problem.n_states)),
+    )
+
+
+def test_the_looser_stretch_changes_nothing_that_settles_before_it():
+    """Trajectories that reach their steady state before ``loose_after`` are integrated
+    exactly as without the looser stretch; one still running at ``loose_after`` goes on
+    from where it was to ``t_final`` (steps counted over both stretches)."""
+    problem = make_problem("van_der_pol")
+    x0 = np.array([[1.0, 0.5], [-0.5, 1.0]])
+    loop = ClosedLoop.feedback(problem, _lqr(problem))
+    plain = simulate(loop, x0)
+    assert plain.converged.all() and plain.t_final.max() < 40.0
+    split = simulate(loop, x0, SimulationSettings(loose_after=40.0, loose_rtol=1e-3))
+    np.testing.assert_allclose(split.x_final, plain.x_final, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(split.cost, plain.cost, rtol=1e-12)
+    np.testing.assert_array_equal(split.n_steps, plain.n_steps)
+
+    free = _free_oscillator(problem)
+    short = SimulationSettings(t_final=4.0)
+    whole = simulate(free, x0, short)
+    same = dataclasses.replace(short, loose_after=2.0, loose_rtol=1e-8, loose_atol=1e-10)
+    halves = simulate(free, x0, same)
+    assert list(whole.status) == list(halves.status) == ["time_limit"] * 2
+    np.testing.assert_array_equal(halves.t_final, 4.0)
+    np.testing.assert_allclose(halves.x_final, whole.x_final, rtol=1e-6)
+    np.testing.assert_allclose(halves.cost, whole.cost, rtol=1e-7)
+    first_half = simulate(free, x0, dataclasses.replace(short, t_final=2.0))
+    assert np.all(halves.n_steps > first_half.n_steps)
+
+
+@pytest.mark.slow
+def test_protocol_tolerances_keep_the_reference_verdicts():
+    """At the protocol's simulation settings (conf/eval/paper.yaml) the verdicts of a stable
+    controller (LQR) and of one that never settles (the free oscillator: a limit cycle) are
+    the reference path's; costs agree to 1e-4 and the settled final norms to 1e-2."""
+    settings = SimulationSettings(**compose_config("config")["eval"]["simulation"])
+    problem = make_problem("van_der_pol")
+    x0 = np.array([[1.0, 0.5], [-0.5, 1.0], [0.8, -0.9]])
+    lqr = ClosedLoop.feedback(problem, _lqr(problem))
+    fast, ref = simulate(lqr, x0, settings), simulate_reference(lqr, x0, settings)
+    assert list(fast.status) == list(ref.status) == ["converged"] * 3
+    assert monte_carlo_stability(fast).stable and monte_carlo_stability(ref).stable
+    np.testing.assert_allclose(fast.cost, ref.cost, rtol=1e-4)
+    np.testing.assert_allclose(fast.final_norm, ref.final_norm, rtol=1e-2)
+    free = _free_oscillator(problem)
+    fast, ref = simulate(free, x0[:1], settings), simulate_reference(free, x0[:1], settings)
+    assert list(fast.status) == list(ref.status) == ["time_limit"]
+    assert monte_carlo_stability(fast).n_failed == monte_carlo_stability(ref).n_failed == 1
 
 
 def test_bad_simulation_inputs_are_clear_errors():

@@ -131,6 +131,21 @@ def test_mlp_input_gradient_written_out_is_autograd(rng):
         MLP(5, 2, 2, 4).value_and_input_gradient(x, center, half_range)
 
 
+@pytest.mark.parametrize("arch", ["v_nn", "qrnet", "sqrnet"])
+def test_value_models_predict_the_same_by_either_input_gradient(arch, rng):
+    problem = make_problem("burgers", n_states=8)
+    model = _random_model(arch, problem)
+    x = rng.normal(size=(6, 8)) * 0.5
+    results = []
+    for method in ("autograd", "chain_rule"):
+        model.evaluation_input_gradient = method
+        results.append((model.predict_arrays(x), model.control_jacobian(x)))
+    (pred_a, jac_a), (pred_c, jac_c) = results
+    for a, c in zip(pred_a, pred_c, strict=True):
+        np.testing.assert_allclose(c, a, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(jac_c, jac_a, rtol=1e-10, atol=1e-13)
+
+
 def test_scaling_maps_training_data_to_the_unit_box(rng):
     x, lam = rng.normal(size=(50, 3)), rng.normal(size=(50, 3))
     u, V = rng.normal(size=(50, 1)), rng.uniform(0, 4, 50)

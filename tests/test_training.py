@@ -69,13 +69,13 @@ def test_training_loss_and_gradient_are_those_of_the_prediction(
 @pytest.mark.parametrize("costate_weight", [0.0, 0.3])
 @pytest.mark.parametrize("arch", ["v_nn", "qrnet", "sqrnet"])
 def test_value_models_written_out_gradient_gives_autograds_loss(arch, costate_weight, burgers_data):
-    """The value models' ``∇N`` written out (the default) and by ``torch.autograd.grad`` (the
-    reference): the same loss and parameter gradient in float64, to 1e-12."""
+    """The value models' ``∇N`` by ``torch.autograd.grad`` (training's default) and written
+    out (the evaluation's): the same loss and parameter gradient in float64, to 1e-12."""
     problem, train_set, _ = burgers_data
     results = []
     for mode in ("autograd", "chain_rule"):
         model = _fit(arch, problem, train_set, costate_weight=costate_weight)
-        model.input_gradient = mode
+        model.training_input_gradient = mode
         params = [p for p in model.parameters() if p.requires_grad]
         loss = loss_and_gradient(model, training_tensors(model, train_set), params)
         results.append((loss.item(), torch.cat([p.grad.reshape(-1) for p in params])))

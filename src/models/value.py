@@ -59,16 +59,24 @@ class ValueModel(Controller):
         ``directions``, ``net_grad`` and the returned gradient are directional derivatives."""
         return net, net_grad
 
-    #: How ``∇N`` is formed: ``"chain_rule"`` (:meth:`MLP.value_and_input_gradient`, the
-    #: default) or ``"autograd"`` (``torch.autograd.grad`` of :meth:`network`, the reference).
-    input_gradient: str = "chain_rule"
+    #: How ``∇N`` is formed in training and in evaluation: ``"autograd"``
+    #: (``torch.autograd.grad`` of :meth:`network`) or ``"chain_rule"``
+    #: (:meth:`MLP.value_and_input_gradient`). The loss's parameter gradient is cheaper by
+    #: autograd's double backward than through the written-out chain rule, a prediction
+    #: cheaper without building a graph (README, "Controllers and training").
+    training_input_gradient: str = "autograd"
+    evaluation_input_gradient: str = "chain_rule"
 
     def _network_and_gradient(
-        self, x: torch.Tensor, create_graph: bool, directions: torch.Tensor | None = None
+        self,
+        x: torch.Tensor,
+        create_graph: bool,
+        method: str,
+        directions: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """``(x, N(x), ∇N(x))``, or ``∇N(x) · directions``; on the autograd path ``x`` comes
-        back marked as requiring its gradient."""
-        if self.input_gradient == "chain_rule":
+        """``(x, N(x), ∇N(x))``, or ``∇N(x) · directions``, by ``method`` (see
+        ``training_input_gradient``); by autograd ``x`` comes back requiring its gradient."""
+        if method == "chain_rule":
             raw, grad = self.net.value_and_input_gradient(
                 x, self.scale_x_center, self.scale_x_half_range, directions
             )
@@ -76,8 +84,8 @@ class ValueModel(Controller):
                 return x, raw, grad
             half = 0.5 * self.scale_V_max
             return x, half * (raw + 1.0), half * grad
-        if self.input_gradient != "autograd":
-            raise ValueError(f"unknown input_gradient {self.input_gradient!r}")
+        if method != "autograd":
+            raise ValueError(f"unknown input gradient method {method!r}")
         with torch.enable_grad():
             if not x.requires_grad:
                 x = x.detach().requires_grad_(True)
@@ -88,7 +96,12 @@ class ValueModel(Controller):
     def predict(
         self, x: torch.Tensor, create_graph: bool = False, lqr: LQRTerms | None = None
     ) -> Prediction:
-        x, net, net_grad = self._network_and_gradient(x, create_graph)
+        return self._predict(x, create_graph, lqr, self.evaluation_input_gradient)
+
+    def _predict(
+        self, x: torch.Tensor, create_graph: bool, lqr: LQRTerms | None, method: str
+    ) -> Prediction:
+        x, net, net_grad = self._network_and_gradient(x, create_graph, method)
         # built from x as marked here, so that the LQR terms carry their input derivatives
         V, lam = self.combine(self.lqr_terms(x) if lqr is None else lqr, net, net_grad)
         return Prediction(self.optimal_control(lam), lam, V)
@@ -96,10 +109,11 @@ class ValueModel(Controller):
     def training_prediction(self, x: torch.Tensor, costate: bool, lqr: LQRTerms) -> Prediction:
         """Without the λ loss, ``û`` from ``∇V̂ · G`` alone (``m`` columns, not ``n``): the
         written-out LQR terms then cost ``(N, m)`` arrays in the backward pass, not ``(N, n)``."""
+        method = self.training_input_gradient
         if costate:
-            return self.predict(x, create_graph=True, lqr=lqr)
+            return self._predict(x, True, lqr, method)
         G = self.costate_to_control
-        _, net, net_grad_G = self._network_and_gradient(x, create_graph=True, directions=G)
+        _, net, net_grad_G = self._network_and_gradient(x, True, method, directions=G)
         V, lam_G = self.combine(lqr, net, net_grad_G, G)
         return Prediction(self.optimal_control_of_projection(lam_G), None, V)
 
