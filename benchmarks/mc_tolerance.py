@@ -10,9 +10,10 @@ simulator itself at rtol 1e-10, atol 1e-12 (``--reference batched``; checked aga
 reference path by the test suite), which affords all 100 initial conditions. Per model and
 tolerance: seconds (scaled to the 100 ICs), mean steps per IC, whether every trajectory's status and
 failure verdict (final norm ≥ 1e-3) equal the reference's, the largest relative cost
-difference (trajectories that reach the steady state in both), and the relative difference
-of the worst final norm. The last lines name the loosest tolerance at which the whole panel
-meets the criteria of the README (verdicts equal, costs to 1e-4, worst final norms to 1e-2).
+difference (trajectories that reach ``x_f`` in both: the costs the protocol reports), and the
+relative difference of the worst final norm. The last lines name the loosest tolerance at
+which the whole panel meets the criteria of the README (verdicts equal, costs to 1e-4, worst
+final norms to 1e-2).
 
     python benchmarks/mc_tolerance.py [--models sqrnet:8:0 u_nn:16:0 ...]
         [--rtols 1e-8 1e-7 1e-6 1e-5] [--reference-count 100] [--models-dir data/bench-models]
@@ -68,7 +69,9 @@ def compare(fast, ref) -> dict:
     same_status = bool(np.all(fast.status == ref.status))
     failed_fast = ~(fast.final_norm < STABILITY_THRESHOLD)
     failed_ref = ~(ref.final_norm < STABILITY_THRESHOLD)
-    both = (fast.status == CONVERGED) & (ref.status == CONVERGED)
+    # the costs the protocol reports: trajectories that reach x_f (a steady state elsewhere
+    # accumulates cost at a constant rate, so its cost is as ill-conditioned as its stop time)
+    both = (fast.status == CONVERGED) & (ref.status == CONVERGED) & ~failed_fast & ~failed_ref
     cost = np.abs(fast.cost[both] - ref.cost[both]) / np.abs(ref.cost[both])
     worst_fast, worst_ref = np.max(fast.final_norm), np.max(ref.final_norm)
     norm = abs(worst_fast - worst_ref) / worst_ref if np.isfinite(worst_ref) else 0.0

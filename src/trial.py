@@ -236,6 +236,11 @@ def _run_unless_done(
     return TrialOutcome(spec.name, key, "finished", run.run_id, metrics)
 
 
+#: The test and Monte Carlo sets last read, by what they are: a process running one trial after
+#: another (a sweep's reused worker) reads and verifies them once. Cache entries never change.
+_EVALUATION_SETS: dict[tuple, tuple[Dataset, Any]] = {}
+
+
 def _execute(
     spec: TrialSpec,
     run: TrackedRun,
@@ -257,17 +262,31 @@ def _execute(
 
     start = time.perf_counter()
     train_set = data_set("train", spec.seed, spec.ntraj)
-    test_set = data_set("test", ev.test_seed, ev.test_ntraj)
-    mc_set = monte_carlo_set(
-        problem,
-        cache_dir,
-        seed=ev.mc_seed,
-        count=ev.mc_count,
-        radius=ev.mc_radius,
-        settings=spec.solver,
-        n_jobs=n_jobs,
-        progress=progress,
+    sets_key = (
+        str(cache_dir.resolve()),
+        json.dumps(spec.problem, sort_keys=True),
+        json.dumps(spec.solver.to_dict(), sort_keys=True),
+        ev.test_seed,
+        ev.test_ntraj,
+        ev.mc_seed,
+        ev.mc_count,
+        ev.mc_radius,
     )
+    if sets_key not in _EVALUATION_SETS:
+        test_set = data_set("test", ev.test_seed, ev.test_ntraj)
+        mc_set = monte_carlo_set(
+            problem,
+            cache_dir,
+            seed=ev.mc_seed,
+            count=ev.mc_count,
+            radius=ev.mc_radius,
+            settings=spec.solver,
+            n_jobs=n_jobs,
+            progress=progress,
+        )
+        _EVALUATION_SETS.clear()  # one pair kept: a sweep's trials share theirs
+        _EVALUATION_SETS[sets_key] = test_set, mc_set
+    test_set, mc_set = _EVALUATION_SETS[sets_key]
     seconds_data = time.perf_counter() - start
     model, training, model_path, reused = trained_model(spec, problem, lqr, train_set, models_dir)
     run.log_tags({"model_reused": reused})

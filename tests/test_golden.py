@@ -43,11 +43,16 @@ def _spec(arch: str) -> TrialSpec:
         arch=ARCHS[arch],
         ntraj=3,
         seed=1,
-        train=TrainSettings(max_iter=30, ftol=2.220446049250313e-09, gtol=1e-12, history=10),
+        train=TrainSettings(
+            max_iter=30, ftol=2.220446049250313e-09, gtol=1e-12, history=10, dtype="float64"
+        ),
         solver=IndirectSettings(tol=1e-5, horizon_initial=20.0, horizon_max=120.0),
         evaluation=EvaluationSpec(
             test_ntraj=4, test_seed=0, mc_count=4, mc_radius=1.2, mc_seed=0,
-            simulation=SimulationSettings(),
+            simulation=SimulationSettings(
+                t_final=150.0, f_tol=1e-5, divergence_norm=100.0, rtol=1e-8, atol=1e-10,
+                loose_after=150.0, loose_rtol=1e-5, loose_atol=1e-7, max_steps=100_000,
+            ),
         ),
     )  # fmt: skip
 
