@@ -134,7 +134,7 @@ def test_batched_simulator_matches_the_reference_integrator(case, which, request
     controller = _lqr(problem) if which == "lqr" else model
     loop = ClosedLoop.feedback(problem, controller)
     x0 = mc.x0[:2]
-    fast = simulate(loop, x0)
+    fast = simulate(loop, x0, SimulationSettings(rtol=1e-8, atol=1e-10))  # the method's accuracy
     ref = simulate_reference(loop, x0)
     assert list(fast.status) == list(ref.status) == ["converged"] * 2
     # the steady state is located inside the step, so the final states are comparable
@@ -350,7 +350,7 @@ def test_the_looser_stretch_changes_nothing_that_settles_before_it():
     problem = make_problem("van_der_pol")
     x0 = np.array([[1.0, 0.5], [-0.5, 1.0]])
     loop = ClosedLoop.feedback(problem, _lqr(problem))
-    plain = simulate(loop, x0)
+    plain = simulate(loop, x0, SimulationSettings(loose_after=150.0))
     assert plain.converged.all() and plain.t_final.max() < 40.0
     split = simulate(loop, x0, SimulationSettings(loose_after=40.0, loose_rtol=1e-3))
     np.testing.assert_allclose(split.x_final, plain.x_final, rtol=1e-12, atol=1e-15)
@@ -360,7 +360,7 @@ def test_the_looser_stretch_changes_nothing_that_settles_before_it():
     free = _free_oscillator(problem)
     short = SimulationSettings(t_final=4.0)
     whole = simulate(free, x0, short)
-    same = dataclasses.replace(short, loose_after=2.0, loose_rtol=1e-8, loose_atol=1e-10)
+    same = dataclasses.replace(short, loose_after=2.0, loose_rtol=short.rtol, loose_atol=short.atol)
     halves = simulate(free, x0, same)
     assert list(whole.status) == list(halves.status) == ["time_limit"] * 2
     np.testing.assert_array_equal(halves.t_final, 4.0)
@@ -372,10 +372,13 @@ def test_the_looser_stretch_changes_nothing_that_settles_before_it():
 
 @pytest.mark.slow
 def test_protocol_tolerances_keep_the_reference_verdicts():
-    """At the protocol's simulation settings (conf/eval/paper.yaml) the verdicts of a stable
-    controller (LQR) and of one that never settles (the free oscillator: a limit cycle) are
-    the reference path's; costs agree to 1e-4 and the settled final norms to 1e-2."""
-    settings = SimulationSettings(**compose_config("config")["eval"]["simulation"])
+    """At the protocol's tolerances (conf/eval/paper.yaml, both stretches) the verdicts of a
+    stable controller (LQR) and of one that never settles (the free oscillator: a limit
+    cycle) are the reference path's; costs agree to 1e-4 and the settled final norms to 1e-2."""
+    protocol = SimulationSettings(**compose_config("config")["eval"]["simulation"])
+    assert protocol.loose_after < protocol.t_final
+    # past the looser stretch's start, not to t = 150: the reference's 1e-10 costs minutes
+    settings = dataclasses.replace(protocol, t_final=protocol.loose_after + 20.0)
     problem = make_problem("van_der_pol")
     x0 = np.array([[1.0, 0.5], [-0.5, 1.0], [0.8, -0.9]])
     lqr = ClosedLoop.feedback(problem, _lqr(problem))

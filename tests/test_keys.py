@@ -45,3 +45,19 @@ def test_another_methods_settings_are_in_no_key(tmp_path):
     assert _keys(conf) == _keys(CONF_DIR)  # indirect data, trial and model: unchanged
     assert _keys(conf, "direct") != _keys(CONF_DIR, "direct")  # the direct ones change
     assert "intervals" not in solver_settings("van_der_pol").to_dict()
+
+
+def test_training_precision_and_tolerances_are_in_the_keys():
+    """``train.dtype`` names another model (model and trial keys change); the simulator's
+    tolerances another evaluation of the same model (the trial key changes, not the model's)."""
+
+    def keys(*extra: str) -> tuple[str, str]:
+        spec = spec_from_config(compose_config("config", [*OVERRIDES, *extra]))
+        return spec.key(), spec.model_key()
+
+    base = keys()
+    precision = keys("train.dtype=float32")
+    assert precision[0] != base[0] and precision[1] != base[1]
+    for override in ("eval.simulation.rtol=1e-6", "eval.simulation.loose_after=150"):
+        changed = keys(override)
+        assert changed[0] != base[0] and changed[1] == base[1], override

@@ -37,7 +37,8 @@ class SimulationSettings:
 
     ``rtol``, ``atol`` hold until ``t = loose_after``; a trajectory still running then has
     not reached its steady state in the time every stable controller needs, and continues to
-    ``t_final`` at ``loose_rtol``, ``loose_atol`` (``loose_after >= t_final``: never).
+    ``t_final`` at ``loose_rtol``, ``loose_atol`` (``loose_after >= t_final``: never). The
+    defaults come from the convergence study of the README ("Closed-loop tests").
     ``max_steps`` counts per stretch of one tolerance.
     """
 
@@ -46,11 +47,11 @@ class SimulationSettings:
     t_final: float = 150.0
     f_tol: float = 1e-5
     divergence_norm: float = 100.0
-    rtol: float = 1e-8
-    atol: float = 1e-10
-    loose_after: float = 150.0
-    loose_rtol: float = 1e-5
-    loose_atol: float = 1e-7
+    rtol: float = 1e-5
+    atol: float = 1e-7
+    loose_after: float = 60.0
+    loose_rtol: float = 1e-4
+    loose_atol: float = 1e-6
     max_steps: int = 100_000
 
     def __post_init__(self) -> None:
