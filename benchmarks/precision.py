@@ -13,9 +13,10 @@ and prints, per architecture and size, each precision's median relative test err
 seed-to-seed range), the fractions locally and Monte Carlo stable, the median extra cost of
 the stable models, iterations and training seconds; then, per architecture, the decision
 rule of the README: the median test errors agree when they differ by no more than the wider
-of the two seed ranges, and the fractions stable agree when they differ by no more than
-two binomial standard errors of the difference (``2·sqrt(2 p̄(1 - p̄)/n)``, ``p̄`` the pooled
-fraction; equal where ``p̄`` is 0 or 1).
+of the two seed ranges (at every size with at least two seeds in each precision), and the
+fractions stable agree when they differ by no more than two binomial standard errors of the
+difference (``2·sqrt(2 p̄(1 - p̄)/n)``, ``p̄`` the pooled fraction; equal where ``p̄`` is 0
+or 1).
 """
 
 from __future__ import annotations
@@ -77,35 +78,44 @@ def main() -> None:
                 )
         a = tables["float64"][tables["float64"]["arch"] == arch]
         b = tables["float32"][tables["float32"]["arch"] == arch]
-        errors_agree = True
+        errors_agree, compared = True, []
         for size in sizes:
             ea, eb = (t[t["ntraj"] == size][ERROR] for t in (a, b))
+            if min(len(ea), len(eb)) < 2:  # no seed-to-seed spread to compare against
+                continue
+            compared.append(size)
             spread = max(ea.max() - ea.min(), eb.max() - eb.min())
             errors_agree &= bool(abs(ea.median() - eb.median()) <= spread)
         local, local_bound = fractions_agree(a["locally_stable"], b["locally_stable"])
         mc, mc_bound = fractions_agree(a["mc_stable"], b["mc_stable"])
-        ok = errors_agree and local and mc
+        ok = errors_agree and local and mc and bool(compared)
         verdicts.append(ok)
         print(
             f"  {arch}: fraction locally stable {a['locally_stable'].mean():.2f} (float64) / "
             f"{b['locally_stable'].mean():.2f} (float32), bound ±{local_bound:.2f}; "
             f"Monte Carlo stable {a['mc_stable'].mean():.2f} / {b['mc_stable'].mean():.2f}, "
-            f"bound ±{mc_bound:.2f}; median errors within the seed spread at every size: "
-            f"{errors_agree} -> {'agree' if ok else 'DISAGREE'}"
+            f"bound ±{mc_bound:.2f}; median errors within the seed spread at sizes "
+            f"{compared}: {errors_agree} -> {'agree' if ok else 'DISAGREE'}"
         )
         time64, time32 = a["train_seconds"].sum(), b["train_seconds"].sum()
         print(
             f"  {arch}: training seconds float64 {time64:.0f}, float32 {time32:.0f} "
             f"(×{time64 / time32:.2f})"
         )
-    print(
-        "\nfloat32 "
-        + (
-            "may be the default: every architecture agrees"
-            if all(verdicts)
-            else "must not be the default: some architecture disagrees"
-        )
-    )
+    thin = [
+        f"{arch} n{size}"
+        for arch in archs
+        for size in sizes
+        if min(sum((t["arch"] == arch) & (t["ntraj"] == size)) for t in tables.values()) < 3
+    ]
+    if thin:
+        print(f"\nfewer than 3 seeds in a precision (the panel is incomplete): {', '.join(thin)}")
+    if not all(verdicts):
+        print("\nfloat32 must not be the default: some architecture disagrees")
+    elif thin:
+        print("\nevery architecture agrees so far; the decision waits for the whole panel")
+    else:
+        print("\nfloat32 may be the default: every architecture agrees")
 
 
 if __name__ == "__main__":

@@ -49,7 +49,9 @@ def repo(tmp_path):
 
 def test_the_paper_params_are_those_of_the_spec():
     params = yaml.safe_load((ROOT / "params.yaml").read_text())
-    assert params["sweep"]["sizes"] == "8,16,32,64,128"
+    sizes = [int(n) for n in params["sweep"]["sizes"].split(",")]
+    assert sorted(sizes) == [8, 16, 32, 64, 128]
+    assert sizes == sorted(sizes, reverse=True)  # the longest trials start first
     assert params["sweep"]["seeds"] == ",".join(str(s) for s in range(10))
     assert set(params["sweep"]["archs"].split(",")) >= {"v_nn", "qrnet", "lambda_qrnet", "u_qrnet"}
     assert params["eval"] == {
