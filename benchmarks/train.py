@@ -1,10 +1,10 @@
 """Training benchmark on Burgers 64, one torch thread (issues 3 and 11).
 
 Per architecture and training-set size (trajectories of seed 0 from the dataset cache, solved
-if missing): milliseconds per loss-and-gradient evaluation in float64 with the value models'
-input gradient by autograd (the reference: ``ms64 ag``), in float64 written out (``ms64``)
-and in float32 (``ms32``), measured side by side, and the ratio of each to the u-QRnet's
-float64 evaluation of the same size; then, unless ``--evals-only``, L-BFGS iterations and
+if missing): milliseconds per loss-and-gradient evaluation in float64 (``ms64``; the value
+models' input gradient by autograd), in float64 through the written-out chain rule
+(``ms64 cr``) and in float32 (``ms32``), measured side by side, and the ratio of each to the
+u-QRnet's float64 evaluation of the same size; then, unless ``--evals-only``, L-BFGS iterations and
 evaluations, seconds to train, final loss and stop reason at ``--dtype``, and the paper's
 claim that models which output λ or u train faster than the value models, as a ratio of
 median seconds.
@@ -46,14 +46,14 @@ def ms_per_evaluation(model, tensors, repeats: int = 5) -> float:
 
 
 def variants(model) -> dict[str, object]:
-    """The model as evaluated before issue 11 (float64, autograd input gradient), and in
-    float64 and float32 as trained now."""
-    reference = copy.deepcopy(model)
-    if hasattr(reference, "input_gradient"):
-        reference.input_gradient = "autograd"
+    """The model in float64 as trained by default (value models' input gradient by
+    autograd), in float64 through the written-out chain rule, and in float32."""
+    chain_rule = copy.deepcopy(model)
+    if hasattr(chain_rule, "training_input_gradient"):
+        chain_rule.training_input_gradient = "chain_rule"
     return {
-        "ms64 ag": reference,
         "ms64": model,
+        "ms64 cr": chain_rule,
         "ms32": copy.deepcopy(model).to(DTYPES["float32"]),
     }
 
@@ -81,7 +81,7 @@ def main() -> None:
         f"training in {args.dtype}; (×) = ms / u_qrnet's ms64 at the size"
     )
     header = (
-        f"{'arch':18s} {'traj':>5s} {'points':>7s} {'ms64 ag':>13s} {'ms64':>13s} {'ms32':>13s} "
+        f"{'arch':18s} {'traj':>5s} {'points':>7s} {'ms64':>13s} {'ms64 cr':>13s} {'ms32':>13s} "
         f"{'iters':>6s} {'evals':>6s} {'seconds':>8s} {'final loss':>11s}  stop"
     )
     print(header)
