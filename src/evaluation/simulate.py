@@ -56,9 +56,9 @@ class SimulationSettings:
 
     def __post_init__(self) -> None:
         check_fields(self)
-        for name in ("t_final", "f_tol", "divergence_norm", "rtol", "atol", "loose_after"):
-            require(getattr(self, name) > 0, self, name, "must be positive")
-        for name in ("loose_rtol", "loose_atol"):
+        positive = ("t_final", "f_tol", "divergence_norm", "rtol", "atol", "loose_after",
+                    "loose_rtol", "loose_atol")  # fmt: skip
+        for name in positive:
             require(getattr(self, name) > 0, self, name, "must be positive")
         for name in ("rtol", "loose_rtol"):
             require(getattr(self, name) < 1, self, name, "must be below 1")
