@@ -49,11 +49,19 @@ class MLP(nn.Module):
         if center is None:
             h = torch.tanh(first(x))
         else:
-            weight = first.weight / half_range
-            h = torch.tanh(torch.addmm(first.bias - weight @ center, x, weight.T))
+            weight, bias = self._scaled_input_layer(center, half_range)
+            h = torch.tanh(torch.addmm(bias, x, weight.T))
         for layer in hidden:
             h = torch.tanh(layer(h))
         return last(h)
+
+    def _scaled_input_layer(
+        self, center: torch.Tensor, half_range: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """The first layer's weight and bias acting on ``x`` itself: ``(x - c)/h`` folded in."""
+        first = self.layers[0]
+        weight = first.weight / half_range
+        return weight, first.bias - weight @ center
 
     def value_and_input_gradient(
         self,
@@ -69,11 +77,11 @@ class MLP(nn.Module):
         ``tanh' = 1 - tanh²``) in ordinary differentiable operations, so a loss of the
         gradient costs autograd one backward pass in ``θ`` instead of a double backward.
         """
-        first, *hidden, last = self.layers
+        _, *hidden, last = self.layers
         if last.out_features != 1:
             raise ValueError("the input gradient is written out for a scalar network only")
-        weight = first.weight / half_range
-        h = torch.tanh(torch.addmm(first.bias - weight @ center, x, weight.T))
+        weight, bias = self._scaled_input_layer(center, half_range)
+        h = torch.tanh(torch.addmm(bias, x, weight.T))
         outputs = [h]
         for layer in hidden:
             h = torch.tanh(layer(h))
