@@ -40,7 +40,8 @@ stages:
     # models first in params.yaml, the longest trials start first and both cores stay busy
     cmd: >-
       python -m src.run -m problem=${problem} ntraj=${sweep.sizes} arch=${sweep.archs}
-      seed=${sweep.seeds} train.max_iter=${sweep.max_iter} eval.test_seed=${eval.test_seed}
+      seed=${sweep.seeds} train.max_iter=${sweep.max_iter}
+      train.dtype=${sweep.dtype} eval.test_seed=${eval.test_seed}
       eval.test_ntraj=${eval.test_ntraj} eval.mc_seed=${eval.mc_seed}
       eval.mc_count=${eval.mc_count} eval.mc_radius=${eval.mc_radius} progress=false
       && python -m src.run -m problem=${problem} arch=lqr ntraj=${sweep.sizes} seed=0

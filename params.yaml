@@ -7,6 +7,7 @@ sweep:
   sizes: 128,64,32,16,8   # training trajectories, largest first (the sweep starts the longest trials first)
   seeds: 0,1,2,3,4,5,6,7,8,9   # ten trials per size
   max_iter: 2000          # L-BFGS iteration cap
+  dtype: float64          # training precision (float32 | float64); models are evaluated in float64
 eval:
   test_seed: 0
   test_ntraj: 400

@@ -17,7 +17,7 @@ ROOT = Path(__file__).resolve().parents[1]
 SMALL = {
     "problem": "van_der_pol",
     "n_jobs": 1,
-    "sweep": {"archs": "u_qrnet", "sizes": "3", "seeds": "0", "max_iter": 30},
+    "sweep": {"archs": "u_qrnet", "sizes": "3", "seeds": "0", "max_iter": 30, "dtype": "float64"},
     "eval": {"test_seed": 0, "test_ntraj": 6, "mc_seed": 0, "mc_count": 6, "mc_radius": 1.2},
 }
 
