@@ -1,4 +1,5 @@
-# dvc repro: datasets → sweep (MLflow runs) → tables and figures (experiments/<problem>/).
+# dvc repro: datasets → sweep (MLflow runs and trial records) → tables, figures and the
+# claims report (experiments/<problem>/).
 # Values come from params.yaml; the data stages' outputs are DVC-cached directories of the
 # dataset cache, kept between runs (persist) so that a rerun solves only what is missing;
 # the sweep's MLflow store is kept too, so a rerun skips every trial already finished.
@@ -43,11 +44,12 @@ stages:
       seed=${sweep.seeds} train.max_iter=${sweep.max_iter}
       train.dtype=${sweep.dtype} eval.test_seed=${eval.test_seed}
       eval.test_ntraj=${eval.test_ntraj} eval.mc_seed=${eval.mc_seed}
-      eval.mc_count=${eval.mc_count} eval.mc_radius=${eval.mc_radius} progress=false
+      eval.mc_count=${eval.mc_count} eval.mc_radius=${eval.mc_radius}
+      records_dir=experiments/${problem}/trials progress=false
       && python -m src.run -m problem=${problem} arch=lqr ntraj=${sweep.sizes} seed=0
       eval.test_seed=${eval.test_seed} eval.test_ntraj=${eval.test_ntraj}
       eval.mc_seed=${eval.mc_seed} eval.mc_count=${eval.mc_count}
-      eval.mc_radius=${eval.mc_radius} progress=false
+      eval.mc_radius=${eval.mc_radius} records_dir=experiments/${problem}/trials progress=false
     deps:
       - src/problems
       - src/control
@@ -75,12 +77,37 @@ stages:
       - mlartifacts:
           cache: false
           persist: true
+      # a record per finished trial, committed: a trial recorded here is never run again,
+      # so a protocol can be finished in parts and aggregated from a fresh clone
+      - experiments/${problem}/trials:
+          cache: false
+          persist: true
   aggregate:
     cmd: python -m src.analysis problem=${problem} out_dir=experiments/${problem}
     # Fig. 1 replays a model: the code that simulates it is a dependency too
-    deps: [mlflow.db, src/analysis, src/tracking, src/evaluation, src/models, src/problems,
-           src/settings.py, src/config.py, conf/analysis.yaml]
+    deps:
+      - mlflow.db
+      - experiments/${problem}/trials
+      - src/analysis
+      - src/tracking
+      - src/evaluation
+      - src/models
+      - src/problems
+      - src/settings.py
+      - src/config.py
+      - conf/analysis.yaml
     params: [problem]
     outs:
-      - experiments/${problem}:
+      - experiments/${problem}/results.csv: {cache: false}
+      - experiments/${problem}/training_time.csv: {cache: false}
+      - experiments/${problem}/summary.csv: {cache: false}
+      - experiments/${problem}/claims.md: {cache: false}
+      - experiments/${problem}/claims.json: {cache: false}
+      - experiments/${problem}/fig1_closed_loop.png: {cache: false}
+      - experiments/${problem}/fig1:   # Fig. 1's model, kept to redraw it from a clone
           cache: false
+          persist: true
+      - experiments/${problem}/fig2_training_time.png: {cache: false}
+      - experiments/${problem}/fig3_eigenvalues.png: {cache: false}
+      - experiments/${problem}/fig4_final_state.png: {cache: false}
+      - experiments/${problem}/fig5_suboptimality.png: {cache: false}

@@ -18,6 +18,8 @@ threads: 1              # torch and BLAS threads of the job (a sweep runs one jo
 n_jobs: -1              # BVP workers when a data set has to be solved first (-1: every core)
 cache_dir: data/cache   # datasets (relative to where the command is run)
 models_dir: data/models # trained models, so that a rerun retrains nothing
+records_dir: null       # a trial record per finished trial (src/tracking/records.py); a trial
+                        # with a record here counts as finished, whatever the store holds
 progress: true
 
 train:

@@ -47,7 +47,16 @@ log = logging.getLogger("src.run")
 OUTCOME_FILE = "outcome.json"
 #: The settings of ``conf/config.yaml``: its groups and its own keys.
 GROUPS = ("problem", "arch", "solver", "train", "eval", "tracking")
-RUN_SETTINGS = ("ntraj", "seed", "threads", "n_jobs", "cache_dir", "models_dir", "progress")
+RUN_SETTINGS = (
+    "ntraj",
+    "seed",
+    "threads",
+    "n_jobs",
+    "cache_dir",
+    "models_dir",
+    "records_dir",
+    "progress",
+)
 #: What a sweep's summary counts.
 STATUSES = ("finished", "skipped", "running", "failed")
 
@@ -83,6 +92,8 @@ def check_config(cfg: DictConfig) -> TrialSpec:
     check_scalar(params, "progress", bool)
     check_folder("cache_dir", params["cache_dir"], writable=False)  # a read-only cache serves
     check_folder("models_dir", params["models_dir"])
+    if params["records_dir"] is not None:
+        check_folder("records_dir", params["records_dir"])
     check_buildable(spec.problem, spec.arch)
     check_store(tracking_from_config(cfg))
     return spec
@@ -102,6 +113,7 @@ def run_job(cfg: DictConfig, spec: TrialSpec) -> TrialOutcome:
                 to_absolute_path(cfg.models_dir),
                 n_jobs=int(cfg.n_jobs),
                 progress=bool(cfg.progress),
+                records_dir=None if cfg.records_dir is None else to_absolute_path(cfg.records_dir),
             )
     except Exception as exc:
         log.exception("%s failed", spec.name)

@@ -33,8 +33,10 @@ from src.models import Controller, Scaling, make_controller
 from src.models.io import load_controller_with_extra, save_controller
 from src.problems import make_problem
 from src.problems.base import OptimalControlProblem
+from src.provenance import code_version
 from src.settings import SettingsError, check_fields, require
 from src.tracking import TrackedRun, Tracker, run_metrics
+from src.tracking.records import find_record, make_record, write_record
 from src.tracking.store import PROCESS_TAG
 from src.training import TrainSettings, train
 
@@ -186,8 +188,12 @@ def run_trial(
     models_dir: str | Path,
     n_jobs: int = 1,
     progress: bool = True,
+    records_dir: str | Path | None = None,
 ) -> TrialOutcome:
     """Run ``spec`` unless a finished run of its key exists, as a run in ``tracker``.
+
+    With ``records_dir``, a trial with a record there (:mod:`src.tracking.records`) counts
+    as finished too, and a trial that finishes writes its record there.
 
     A trial that raises is recorded as a failed run (the error as its tag and ``error.txt``)
     and returned as a ``failed`` outcome; an interrupt propagates (the run is marked killed).
@@ -197,7 +203,7 @@ def run_trial(
     outcome, nothing done.
     """
     with tracker.trial_lock(spec.key()):
-        return _run_unless_done(spec, tracker, cache_dir, models_dir, n_jobs, progress)
+        return _run_unless_done(spec, tracker, cache_dir, models_dir, n_jobs, progress, records_dir)
 
 
 def _run_unless_done(
@@ -207,8 +213,13 @@ def _run_unless_done(
     models_dir: str | Path,
     n_jobs: int,
     progress: bool,
+    records_dir: str | Path | None,
 ) -> TrialOutcome:
     key = spec.key()
+    record = None if records_dir is None else find_record(records_dir, spec.name, key)
+    if record is not None:
+        log.info("%s: recorded before (%s), skipped", spec.name, records_dir)
+        return TrialOutcome(spec.name, key, "skipped", record["run_id"], record["metrics"])
     done = tracker.finished_run(key)
     if done is not None:
         log.info("%s: finished before (run %s), skipped", spec.name, done.info.run_id)
@@ -228,12 +239,14 @@ def _run_unless_done(
     run = None
     try:
         with tracker.start(key, spec.name, tags) as run:
-            metrics = _execute(spec, run, Path(cache_dir), Path(models_dir), n_jobs, progress)
+            result = _execute(spec, run, Path(cache_dir), Path(models_dir), n_jobs, progress)
+            if records_dir is not None:
+                write_record(records_dir, make_record(result, run.run_id, code_version()))
     except Exception as exc:
         log.exception("%s failed", spec.name)
         run_id = None if run is None else run.run_id
         return TrialOutcome(spec.name, key, "failed", run_id, error=f"{type(exc).__name__}: {exc}")
-    return TrialOutcome(spec.name, key, "finished", run.run_id, metrics)
+    return TrialOutcome(spec.name, key, "finished", run.run_id, result["metrics"])
 
 
 #: The test and Monte Carlo sets last read, by what they are: a process running one trial after
@@ -248,8 +261,9 @@ def _execute(
     models_dir: Path,
     n_jobs: int,
     progress: bool,
-) -> dict[str, float]:
-    """Data, training, the closed-loop tests and what ``run`` logs of them; the metrics."""
+) -> dict[str, Any]:
+    """Data, training, the closed-loop tests and what ``run`` logs of them; the trial's
+    result (``result.json``: params, metrics, training summary, eigenvalues, Monte Carlo)."""
     run.log_params(spec.params())
     problem_params = dict(spec.problem)
     problem = make_problem(problem_params.pop("name"), **problem_params)
@@ -301,27 +315,25 @@ def _execute(
     run.log_metric_history("train_loss", history)
     run.log_artifact(model_path, "model")
     sim = report.simulation
-    run.log_json(
-        {
-            "name": spec.name,
-            "key": spec.key(),
-            "params": spec.params(),
-            "metrics": metrics,
-            "training": training,
-            "eigenvalues": _complex_pairs(report.linear.eigenvalues),
-            "monte_carlo": {
-                "x0": mc_set.x0,
-                "status": sim.status.tolist(),
-                "final_norm": sim.final_norm,
-                "t_final": sim.t_final,
-                "cost": sim.cost,
-                "V0": mc_set.V0,
-                "percent_extra_cost": report.optimality.percent_extra_cost,
-            },
+    result = {
+        "name": spec.name,
+        "key": spec.key(),
+        "params": spec.params(),
+        "metrics": metrics,
+        "training": training,
+        "eigenvalues": _complex_pairs(report.linear.eigenvalues),
+        "monte_carlo": {
+            "x0": mc_set.x0,
+            "status": sim.status.tolist(),
+            "final_norm": sim.final_norm,
+            "t_final": sim.t_final,
+            "cost": sim.cost,
+            "V0": mc_set.V0,
+            "percent_extra_cost": report.optimality.percent_extra_cost,
         },
-        "result.json",
-    )
-    return metrics
+    }
+    run.log_json(result, "result.json")
+    return result
 
 
 def _is_number(value: Any) -> bool:

@@ -21,8 +21,9 @@ from src.analysis import (
     training_time_figure,
     trial_statistics,
 )
-from src.analysis.closed_loop import least_stable_run, replay
+from src.analysis.closed_loop import example_source, keep_model, least_stable_run, replay
 from src.tracking import Tracker, TrackingSettings, results_table
+from src.tracking.records import export_records
 from src.training import TrainSettings
 from src.trial import EvaluationSpec, TrialSpec, run_trial
 
@@ -173,6 +174,9 @@ def test_the_cli_writes_tables_and_figures(store, tmp_path):
         "results.csv",
         "training_time.csv",
         "summary.csv",
+        "claims.md",
+        "claims.json",
+        "fig1_closed_loop.png",  # saying why there is no example: these runs have no models
         "fig2_training_time.png",
         "fig3_eigenvalues.png",
         "fig4_final_state.png",
@@ -214,8 +218,10 @@ def test_replaying_a_run_reproduces_its_worst_monte_carlo_trajectory(tmp_path):
     )
     outcome = run_trial(spec, tracker, tmp_path / "cache", tmp_path / "models", progress=False)
     table = results_table(tracker)
-    assert least_stable_run(table)["run_id"] == outcome.run_id
-    example = replay(tracker, outcome.run_id)
+    row = least_stable_run(table)
+    assert row["run_id"] == outcome.run_id
+    source = example_source(row, tracker, None, tmp_path / "kept", tmp_path / "work")
+    example = replay(source)
     result = json.loads(
         Path(
             tracker.client.download_artifacts(outcome.run_id, "result.json", str(tmp_path))
@@ -226,8 +232,24 @@ def test_replaying_a_run_reproduces_its_worst_monte_carlo_trajectory(tmp_path):
     replayed = example.problem.norm(example.trajectory.x[-1])[0]
     assert replayed == pytest.approx(final_norms[example.index], rel=1e-8)
     np.testing.assert_allclose(example.trajectory.x[0], result["monte_carlo"]["x0"][example.index])
+    # its record and the kept model replay it without the store
+    kept = keep_model(source, tmp_path / "kept")
+    assert [p.name for p in (tmp_path / "kept").iterdir()] == [kept.name]
+    export_records(tracker, tmp_path / "records")
+    again = example_source(row.drop("run_id"), None, tmp_path / "records", kept.parent, tmp_path)
+    assert again.model == kept
+    np.testing.assert_array_equal(replay(again).trajectory.x, example.trajectory.x)
+    empty = tracker.client.create_run(tracker.experiment_id).info.run_id
     with pytest.raises(ValueError, match="no readable artifacts"):
-        replay(tracker, tracker.client.create_run(tracker.experiment_id).info.run_id)
+        example_source(
+            row.copy().set_axis(row.index).where(row.index != "run_id", empty),
+            tracker,
+            None,
+            tmp_path / "kept",
+            tmp_path,
+        )
+    with pytest.raises(ValueError, match="neither a record nor a run"):
+        example_source(row.drop("run_id"), None, tmp_path / "none", tmp_path, tmp_path)
 
 
 def test_an_architecture_keeps_its_style_in_every_figure(store):

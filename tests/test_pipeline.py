@@ -99,4 +99,16 @@ def test_dvc_repro_runs_the_protocol_and_a_rerun_resumes(repo):
     assert len(table) == 3
     assert tracker.client.get_run(first["u_qrnet-van_der_pol-n3-s0"]).info.status == "FINISHED"
     assert {r.info.run_name: r.info.run_id for r in tracker.runs()}.items() >= first.items()
-    assert len(pd.read_csv(figures / "results.csv")) == 3
+    before = pd.read_csv(figures / "results.csv")
+    assert len(before) == 3 and len(list((figures / "trials").glob("*.json"))) == 3
+    assert len(list((figures / "fig1").glob("*.pt"))) == 1  # Fig. 1's model, kept
+
+    # a fresh clone: no store, the committed trial records only; nothing is run again
+    (repo / "mlflow.db").unlink()
+    shutil.rmtree(repo / "mlartifacts")
+    shutil.rmtree(repo / "data" / "models")
+    fresh = _dvc(repo, "repro")
+    assert "0 finished, 2 skipped" in fresh and "0 finished, 1 skipped" in fresh
+    pd.testing.assert_frame_equal(pd.read_csv(figures / "results.csv"), before)
+    assert (figures / "fig1_closed_loop.png").exists()
+    assert "| equilibrium_networks_stable |" in (figures / "claims.md").read_text()

@@ -1,16 +1,20 @@
 """``python -m src.analysis problem=burgers [out_dir=experiments/burgers]``: tables and figures.
 
-Reads the finished trials of the ``problem`` group's problem from the MLflow store of the
-``tracking`` group and writes, under ``out_dir``: ``results.csv`` (one row per trial),
-``training_time.csv`` (the ten-trial statistics of Fig. 2), ``summary.csv`` (per
-architecture and size) and the PNGs ``fig1_closed_loop`` (the least stable model from its
-worst Monte Carlo initial condition, replayed), ``fig2_training_time``, ``fig3_eigenvalues``,
+Reads the finished trials of the ``problem`` group's problem from the trial records under
+``records_dir`` (default ``<out_dir>/trials``) and the MLflow store of the ``tracking`` group
+(a store that does not exist is skipped where there are records) and writes, under
+``out_dir``: ``results.csv`` (one row per trial), ``training_time.csv`` (the ten-trial
+statistics of Fig. 2), ``summary.csv`` (per architecture and size), the claims report
+``claims.md`` / ``claims.json`` (:mod:`src.analysis.claims`) and the PNGs
+``fig1_closed_loop`` (the least stable model from its worst Monte Carlo initial condition,
+replayed; its model kept in ``fig1/``), ``fig2_training_time``, ``fig3_eigenvalues``,
 ``fig4_final_state``, ``fig5_suboptimality``.
 """
 
 from __future__ import annotations
 
 import logging
+import tempfile
 from pathlib import Path
 
 import hydra
@@ -27,70 +31,110 @@ from src.analysis import (
     training_time_figure,
     trial_statistics,
 )
-from src.analysis.closed_loop import least_stable_run, replay
+from src.analysis.claims import check_claims, claims_json, claims_markdown, protocol_notes
+from src.analysis.closed_loop import example_source, keep_model, least_stable_run, replay
+from src.analysis.figures import missing_figure
 from src.config import check_folder, config_dict, exit_invalid, hydra_cli
 from src.files import atomic_write
 from src.problems import PROBLEMS
 from src.settings import SettingsError, check_known, setting_error
-from src.tracking import Tracker, results_table, tracking_from_config
+from src.tracking import Tracker, TrackingSettings, tracking_from_config
+from src.tracking.results import trials_table
 
 log = logging.getLogger("src.analysis")
 
 
-def _write_csv(table: pd.DataFrame, path: Path) -> None:
-    text = table.to_csv(index=False).encode()
-    atomic_write(path, lambda f: f.write(text))
+def _write_text(text: str, path: Path) -> None:
+    data = text.encode()
+    atomic_write(path, lambda f: f.write(data))
 
 
 #: The settings of ``conf/analysis.yaml``.
-SETTINGS = ("problem", "tracking", "out_dir")
+SETTINGS = ("problem", "tracking", "out_dir", "records_dir")
+
+
+def _store(tracking: TrackingSettings, records_dir: Path | None) -> Tracker | None:
+    """The store to read, or ``None`` where there is none but records to read instead (a
+    fresh clone with committed records). Never created: a missing store is otherwise an
+    error."""
+    path = tracking.sqlite_path
+    if (
+        path is not None
+        and not path.exists()
+        and records_dir is not None
+        and any(records_dir.glob("*.json"))
+    ):
+        return None
+    return Tracker(tracking, create=False)
 
 
 def analyse(cfg: DictConfig) -> Path:
-    """Write the tables and figures of the finished trials of ``cfg.problem``; return
-    ``out_dir``. Reads the store only: a missing store or experiment is an error, never
-    created."""
+    """Write the tables, figures and claims report of the finished trials of
+    ``cfg.problem`` (its records and its runs in the store); return ``out_dir``."""
     params = config_dict(cfg)
     check_known(params, SETTINGS, "top-level")
     problem = params["problem"].get("name")
     if problem not in PROBLEMS:
         raise setting_error("problem.name", f"unknown problem {problem!r}")
     out = check_folder("out_dir", params["out_dir"])
+    records_dir = None
+    if params["records_dir"] is not None:
+        records_dir = check_folder("records_dir", params["records_dir"], writable=False)
     tracking = tracking_from_config(cfg)
-    tracker = Tracker(tracking, create=False)
-    table = results_table(tracker)
+    tracker = _store(tracking, records_dir)
+    table = trials_table(tracker, records_dir)
     if not table.empty:
         table = table[table["problem"] == problem]
     if table.empty:
-        raise SettingsError(f"problem: no finished trials of {problem!r} in {tracking.uri}")
+        where = " and ".join(
+            str(w) for w in (records_dir, tracker and tracking.uri) if w is not None
+        )
+        raise SettingsError(f"problem: no finished trials of {problem!r} in {where}")
     stats = trial_statistics(table, "train_seconds")
     summary = architecture_summary(table)
-    _write_csv(table, out / "results.csv")
-    _write_csv(stats, out / "training_time.csv")
-    _write_csv(summary, out / "summary.csv")
+    claims = check_claims(table)
+    _write_text(table.to_csv(index=False), out / "results.csv")
+    _write_text(stats.to_csv(index=False), out / "training_time.csv")
+    _write_text(summary.to_csv(index=False), out / "summary.csv")
+    _write_text(claims_markdown(claims, protocol_notes(table)), out / "claims.md")
+    _write_text(claims_json(claims), out / "claims.json")
     save_figure(training_time_figure(stats), out / "fig2_training_time.png")
     save_figure(eigenvalue_figure(table), out / "fig3_eigenvalues.png")
     save_figure(final_state_figure(table), out / "fig4_final_state.png")
     save_figure(suboptimality_figure(table), out / "fig5_suboptimality.png")
-    try:
-        example = replay(tracker, least_stable_run(table)["run_id"])
-    except ValueError as exc:
-        log.warning("no Fig. 1: %s", exc)
-        (out / "fig1_closed_loop.png").unlink(missing_ok=True)  # not an older run's
-    else:
-        trajectory = example.trajectory
-        status = {"converged": "steady state"}.get(example.status, example.status)
-        title = (
-            f"{example.name}, Monte Carlo IC {example.index} ({status}, "
-            f"final norm {float(example.problem.norm(trajectory.x[-1])[0]):.2e})"
-        )
-        nodes = getattr(example.problem, "xi", None)
-        figure = closed_loop_figure(trajectory.t, trajectory.x, trajectory.u, nodes, title)
-        save_figure(figure, out / "fig1_closed_loop.png")
+    _closed_loop_figure(table, tracker, records_dir, out)
     with pd.option_context("display.width", 120, "display.max_columns", 20):
         print(summary.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
+    for claim in claims:
+        print(f"{claim.verdict.value:>17}  {claim.name}")
     print(f"{len(table)} trials → {out}")
     return out
+
+
+def _closed_loop_figure(
+    table: pd.DataFrame, tracker: Tracker | None, records_dir: Path | None, out: Path
+) -> None:
+    """Fig. 1: the least stable model replayed; its model kept under ``out/fig1``."""
+    kept_dir = out / "fig1"
+    try:
+        with tempfile.TemporaryDirectory() as work:
+            source = example_source(least_stable_run(table), tracker, records_dir, kept_dir, work)
+            example = replay(source)
+            keep_model(source, kept_dir)
+    except ValueError as exc:
+        log.warning("no Fig. 1: %s", exc)
+        figure = missing_figure("Fig. 1: no closed-loop example", str(exc))
+        save_figure(figure, out / "fig1_closed_loop.png")  # not an older run's
+        return
+    trajectory = example.trajectory
+    status = {"converged": "steady state"}.get(example.status, example.status)
+    title = (
+        f"{example.name}, Monte Carlo IC {example.index} ({status}, "
+        f"final norm {float(example.problem.norm(trajectory.x[-1])[0]):.2e})"
+    )
+    nodes = getattr(example.problem, "xi", None)
+    figure = closed_loop_figure(trajectory.t, trajectory.x, trajectory.u, nodes, title)
+    save_figure(figure, out / "fig1_closed_loop.png")
 
 
 @hydra.main(config_path="../../conf", config_name="analysis", version_base="1.3")

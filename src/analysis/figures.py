@@ -180,6 +180,14 @@ def closed_loop_figure(
     return fig
 
 
+def missing_figure(title: str, reason: str) -> Figure:
+    """A figure that says why it could not be drawn (a pipeline's output exists either way)."""
+    fig = Figure(figsize=(7.0, 2.0))
+    fig.text(0.5, 0.62, title, ha="center", fontsize=12)
+    fig.text(0.5, 0.35, reason, ha="center", fontsize=9, wrap=True)
+    return fig
+
+
 def save_figure(fig: Figure, path: str | Path, dpi: int = 150) -> Path:
     """Write ``fig`` as a PNG, atomically."""
     buffer = io.BytesIO()

@@ -1,27 +1,26 @@
-"""Finished trials read back from the store as one table (the input of the analysis)."""
+"""Finished trials as one table (the input of the analysis): from the MLflow store, from
+trial records (:mod:`src.tracking.records`), or both."""
 
 from __future__ import annotations
+
+from pathlib import Path
 
 import pandas as pd
 from mlflow.entities import RunStatus
 
+from src.tracking.records import read_records, records_table, table_row
 from src.tracking.store import TRIAL_KEY_TAG, Tracker, run_metrics
 
-#: Params read into typed columns of the table (the rest stay in MLflow).
-_PARAM_COLUMNS = {
-    "arch.name": ("arch", str),
-    "problem.name": ("problem", str),
-    "ntraj": ("ntraj", int),
-    "seed": ("seed", int),
-    "train.dtype": ("dtype", str),
-}
+_ORDER = ["problem", "arch", "ntraj", "seed"]
+#: Metrics logged as a series (one value per L-BFGS iteration): not columns of the table.
+SERIES = ("train_loss",)
 
 
 def results_table(tracker: Tracker) -> pd.DataFrame:
     """One row per trial with a finished run (the newest, if a trial has several): ``run_id``,
     ``name``, ``key``, ``arch``, ``problem``, ``ntraj``, ``seed``, ``dtype`` (the training
-    precision; ``None`` for runs from before it was a setting) and every metric (an infinite
-    one read back as infinite)."""
+    precision), ``max_iter`` (the iteration cap; ``None`` where a run lacks the param) and
+    every scalar metric (an infinite one read back as infinite)."""
     rows = []
     seen = set()
     for run in tracker.runs(status=RunStatus.to_string(RunStatus.FINISHED)):  # newest first
@@ -29,13 +28,25 @@ def results_table(tracker: Tracker) -> pd.DataFrame:
         if key is None or key in seen:
             continue
         seen.add(key)
-        row = {"run_id": run.info.run_id, "name": run.info.run_name, "key": key}
-        for param, (column, kind) in _PARAM_COLUMNS.items():
-            value = run.data.params.get(param)
-            row[column] = None if value is None else kind(value)
-        row.update(run_metrics(run))
-        rows.append(row)
+        metrics = {k: v for k, v in run_metrics(run).items() if k not in SERIES}
+        rows.append(table_row(run.info.run_id, run.info.run_name, key, run.data.params, metrics))
     table = pd.DataFrame(rows)
     if table.empty:
         return table
-    return table.sort_values(["problem", "arch", "ntraj", "seed"], ignore_index=True)
+    return table.sort_values(_ORDER, ignore_index=True)
+
+
+def trials_table(tracker: Tracker | None, records_dir: str | Path | None) -> pd.DataFrame:
+    """The trials of the records under ``records_dir`` and of the finished runs of
+    ``tracker`` (either may be ``None``), one row per trial key: a record first, a run of a
+    key without a record after it."""
+    parts = []
+    if records_dir is not None:
+        parts.append(records_table(read_records(records_dir)))
+    if tracker is not None:
+        parts.append(results_table(tracker))
+    parts = [p for p in parts if not p.empty]
+    if not parts:
+        return pd.DataFrame()
+    table = pd.concat(parts, ignore_index=True).drop_duplicates("key", keep="first")
+    return table.sort_values(_ORDER, ignore_index=True)

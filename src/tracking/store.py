@@ -235,6 +235,12 @@ class Tracker:
         with self._lock("store"):  # the client makes a missing store's tables
             self.client = MlflowClient(tracking_uri=settings.uri)
             self.experiment_id = self._experiment_id()
+        if create:
+            # MLflow makes a local artifact root only with the first artifact; a sweep whose
+            # trials are all recorded before logs none, and its output folder must exist
+            root = urlparse(self.client.get_experiment(self.experiment_id).artifact_location)
+            if root.scheme == "file":
+                Path(root.path).mkdir(parents=True, exist_ok=True)
 
     @property
     def lock_dir(self) -> Path | None:

@@ -1,0 +1,225 @@
+"""Trial records: one verified JSON file per finished trial, committed with the results.
+
+A record holds what the analysis needs of a trial (its params, metrics, training summary,
+eigenvalues and Monte Carlo outcome, the worst initial condition for Fig. 1) and nothing it
+does not (the loss history, the 100 initial conditions: the Monte Carlo set is reproducible
+from its seed). It is named ``<name>-<key>.json`` and carries the SHA-256 of its content, so
+a damaged or edited file is refused when read. A sweep with ``records_dir`` set writes one
+per finished trial and skips every trial with a record, whatever its MLflow store holds:
+a protocol can be run in parts, on machines that do not share a store, and re-aggregated
+from the committed records alone.
+
+``python -m src.tracking.records --store URI --out DIR`` writes the records of the finished
+runs of a store that has none (runs from before records, or from a sweep without them).
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import logging
+import os
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from src.files import atomic_write
+
+log = logging.getLogger(__name__)
+
+FORMAT = "qrlab.trial-record/1"
+#: Params read into typed columns of a results table (the rest stay in the record or run).
+PARAM_COLUMNS = {
+    "arch.name": ("arch", str),
+    "problem.name": ("problem", str),
+    "ntraj": ("ntraj", int),
+    "seed": ("seed", int),
+    "train.dtype": ("dtype", str),
+    "train.max_iter": ("max_iter", int),
+}
+
+
+class RecordError(ValueError):
+    """A record file that is unreadable, damaged or not what its name says."""
+
+
+def _digest(body: Mapping[str, Any]) -> str:
+    text = json.dumps(body, sort_keys=True, default=_jsonable)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _jsonable(value: Any) -> Any:
+    if hasattr(value, "tolist"):
+        return value.tolist()
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+
+
+def worst_index(final_norm: Any) -> int:
+    """The Monte Carlo initial condition with the largest final norm (a NaN one, from a
+    failed integration, counting as the largest)."""
+    norms = np.asarray(final_norm, dtype=float)
+    return int(np.argmax(np.where(np.isnan(norms), np.inf, norms)))
+
+
+def record_path(directory: str | Path, name: str, key: str) -> Path:
+    return Path(directory) / f"{name}-{key}.json"
+
+
+def make_record(result: Mapping[str, Any], run_id: str | None, code: Mapping[str, Any]) -> dict:
+    """The record of a trial from its ``result.json`` content (:mod:`src.trial`), its run and
+    the code version it ran with (``{"commit", "dirty"}``)."""
+    mc = dict(result["monte_carlo"])
+    x0 = mc.pop("x0", None)
+    if x0 is not None and len(mc["final_norm"]):
+        worst = worst_index(mc["final_norm"])
+        mc["worst_index"] = worst
+        mc["worst_x0"] = np.asarray(x0, dtype=float)[worst].tolist()
+    training = {k: v for k, v in result["training"].items() if k != "loss_history"}
+    body = {
+        "format": FORMAT,
+        "name": result["name"],
+        "key": result["key"],
+        "run_id": run_id,
+        "code": dict(code),
+        "params": result["params"],
+        "metrics": result["metrics"],
+        "training": training,
+        "eigenvalues": result["eigenvalues"],
+        "monte_carlo": mc,
+    }
+    body = json.loads(json.dumps(body, default=_jsonable))  # plain lists and floats
+    return {**body, "sha256": _digest(body)}
+
+
+def write_record(directory: str | Path, record: Mapping[str, Any]) -> Path:
+    """Write ``record`` atomically as ``<name>-<key>.json`` under ``directory``."""
+    path = record_path(directory, record["name"], record["key"])
+    text = json.dumps(record, indent=1, sort_keys=True).encode()
+    atomic_write(path, lambda f: f.write(text))
+    return path
+
+
+def read_record(path: str | Path) -> dict[str, Any]:
+    """The record in ``path``, verified: its format, its checksum and its file name."""
+    path = Path(path)
+    try:
+        record = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise RecordError(f"{path}: unreadable trial record ({exc})") from exc
+    if not isinstance(record, dict) or record.get("format") != FORMAT:
+        raise RecordError(f"{path}: not a trial record of format {FORMAT}")
+    body = {k: v for k, v in record.items() if k != "sha256"}
+    if record.get("sha256") != _digest(body):
+        raise RecordError(f"{path}: checksum mismatch (the record was damaged or edited)")
+    if path.name != record_path(path.parent, body["name"], body["key"]).name:
+        raise RecordError(f"{path}: names trial {body['name']}-{body['key']}, not its file")
+    return record
+
+
+def find_record(directory: str | Path, name: str, key: str) -> dict[str, Any] | None:
+    """The verified record of trial ``key``, or ``None`` if there is none; a damaged one is
+    reported and ignored (the trial then runs again and replaces it)."""
+    path = record_path(directory, name, key)
+    if not path.exists():
+        return None
+    try:
+        return read_record(path)
+    except RecordError as exc:
+        log.warning("%s; running the trial again", exc)
+        return None
+
+
+def read_records(directory: str | Path) -> list[dict[str, Any]]:
+    """Every record under ``directory`` (none if it does not exist), each verified: a
+    damaged record is an error, never silently left out of a results table."""
+    directory = Path(directory)
+    if not directory.is_dir():
+        return []
+    return [read_record(p) for p in sorted(directory.glob("*.json"))]
+
+
+def _flatten(mapping: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    flat: dict[str, Any] = {}
+    for key, value in mapping.items():
+        if isinstance(value, Mapping):
+            flat.update(_flatten(value, f"{prefix}{key}."))
+        else:
+            flat[f"{prefix}{key}"] = value
+    return flat
+
+
+def table_row(
+    run_id: str | None, name: str, key: str, params: Mapping[str, Any], metrics: Mapping
+) -> dict[str, Any]:
+    """A results-table row: identity, the typed :data:`PARAM_COLUMNS` (``None`` where a
+    param is missing) and the metrics."""
+    row: dict[str, Any] = {"run_id": run_id, "name": name, "key": key}
+    flat = _flatten(params)
+    for param, (column, kind) in PARAM_COLUMNS.items():
+        value = flat.get(param)
+        row[column] = None if value is None else kind(value)
+    row.update({k: float(v) for k, v in metrics.items()})
+    return row
+
+
+def records_table(records: Iterable[Mapping[str, Any]]) -> pd.DataFrame:
+    """One row per record (the columns of :func:`src.tracking.results_table`)."""
+    rows = [table_row(r["run_id"], r["name"], r["key"], r["params"], r["metrics"]) for r in records]
+    return pd.DataFrame(rows)
+
+
+def export_records(tracker: Any, directory: str | Path) -> list[Path]:
+    """Write the record of every finished run of ``tracker`` that has none under
+    ``directory`` (from the run's ``result.json`` artifact); return the files written."""
+    import tempfile
+
+    from mlflow.entities import RunStatus
+
+    from src.tracking.store import COMMIT_TAG, DIRTY_TAG, TRIAL_KEY_TAG
+
+    written, seen = [], set()
+    for run in tracker.runs(status=RunStatus.to_string(RunStatus.FINISHED)):  # newest first
+        key = run.data.tags.get(TRIAL_KEY_TAG)
+        if key is None or key in seen:
+            continue
+        seen.add(key)
+        if record_path(directory, run.info.run_name, key).exists():
+            continue
+        with tempfile.TemporaryDirectory() as tmp:
+            path = tracker.client.download_artifacts(run.info.run_id, "result.json", tmp)
+            result = json.loads(Path(path).read_text())
+        dirty = run.data.tags.get(DIRTY_TAG)
+        code = {
+            "commit": run.data.tags.get(COMMIT_TAG),
+            "dirty": dirty == "True" if dirty else None,
+        }
+        written.append(write_record(directory, make_record(result, run.info.run_id, code)))
+    return written
+
+
+def main(argv: list[str] | None = None) -> None:
+    os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
+    parser = argparse.ArgumentParser(
+        prog="python -m src.tracking.records",
+        description="Write a trial record for every finished run of an MLflow store.",
+    )
+    parser.add_argument("--store", required=True, help="tracking URI, e.g. sqlite:///mlflow.db")
+    parser.add_argument("--experiment", default="qrlab")
+    parser.add_argument("--out", required=True, help="the records folder")
+    args = parser.parse_args(argv)
+    from src.tracking.store import Tracker, TrackingSettings
+
+    try:
+        tracker = Tracker(TrackingSettings(args.store, args.experiment), create=False)
+    except ValueError as exc:
+        parser.exit(2, f"error: {exc}\n")
+    written = export_records(tracker, args.out)
+    print(f"{len(written)} records written to {args.out}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,149 @@
+"""Trial records: written by a sweep, verified when read, enough to skip and re-aggregate."""
+
+import json
+import shutil
+
+import pandas as pd
+import pytest
+
+from src.tracking import Tracker, TrackingSettings, results_table
+from src.tracking.records import (
+    RecordError,
+    export_records,
+    read_record,
+    read_records,
+    records_table,
+)
+from src.tracking.results import trials_table
+from src.training import TrainSettings
+from src.trial import EvaluationSpec, TrialSpec, run_trial
+
+
+def _spec(seed=0):
+    return TrialSpec(
+        problem={"name": "van_der_pol"},
+        arch={"name": "u_qrnet", "hidden_layers": 2, "neurons": 8},
+        ntraj=3,
+        seed=seed,
+        train=TrainSettings(max_iter=20, progress=False),
+        evaluation=EvaluationSpec(test_ntraj=4, mc_count=5),
+    )
+
+
+def _tracker(path):
+    return Tracker(TrackingSettings(f"sqlite:///{path}"))
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    """Two trials run with a records folder: the store, the records and the outcomes."""
+    root = tmp_path_factory.mktemp("records")
+    tracker = _tracker(root / "mlflow.db")
+    outcomes = [
+        run_trial(
+            _spec(seed),
+            tracker,
+            root / "cache",
+            root / "models",
+            progress=False,
+            records_dir=root / "trials",
+        )
+        for seed in (0, 1)
+    ]
+    assert [o.status for o in outcomes] == ["finished", "finished"]
+    return root, tracker, outcomes
+
+
+def test_a_finished_trial_writes_its_record(recorded):
+    root, _, outcomes = recorded
+    records = read_records(root / "trials")
+    assert [r["key"] for r in records] == sorted(o.key for o in outcomes)
+    by_key = {r["key"]: r for r in records}
+    for outcome in outcomes:
+        record = by_key[outcome.key]
+        assert record["run_id"] == outcome.run_id
+        assert record["metrics"] == pytest.approx(outcome.metrics, nan_ok=True)
+        assert "loss_history" not in record["training"]
+        mc = record["monte_carlo"]
+        assert len(mc["worst_x0"]) == 2 and "x0" not in mc
+        assert mc["final_norm"][mc["worst_index"]] == max(mc["final_norm"])
+
+
+def test_a_record_is_what_the_store_holds(recorded, tmp_path):
+    root, tracker, _ = recorded
+    exported = export_records(tracker, tmp_path)
+    assert sorted(p.name for p in exported) == sorted(p.name for p in (root / "trials").iterdir())
+    for path in exported:  # from the run's result.json: the same record, byte for byte
+        assert path.read_bytes() == (root / "trials" / path.name).read_bytes()
+    assert export_records(tracker, tmp_path) == []  # nothing twice
+    from_store = results_table(tracker).drop(columns="run_id")
+    from_records = records_table(read_records(root / "trials")).drop(columns="run_id")
+    pd.testing.assert_frame_equal(
+        from_records.sort_values("key", ignore_index=True)[from_store.columns],
+        from_store.sort_values("key", ignore_index=True),
+    )
+
+
+def test_a_damaged_or_misnamed_record_is_refused(recorded, tmp_path):
+    root, _, _ = recorded
+    source = sorted((root / "trials").iterdir())[0]
+    edited = json.loads(source.read_text())
+    edited["metrics"]["mc_stable"] = 1.0 - edited["metrics"]["mc_stable"]
+    (tmp_path / source.name).write_text(json.dumps(edited))
+    with pytest.raises(RecordError, match="checksum"):
+        read_record(tmp_path / source.name)
+    renamed = tmp_path / "other" / f"{edited['name']}-0000000000000000.json"
+    renamed.parent.mkdir()
+    shutil.copy(source, renamed)
+    with pytest.raises(RecordError, match="not its file"):
+        read_records(renamed.parent)
+    (tmp_path / "cut.json").write_text(source.read_text()[:-20])
+    with pytest.raises(RecordError, match="unreadable"):
+        read_record(tmp_path / "cut.json")
+
+
+def test_a_recorded_trial_is_skipped_whatever_the_store(recorded, tmp_path):
+    root, _, outcomes = recorded
+    fresh = _tracker(tmp_path / "fresh.db")  # another machine's empty store
+    again = run_trial(
+        _spec(0),
+        fresh,
+        tmp_path / "no-cache",
+        tmp_path / "no-models",
+        progress=False,
+        records_dir=root / "trials",
+    )
+    assert (again.status, again.run_id) == ("skipped", outcomes[0].run_id)
+    assert fresh.runs() == [] and not (tmp_path / "no-cache").exists()
+
+
+def test_a_damaged_record_runs_the_trial_again(recorded, tmp_path):
+    root, _, outcomes = recorded
+    records = tmp_path / "trials"
+    shutil.copytree(root / "trials", records)
+    damaged = next(records.glob(f"*{outcomes[0].key}.json"))
+    damaged.write_text(damaged.read_text().replace('"mc_stable"', '"mc_stable "', 1))
+    tracker = _tracker(tmp_path / "mlflow.db")
+    again = run_trial(
+        _spec(0), tracker, root / "cache", root / "models", progress=False, records_dir=records
+    )
+    assert again.status == "finished"
+
+    def results(metrics):  # the evaluation's own timings aside
+        return {k: v for k, v in metrics.items() if not k.startswith("seconds_")}
+
+    rewritten = read_record(damaged)["metrics"]
+    assert results(rewritten) == pytest.approx(results(outcomes[0].metrics), nan_ok=True)
+
+
+def test_the_trials_table_joins_records_and_runs_once_per_key(recorded, tmp_path):
+    root, tracker, _ = recorded
+    records = tmp_path / "trials"
+    records.mkdir()
+    first = sorted((root / "trials").iterdir())[0]
+    shutil.copy(first, records / first.name)
+    table = trials_table(tracker, records)
+    assert sorted(table["key"]) == sorted(results_table(tracker)["key"])
+    only_records = trials_table(None, records)
+    assert len(only_records) == 1 and only_records["max_iter"].item() == 20
+    assert trials_table(None, tmp_path / "none").empty
