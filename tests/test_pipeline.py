@@ -14,12 +14,14 @@ import yaml
 from src.tracking import Tracker, TrackingSettings, results_table
 
 ROOT = Path(__file__).resolve().parents[1]
-SMALL = {
-    "problem": "van_der_pol",
-    "n_jobs": 1,
-    "sweep": {"archs": "u_qrnet", "sizes": "3", "seeds": "0", "max_iter": 30, "dtype": "float64"},
-    "eval": {"test_seed": 0, "test_ntraj": 6, "mc_seed": 0, "mc_count": 6, "mc_radius": 1.2},
-}
+SWEEP = {"archs": "u_qrnet", "sizes": "3", "seeds": "0", "max_iter": 30, "dtype": "float64"}
+EVAL = {"test_seed": 0, "test_ntraj": 6, "mc_seed": 0, "mc_count": 6, "mc_radius": 1.2}
+
+
+def _params(**sweep):
+    """A small Van der Pol protocol as the only problem of params.yaml."""
+    problem = {"n_jobs": 1, "sweep": {**SWEEP, **sweep}, "eval": EVAL}
+    return {"problems": {"van_der_pol": problem}}
 
 
 def _run(cwd, *command):
@@ -40,7 +42,7 @@ def repo(tmp_path):
         shutil.copy(ROOT / name, tmp_path / name)
     for name in ("src", "conf"):
         shutil.copytree(ROOT / name, tmp_path / name, ignore=shutil.ignore_patterns("__pycache__"))
-    (tmp_path / "params.yaml").write_text(yaml.safe_dump(SMALL))
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump(_params()))
     _run(tmp_path, "git", "init", "-q")
     _dvc(tmp_path, "init", "-q")
     _dvc(tmp_path, "config", "core.analytics", "false")
@@ -48,7 +50,7 @@ def repo(tmp_path):
 
 
 def test_the_paper_params_are_those_of_the_spec():
-    params = yaml.safe_load((ROOT / "params.yaml").read_text())
+    params = yaml.safe_load((ROOT / "params.yaml").read_text())["problems"]["burgers"]
     sizes = [int(n) for n in params["sweep"]["sizes"].split(",")]
     assert sorted(sizes) == [8, 16, 32, 64, 128]
     assert sizes == sorted(sizes, reverse=True)  # the longest trials start first
@@ -67,7 +69,7 @@ def test_the_paper_params_are_those_of_the_spec():
 def test_dvc_repro_runs_the_protocol_and_a_rerun_resumes(repo):
     out = _dvc(repo, "repro")
     for stage in ("test_set", "montecarlo_set", "train_sets", "sweep", "aggregate"):
-        assert f"Running stage '{stage}'" in out
+        assert f"Running stage '{stage}@van_der_pol'" in out
     figures = repo / "experiments" / "van_der_pol"
     assert {p.name for p in figures.glob("fig*.png")} == {
         "fig1_closed_loop.png",
@@ -80,7 +82,9 @@ def test_dvc_repro_runs_the_protocol_and_a_rerun_resumes(repo):
     assert sorted(results["name"]) == ["lqr-van_der_pol-n3-s0", "u_qrnet-van_der_pol-n3-s0"]
     # the datasets are DVC-cached outputs, recorded in dvc.lock
     lock = yaml.safe_load((repo / "dvc.lock").read_text())
-    assert lock["stages"]["train_sets"]["outs"][0]["path"] == "data/cache/van_der_pol/train"
+    assert lock["stages"]["train_sets@van_der_pol"]["outs"][0]["path"] == (
+        "data/cache/van_der_pol/train"
+    )
     assert any((repo / ".dvc" / "cache").rglob("*"))
 
     again = _dvc(repo, "repro")
@@ -89,11 +93,11 @@ def test_dvc_repro_runs_the_protocol_and_a_rerun_resumes(repo):
 
     tracker = Tracker(TrackingSettings(f"sqlite:///{repo}/mlflow.db"))
     first = {r.info.run_name: r.info.run_id for r in tracker.runs()}
-    params = {**SMALL, "sweep": {**SMALL["sweep"], "seeds": "0,1"}}
-    (repo / "params.yaml").write_text(yaml.safe_dump(params))
-    resumed = _dvc(repo, "repro")
-    assert "Running stage 'train_sets'" in resumed and "Running stage 'sweep'" in resumed
-    assert "Running stage 'test_set'" not in resumed  # its params did not change
+    (repo / "params.yaml").write_text(yaml.safe_dump(_params(seeds="0,1")))
+    resumed = _dvc(repo, "repro", "aggregate@van_der_pol")  # one problem's stages
+    assert "Running stage 'train_sets@van_der_pol'" in resumed
+    assert "Running stage 'sweep@van_der_pol'" in resumed
+    assert "Running stage 'test_set@van_der_pol'" not in resumed  # its params did not change
     assert "1 finished, 1 skipped" in resumed  # seed 0's trial was not run again
     table = results_table(tracker)
     assert len(table) == 3
@@ -103,12 +107,16 @@ def test_dvc_repro_runs_the_protocol_and_a_rerun_resumes(repo):
     assert len(before) == 3 and len(list((figures / "trials").glob("*.json"))) == 3
     assert len(list((figures / "fig1").glob("*.pt"))) == 1  # Fig. 1's model, kept
 
+    assert "up to date" in _dvc(repo, "status")
+
     # a fresh clone: no store, the committed trial records only; nothing is run again
     (repo / "mlflow.db").unlink()
     shutil.rmtree(repo / "mlartifacts")
     shutil.rmtree(repo / "data" / "models")
-    fresh = _dvc(repo, "repro")
+    assert "up to date" in _dvc(repo, "status")  # the store is not what the results are
+    fresh = _dvc(repo, "repro", "--force", "--single-item", "sweep@van_der_pol")
     assert "0 finished, 2 skipped" in fresh and "0 finished, 1 skipped" in fresh
+    _dvc(repo, "repro", "--force", "--single-item", "aggregate@van_der_pol")
     pd.testing.assert_frame_equal(pd.read_csv(figures / "results.csv"), before)
     assert (figures / "fig1_closed_loop.png").exists()
     assert "| equilibrium_networks_stable |" in (figures / "claims.md").read_text()
