@@ -5,6 +5,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+from scipy.integrate import solve_ivp
 from scipy.interpolate import CubicSpline
 from scipy.linalg import expm
 
@@ -331,6 +332,29 @@ def test_simulations_record_trajectories_for_plots(burgers16):
         np.testing.assert_allclose(traj.x[-1], sim.x_final[k])
         assert np.all(np.diff(traj.t) > 0) and np.all(np.diff(traj.cost) >= 0)
         assert traj.u.shape == (len(traj.t), problem.n_controls)
+
+
+def test_recorded_trajectories_are_resolved_inside_the_steps():
+    problem = make_problem("van_der_pol")
+    closed_loop = ClosedLoop.feedback(problem, _lqr(problem))
+    settings = SimulationSettings(t_final=5.0, rtol=1e-8, atol=1e-10, loose_after=10.0)
+    x0 = np.array([[2.0, 0.0]])
+    steps = simulate(closed_loop, x0, settings, record=True).trajectories[0]
+    dense = simulate(closed_loop, x0, settings, record=True, dense_points=6).trajectories[0]
+    assert len(dense.t) == 1 + 6 * (len(steps.t) - 1)
+    np.testing.assert_array_equal(dense.t[::6], steps.t)  # the same steps, points inside
+    np.testing.assert_array_equal(dense.x[::6], steps.x)
+    assert np.all(np.diff(dense.t) > 0)
+
+    def field(t, x):
+        return closed_loop.dynamics(np.array([t]), x[None, :])[0]
+
+    reference = solve_ivp(
+        field, (0.0, 5.0), x0[0], method="Radau", rtol=1e-12, atol=1e-12, dense_output=True
+    )
+    np.testing.assert_allclose(dense.x, reference.sol(dense.t).T, rtol=0, atol=1e-6)
+    with pytest.raises(ValueError, match="dense_points"):
+        simulate(closed_loop, x0, settings, record=True, dense_points=0)
 
 
 def _free_oscillator(problem):

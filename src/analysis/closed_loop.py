@@ -28,6 +28,9 @@ from src.problems.base import OptimalControlProblem
 from src.tracking import Tracker
 from src.tracking.records import find_record, worst_index
 
+#: Points drawn per integrator step: the heat map is resolved in time, not in step-long blocks.
+DENSE_POINTS = 10
+
 
 @dataclass(frozen=True)
 class ExampleSource:
@@ -130,7 +133,11 @@ def replay(source: ExampleSource) -> ClosedLoopExample:
     controller = load_controller(source.model, problem)
     settings = SimulationSettings(**source.params["evaluation"]["simulation"])
     sim = simulate(
-        ClosedLoop.feedback(problem, controller), source.x0[None, :], settings, record=True
+        ClosedLoop.feedback(problem, controller),
+        source.x0[None, :],
+        settings,
+        record=True,
+        dense_points=DENSE_POINTS,
     )
     return ClosedLoopExample(
         source.name, source.index, problem, sim.trajectories[0], str(sim.status[0])

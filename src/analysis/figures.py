@@ -83,7 +83,7 @@ def training_time_figure(stats: pd.DataFrame) -> Figure:
         ax.scatter(x, s["min"], marker="v", color="black", s=12, zorder=3)
         ax.scatter(x, s["max"], marker="^", color="black", s=12, zorder=3)
     ax.set_xticks(np.arange(len(sizes)), [str(n) for n in sizes])
-    ax.set_xlabel("training trajectories")
+    ax.set_xlabel("number of training trajectories")
     ax.set_ylabel("training time [s]")
     ax.set_yscale("log")
     ax.legend(fontsize="small", ncols=2)
@@ -128,13 +128,21 @@ def _scatter(
 def eigenvalue_figure(table: pd.DataFrame) -> Figure:
     """Fig. 3: real part of the most positive closed-loop eigenvalue at the equilibrium vs
     the relative test error; below the dashed line at 0 a model is locally stable."""
-    return _scatter(table, "max_real_eigenvalue", "max Re λ(closed-loop Jacobian)", 0.0, False)
+    return _scatter(
+        table,
+        "max_real_eigenvalue",
+        "real part of the most positive closed-loop eigenvalue",
+        0.0,
+        False,
+    )
 
 
 def final_state_figure(table: pd.DataFrame, threshold: float = 1e-3) -> Figure:
     """Fig. 4: worst-case final state norm of the Monte Carlo simulations vs the relative
     test error (log y); the dashed line at ``threshold`` separates unstable from stable."""
-    return _scatter(table, "worst_final_norm", "worst-case ‖x(t_f)‖", threshold, True)
+    return _scatter(
+        table, "worst_final_norm", "worst-case final state norm ‖x(t_f)‖", threshold, True
+    )
 
 
 def suboptimality_figure(table: pd.DataFrame) -> Figure:
@@ -143,7 +151,14 @@ def suboptimality_figure(table: pd.DataFrame) -> Figure:
     stable = table[table["mc_stable"] == 1.0]
     lqr = table.loc[table["arch"] == REFERENCE_ARCH, "mean_percent_extra_cost"]
     line = float(lqr.median()) if len(lqr) else None
-    return _scatter(stable, "mean_percent_extra_cost", "mean % extra cost", line, True, "LQR")
+    return _scatter(
+        stable,
+        "mean_percent_extra_cost",
+        "mean percent extra cost, 100 (J - V) / V",
+        line,
+        True,
+        "LQR",
+    )
 
 
 def closed_loop_figure(

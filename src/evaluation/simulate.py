@@ -160,11 +160,16 @@ def simulate(
     x0: np.ndarray,
     settings: SimulationSettings | None = None,
     record: bool = False,
+    dense_points: int = 1,
 ) -> Simulation:
     """Simulate the closed loop from every row of ``x0`` at once (batched Radau IIA).
 
-    ``record`` keeps each trajectory's accepted steps (for plots).
+    ``record`` keeps each trajectory's accepted steps (for plots), each step as
+    ``dense_points`` points evenly spaced in it (the collocation polynomial's dense output;
+    the last is the step's end), so a plot is resolved in time however long the steps.
     """
+    if isinstance(dense_points, bool) or not isinstance(dense_points, int) or dense_points < 1:
+        raise ValueError(f"dense_points: must be a positive integer, got {dense_points!r}")
     s = settings or SimulationSettings()
     reuse_freed_memory()  # the sweeps allocate and free megabytes of stage arrays
     start = time.perf_counter()
@@ -214,8 +219,7 @@ def simulate(
                 steady = ~blown & (g_new < s.f_tol)
                 at_end = ~blown & ~steady & (integrator.t[acc] >= t_end)
                 if records is not None:
-                    for k in np.flatnonzero(~steady):
-                        records[idx[acc[k]]].append((integrator.t[acc[k]], z[k]))
+                    _record_steps(records, integrator, idx, acc[~steady], dense_points)
                 if steady.any():
                     which = acc[steady]
                     t_hit = _locate(
@@ -243,6 +247,20 @@ def simulate(
     return _result(
         closed_loop, x0, z_final, t_final, status, n_steps, time.perf_counter() - start, records
     )
+
+
+def _record_steps(records, integrator, idx, rows, points: int) -> None:
+    """Append the last accepted step of the integrator's ``rows`` to their records, as
+    ``points`` points of its dense output (the last one the step's end itself)."""
+    if rows.size == 0:
+        return
+    t_old, h = integrator.t_old[rows], integrator.h_step[rows]
+    inside = [integrator.dense(rows, t_old + h * (j / points)) for j in range(1, points)]
+    for k, row in enumerate(rows):
+        trajectory = records[idx[row]]
+        for j, z_inside in enumerate(inside, start=1):
+            trajectory.append((t_old[k] + h[k] * (j / points), z_inside[k]))
+        trajectory.append((integrator.t[row], integrator.y[row].copy()))  # y is updated in place
 
 
 def _result(closed_loop, x0, z_final, t_final, status, n_steps, seconds, records) -> Simulation:
