@@ -241,3 +241,11 @@ def test_settings_are_checked():
         ClaimSettings(alpha=1.5)
     with pytest.raises(SettingsError, match="min_trials"):
         ClaimSettings(min_trials=2.5)
+
+
+def test_claims_over_every_network_wait_for_all_seven_architectures():
+    table = paper_like()
+    partial = table[table["arch"].isin(["v_nn", "lqr"])]  # a run that has done V-NN only
+    verdicts = _verdicts(partial)
+    assert verdicts["stable_networks_beat_lqr"] == Verdict.UNDECIDED
+    assert verdicts["extra_cost_falls_with_error"] == Verdict.UNDECIDED

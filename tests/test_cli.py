@@ -1,6 +1,7 @@
-"""Bad input to the three CLIs (src.run, src.data, src.analysis), as a user types it: each
-case must exit with status 2, name the setting in its message, print no traceback, and leave
-nothing behind — no MLflow store or run, no data set. Real subprocesses, several at once."""
+"""Bad input to the CLIs (src.run, src.data, src.analysis, src.tracking.export), as a user
+types it: each case must exit with status 2, name the setting in its message, print no
+traceback, and leave nothing behind — no MLflow store or run, no data set, no records. Real
+subprocesses, several at once."""
 
 import os
 import subprocess
@@ -20,6 +21,7 @@ BASE = {
     "src.run": ["problem=van_der_pol", "ntraj=3", "eval.test_ntraj=4", "eval.mc_count=4"],
     "src.data": ["problem=van_der_pol", "ntraj=2"],
     "src.analysis": [],
+    "src.tracking.export": ["--out", "trials"],
 }
 #: (CLI, overrides, what the message must name, the store the case starts with).
 CASES = [
@@ -48,6 +50,7 @@ CASES = [
     ("src.run", ["progress=maybe"], "progress", None),
     ("src.run", ["cache_dir=a_file"], "cache_dir", None),
     ("src.run", ["models_dir=a_file/models"], "models_dir", None),
+    ("src.run", ["records_dir=a_file"], "records_dir", None),
     ("src.run", ["tracking.uri=foo://bar"], "tracking.uri", None),
     ("src.run", [], "tracking.uri", "empty"),
     ("src.run", [], "tracking.uri", "truncated"),
@@ -71,6 +74,15 @@ CASES = [
     ("src.analysis", ["out_dir=a_file"], "out_dir", "valid"),
     ("src.analysis", ["+foo=1"], "foo", "valid"),
     ("src.analysis", ["problem=pendulum"], "problem", "valid"),
+    ("src.analysis", ["records_dir=a_file"], "records_dir", "valid"),
+    ("src.tracking.export", ["--store", "sqlite:///mlflow.db"], "tracking.uri", None),
+    ("src.tracking.export", ["--store", "sqlite:///mlflow.db"], "tracking.uri", "empty"),
+    (
+        "src.tracking.export",
+        ["--store", "sqlite:///mlflow.db", "--out", "a_file"],
+        "--out",
+        "valid",
+    ),
 ]
 
 
@@ -93,7 +105,7 @@ def _run(cli: str, overrides: list[str], cwd: Path) -> subprocess.CompletedProce
     flags = [o for o in overrides if o == "-m"]
     rest = [o for o in overrides if o != "-m"]
     command = [sys.executable, "-m", cli, *flags, *BASE[cli], "cache_dir=cache", *rest]
-    if cli == "src.analysis":
+    if cli not in ("src.run", "src.data"):
         command.remove("cache_dir=cache")
     return subprocess.run(
         command, cwd=cwd, env=env, capture_output=True, text=True, timeout=TIMEOUT
@@ -125,6 +137,8 @@ def test_bad_input_exits_2_naming_the_setting_and_leaves_nothing(tmp_path):
             problems.append(f"{what}: the store was created or changed")
         if (folder / "cache").exists() or (folder / "data").exists():
             problems.append(f"{what}: data written")
+        if (folder / "trials").exists():
+            problems.append(f"{what}: records written")
         if list(folder.glob("multirun/*/*/*/0")):
             problems.append(f"{what}: a sweep job started")
     assert not problems, "\n\n".join(problems)

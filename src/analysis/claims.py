@@ -45,6 +45,7 @@ EQUILIBRIUM_NETWORKS = ("lambda_qrnet", "u_qrnet")
 VALUE_MODELS = ("v_nn", "qrnet", "sqrnet")
 OUTPUT_MODELS = ("lambda_nn", "lambda_qrnet", "u_nn", "u_qrnet")
 JAC_NETWORKS = ("lambda_jac_qrnet", "u_jac_qrnet")
+PAPER_ARCHS = (*VALUE_MODELS, *OUTPUT_MODELS)
 
 
 class Verdict(StrEnum):
@@ -303,9 +304,10 @@ def sqrnet_no_more_reliable(table: pd.DataFrame, s: ClaimSettings) -> Claim:
 
 
 def _stable_trained(table: pd.DataFrame, s: ClaimSettings) -> tuple[pd.DataFrame, list[int]]:
-    trained = [a for a in table["arch"].unique() if a != REFERENCE_ARCH]
-    sizes = complete_sizes(table, trained, s.min_trials)
-    rows = _of(table, trained, sizes)
+    """The Monte Carlo-stable models of the paper's seven architectures, at the sizes where
+    all seven are complete."""
+    sizes = complete_sizes(table, PAPER_ARCHS, s.min_trials)
+    rows = _of(table, PAPER_ARCHS, sizes)
     rows = rows[_stable(rows)].dropna(subset=["mean_percent_extra_cost", ERROR])
     return rows, sizes
 

@@ -9,17 +9,15 @@ per finished trial and skips every trial with a record, whatever its MLflow stor
 a protocol can be run in parts, on machines that do not share a store, and re-aggregated
 from the committed records alone.
 
-``python -m src.tracking.records --store URI --out DIR`` writes the records of the finished
+``python -m src.tracking.export --store URI --out DIR`` writes the records of the finished
 runs of a store that has none (runs from before records, or from a sweep without them).
 """
 
 from __future__ import annotations
 
-import argparse
 import hashlib
 import json
 import logging
-import os
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
@@ -199,27 +197,3 @@ def export_records(tracker: Any, directory: str | Path) -> list[Path]:
         }
         written.append(write_record(directory, make_record(result, run.info.run_id, code)))
     return written
-
-
-def main(argv: list[str] | None = None) -> None:
-    os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
-    parser = argparse.ArgumentParser(
-        prog="python -m src.tracking.records",
-        description="Write a trial record for every finished run of an MLflow store.",
-    )
-    parser.add_argument("--store", required=True, help="tracking URI, e.g. sqlite:///mlflow.db")
-    parser.add_argument("--experiment", default="qrlab")
-    parser.add_argument("--out", required=True, help="the records folder")
-    args = parser.parse_args(argv)
-    from src.tracking.store import Tracker, TrackingSettings
-
-    try:
-        tracker = Tracker(TrackingSettings(args.store, args.experiment), create=False)
-    except ValueError as exc:
-        parser.exit(2, f"error: {exc}\n")
-    written = export_records(tracker, args.out)
-    print(f"{len(written)} records written to {args.out}")
-
-
-if __name__ == "__main__":
-    main()
