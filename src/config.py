@@ -12,11 +12,12 @@ status.
 
 from __future__ import annotations
 
+import copy
 import functools
 import json
 import os
 import sys
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -151,9 +152,9 @@ class CheckJobs(Callback):
 
         check = get_method(self.check)
         errors = []
-        for overrides in _sweep_jobs(config):
+        for overrides, job_config in _job_configs(config, _sweep_jobs(config)):
             try:
-                check(_job_config(config, overrides))
+                check(job_config())
             except (ValueError, TypeError) as exc:
                 errors.append(f"{' '.join(overrides) or '(defaults)'}: {exc}")
         for error in errors:
@@ -180,6 +181,62 @@ def _job_config(config: DictConfig, overrides: list[str]) -> DictConfig:
     from hydra.core.global_hydra import GlobalHydra
 
     return GlobalHydra.instance().config_loader().load_sweep_config(config, overrides)
+
+
+_ABSENT = object()
+
+
+def _job_configs(
+    config: DictConfig, jobs: list[list[str]]
+) -> Iterator[tuple[list[str], Callable[[], DictConfig]]]:
+    """Each job's overrides and a function composing its config as :func:`_job_config` does.
+
+    Hydra composes a job from its config-group choices, then sets each value override on the
+    result; so jobs that differ only in the values of keys the composition has (a sweep over
+    ``ntraj`` and ``seed``) share one composition of their choices, and each gets a copy with
+    its values set. Anything else (a group choice, ``+``/``~``/``++``, a package, a key not in
+    the config, a ``hydra.`` key) goes through Hydra's own composition.
+    """
+    from hydra.core.global_hydra import GlobalHydra
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    loader = GlobalHydra.instance().config_loader()
+    groups = set(_group_names(loader))
+    parser = OverridesParser.create()
+    composed: dict[tuple[str, ...], DictConfig] = {}
+
+    def is_value(override: Any) -> bool:
+        key = override.key_or_group
+        return (
+            not (override.is_add() or override.is_delete() or override.is_force_add())
+            and override.package is None
+            and key not in groups
+            and not key.startswith("hydra.")
+        )
+
+    def compose(overrides: list[str]) -> DictConfig:
+        parsed = parser.parse_overrides(overrides)
+        choices = tuple(o.input_line for o in parsed if not is_value(o))
+        if choices not in composed:
+            composed[choices] = _job_config(config, list(choices))
+        job = copy.deepcopy(composed[choices])
+        for override in (o for o in parsed if is_value(o)):
+            key = override.key_or_group
+            if OmegaConf.select(job, key, default=_ABSENT) is _ABSENT:
+                return _job_config(config, overrides)  # Hydra's own error for a missing key
+            OmegaConf.update(job, key, override.value(), merge=True)
+        return job
+
+    for overrides in jobs:
+        yield overrides, functools.partial(compose, overrides)
+
+
+def _group_names(loader: Any, parent: str = "") -> Iterator[str]:
+    """Every config group Hydra knows (``arch``, ``hydra/launcher``, …)."""
+    for name in loader.list_groups(parent):
+        group = f"{parent}/{name}" if parent else name
+        yield group
+        yield from _group_names(loader, group)
 
 
 def exit_invalid(exc: Exception) -> None:

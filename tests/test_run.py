@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 from hydra import compose, initialize_config_dir
 from mlflow.entities import RunStatus
+from omegaconf import OmegaConf
 
 from src.control import solve_lqr
 from src.problems import make_problem
@@ -351,4 +352,46 @@ def test_sweeps_started_at_once_on_a_new_store_run_each_trial_once(tmp_path, cac
     assert sorted((r.info.run_name, r.info.status) for r in runs) == [
         ("lqr-van_der_pol-n3-s0", FINISHED),
         ("u_qrnet-van_der_pol-n3-s0", FINISHED),
+    ]
+
+
+def test_the_pre_launch_check_composes_each_job_as_hydra_does(monkeypatch):
+    import src.config as config
+
+    jobs = [
+        [f"arch={arch}", f"ntraj={n}", f"seed={s}", "eval.mc_radius=1.5", "records_dir=null"]
+        for arch in ("lqr", "u_qrnet")
+        for n in (3, 4)
+        for s in (0, 1)
+    ]
+    jobs += [["arch=u_qrnet", "+train.extra=1"], ["problem=burgers", "arch.neurons=8"]]
+    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
+        master = compose("config", overrides=SMALL, return_hydra_config=True)
+        full = [config._job_config(master, job) for job in jobs]
+        calls = []
+        compose_job = config._job_config
+        monkeypatch.setattr(
+            config, "_job_config", lambda c, o: calls.append(o) or compose_job(c, o)
+        )
+        fast = [make() for _, make in config._job_configs(master, jobs)]
+        compositions = list(calls)
+        with pytest.raises(Exception, match="nosuch") as hydra_error:
+            compose_job(master, ["nosuch=1"])
+        with pytest.raises(hydra_error.type, match="nosuch"):
+            [make() for _, make in config._job_configs(master, [["nosuch=1"]])]
+
+    def plain(cfg):  # the job's own settings (the hydra node differs per job by design)
+        return OmegaConf.to_container(
+            OmegaConf.masked_copy(cfg, [k for k in cfg if k != "hydra"]), resolve=True
+        )
+
+    for job, expected, got in zip(jobs, full, fast, strict=True):
+        assert plain(got) == plain(expected), job
+    # one composition per set of group choices: the two architectures of the sweep, the
+    # job with a `+` override, the one with another problem
+    assert compositions == [
+        ["arch=lqr"],
+        ["arch=u_qrnet"],
+        ["arch=u_qrnet", "+train.extra=1"],
+        ["problem=burgers"],
     ]
