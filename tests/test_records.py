@@ -12,9 +12,8 @@ from src.tracking.records import (
     export_records,
     read_record,
     read_records,
-    records_table,
 )
-from src.tracking.results import trials_table
+from src.tracking.results import records_table, trials_table
 from src.training import TrainSettings
 from src.trial import EvaluationSpec, TrialSpec, run_trial
 

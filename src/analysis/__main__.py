@@ -26,6 +26,7 @@ from src.analysis import (
     closed_loop_figure,
     eigenvalue_figure,
     final_state_figure,
+    missing_figure,
     save_figure,
     suboptimality_figure,
     training_time_figure,
@@ -33,7 +34,6 @@ from src.analysis import (
 )
 from src.analysis.claims import check_claims, claims_json, claims_markdown, protocol_notes
 from src.analysis.closed_loop import example_source, keep_model, least_stable_run, replay
-from src.analysis.figures import missing_figure
 from src.config import check_folder, config_dict, exit_invalid, hydra_cli
 from src.files import atomic_write
 from src.problems import PROBLEMS

@@ -18,27 +18,17 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
-from collections.abc import Iterable, Mapping
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pandas as pd
 
 from src.files import atomic_write
 
 log = logging.getLogger(__name__)
 
 FORMAT = "qrlab.trial-record/1"
-#: Params read into typed columns of a results table (the rest stay in the record or run).
-PARAM_COLUMNS = {
-    "arch.name": ("arch", str),
-    "problem.name": ("problem", str),
-    "ntraj": ("ntraj", int),
-    "seed": ("seed", int),
-    "train.dtype": ("dtype", str),
-    "train.max_iter": ("max_iter", int),
-}
 
 
 class RecordError(ValueError):
@@ -138,36 +128,6 @@ def read_records(directory: str | Path) -> list[dict[str, Any]]:
     if not directory.is_dir():
         return []
     return [read_record(p) for p in sorted(directory.glob("*.json"))]
-
-
-def _flatten(mapping: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    flat: dict[str, Any] = {}
-    for key, value in mapping.items():
-        if isinstance(value, Mapping):
-            flat.update(_flatten(value, f"{prefix}{key}."))
-        else:
-            flat[f"{prefix}{key}"] = value
-    return flat
-
-
-def table_row(
-    run_id: str | None, name: str, key: str, params: Mapping[str, Any], metrics: Mapping
-) -> dict[str, Any]:
-    """A results-table row: identity, the typed :data:`PARAM_COLUMNS` (``None`` where a
-    param is missing) and the metrics."""
-    row: dict[str, Any] = {"run_id": run_id, "name": name, "key": key}
-    flat = _flatten(params)
-    for param, (column, kind) in PARAM_COLUMNS.items():
-        value = flat.get(param)
-        row[column] = None if value is None else kind(value)
-    row.update({k: float(v) for k, v in metrics.items()})
-    return row
-
-
-def records_table(records: Iterable[Mapping[str, Any]]) -> pd.DataFrame:
-    """One row per record (the columns of :func:`src.tracking.results_table`)."""
-    rows = [table_row(r["run_id"], r["name"], r["key"], r["params"], r["metrics"]) for r in records]
-    return pd.DataFrame(rows)
 
 
 def export_records(tracker: Any, directory: str | Path) -> list[Path]:

@@ -3,17 +3,48 @@ trial records (:mod:`src.tracking.records`), or both."""
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Mapping
 from pathlib import Path
+from typing import Any
 
 import pandas as pd
 from mlflow.entities import RunStatus
 
-from src.tracking.records import read_records, records_table, table_row
-from src.tracking.store import TRIAL_KEY_TAG, Tracker, run_metrics
+from src.tracking.records import read_records
+from src.tracking.store import TRIAL_KEY_TAG, Tracker, flatten, run_metrics
 
+#: Params read into typed columns of a results table (the rest stay in the record or run).
+PARAM_COLUMNS = {
+    "arch.name": ("arch", str),
+    "problem.name": ("problem", str),
+    "ntraj": ("ntraj", int),
+    "seed": ("seed", int),
+    "train.dtype": ("dtype", str),
+    "train.max_iter": ("max_iter", int),
+}
 _ORDER = ["problem", "arch", "ntraj", "seed"]
 #: Metrics logged as a series (one value per L-BFGS iteration): not columns of the table.
 SERIES = ("train_loss",)
+
+
+def table_row(
+    run_id: str | None, name: str, key: str, params: Mapping[str, Any], metrics: Mapping
+) -> dict[str, Any]:
+    """A results-table row: identity, the typed :data:`PARAM_COLUMNS` (``None`` where a
+    param is missing) and the metrics."""
+    row: dict[str, Any] = {"run_id": run_id, "name": name, "key": key}
+    flat = flatten(params)
+    for param, (column, kind) in PARAM_COLUMNS.items():
+        value = flat.get(param)
+        row[column] = None if value is None else kind(value)
+    row.update({k: float(v) for k, v in metrics.items()})
+    return row
+
+
+def records_table(records: Iterable[Mapping[str, Any]]) -> pd.DataFrame:
+    """One row per record (the columns of :func:`src.tracking.results_table`)."""
+    rows = [table_row(r["run_id"], r["name"], r["key"], r["params"], r["metrics"]) for r in records]
+    return pd.DataFrame(rows)
 
 
 def results_table(tracker: Tracker) -> pd.DataFrame:
