@@ -146,15 +146,19 @@ class CheckJobs(Callback):
 
     def __init__(self, check: str) -> None:
         self.check = check
+        #: What ``check`` returned for each job, in launch order (empty under another
+        #: sweeper).
+        self.checked: list[Any] = []
 
     def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
         from hydra.utils import get_method
 
         check = get_method(self.check)
         errors = []
+        self.checked = []
         for overrides, job_config in _job_configs(config, _sweep_jobs(config)):
             try:
-                check(job_config())
+                self.checked.append(check(job_config()))
             except (ValueError, TypeError) as exc:
                 errors.append(f"{' '.join(overrides) or '(defaults)'}: {exc}")
         for error in errors:

@@ -6,12 +6,19 @@ run) and writes ``outcome.json`` in its output folder. A job whose trial raises 
 a failed run and the sweep goes on; at the end of a multirun :class:`SweepCallback` prints what
 finished, was skipped (done before) and failed, writes ``summary.json`` in the sweep folder and
 exits non-zero if anything failed. A single run that fails exits with status 1.
+
+A multirun is one MLflow run with a child run per trial (``mlflow.parentRunId``): the sweep's
+id hashes its trials' keys, so launching the same sweep again (to resume it) reattaches its
+trials to the same parent. While it runs, the launching process prints the trials done and an
+ETA (:mod:`src.progress`).
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import logging
+import os
 import sys
 from pathlib import Path
 from typing import Any
@@ -37,14 +44,20 @@ from src.config import (
 from src.data.solver import solver_settings_from_dict
 from src.evaluation.simulate import SimulationSettings
 from src.files import atomic_write
+from src.progress import SweepProgress
 from src.settings import SettingsError, check_known, settings_from_dict
 from src.tracking import Tracker, check_store, tracking_from_config
+from src.tracking.store import COMMAND_TAG, PARENT_TAG, SOURCE_ENV, SWEEP_TAG
 from src.training import TrainSettings
 from src.trial import EvaluationSpec, TrialOutcome, TrialSpec, run_trial
 
 log = logging.getLogger("src.run")
 
 OUTCOME_FILE = "outcome.json"
+#: The sweep's id and parent run, written in the sweep folder for its jobs.
+SWEEP_FILE = "sweep.json"
+#: The entry point, as MLflow's ``mlflow.source.name`` of every run it makes.
+SOURCE = "python -m src.run"
 #: The settings of ``conf/config.yaml``: its groups and its own keys.
 GROUPS = ("problem", "arch", "solver", "train", "eval", "tracking")
 RUN_SETTINGS = (
@@ -114,6 +127,7 @@ def run_job(cfg: DictConfig, spec: TrialSpec) -> TrialOutcome:
                 n_jobs=int(cfg.n_jobs),
                 progress=bool(cfg.progress),
                 records_dir=None if cfg.records_dir is None else to_absolute_path(cfg.records_dir),
+                tags=_sweep_tags(),
             )
     except Exception as exc:
         log.exception("%s failed", spec.name)
@@ -121,6 +135,27 @@ def run_job(cfg: DictConfig, spec: TrialSpec) -> TrialOutcome:
         return TrialOutcome(spec.name, spec.key(), "failed", None, error=error)
     finally:
         torch.set_num_threads(previous)
+
+
+def _sweep_tags() -> dict[str, str]:
+    """A multirun job's tags naming its sweep and parent run (from the sweep folder's
+    :data:`SWEEP_FILE`); none for a single run."""
+    hydra_cfg = HydraConfig.get()
+    if hydra_cfg.mode != RunMode.MULTIRUN:
+        return {}
+    path = Path(to_absolute_path(hydra_cfg.sweep.dir)) / SWEEP_FILE
+    if not path.exists():
+        return {}
+    sweep = json.loads(path.read_text())
+    return {PARENT_TAG: sweep["parent_run_id"], SWEEP_TAG: sweep["sweep_id"]}
+
+
+def sweep_id(keys: list[str], overrides: list[str]) -> str:
+    """A sweep's id: the hash of its trials' keys (the same trials, the same sweep, whatever
+    the order or the spelling of the command), or of its overrides where the jobs are not
+    known before launch (another sweeper than Hydra's basic one)."""
+    content = sorted(keys) if keys else sorted(overrides)
+    return hashlib.sha256(json.dumps(content).encode()).hexdigest()[:16]
 
 
 @hydra.main(config_path="../conf", config_name="config", version_base="1.3")
@@ -174,17 +209,52 @@ class SweepCallback(CheckJobs):
     """A multirun's bookkeeping in the launching process. Before any job starts, every job's
     config is checked (:class:`~src.config.CheckJobs` with :func:`check_config`): one invalid
     job stops the sweep with status 2, nothing run or recorded. Then the MLflow store is
-    created (parallel workers would otherwise race to create its tables). At the end what
-    each job did is summarised from the jobs' ``outcome.json``."""
+    created (parallel workers would otherwise race to create its tables) and the sweep's
+    parent run opened (:meth:`~src.tracking.Tracker.open_sweep`), its id and run written in
+    the sweep folder for the jobs; progress is printed as jobs end. At the end what each job
+    did is summarised from the jobs' ``outcome.json``, and the parent run closed with the
+    counts (``FAILED`` if any job failed)."""
 
     def __init__(self) -> None:
         super().__init__(check="src.run.check_config")
+        self.tracker: Tracker | None = None
+        self.parent = None
+        self.progress: SweepProgress | None = None
+
+    def __getstate__(self) -> dict[str, Any]:
+        # launchers send the callbacks to their workers, which need none of this state (a
+        # store client and a thread do not pickle)
+        return {
+            "check": self.check,
+            "checked": [],
+            "tracker": None,
+            "parent": None,
+            "progress": None,
+        }
 
     def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
         super().on_multirun_start(config, **kwargs)
-        Tracker(tracking_from_config(config))
+        os.environ.setdefault(SOURCE_ENV, SOURCE)  # the workers' runs name this entry point
+        self.tracker = Tracker(tracking_from_config(config))
+        overrides = list(config.hydra.overrides.task)
+        identity = sweep_id([spec.key() for spec in self.checked], overrides)
+        command = " ".join([SOURCE, "-m", *overrides])
+        jobs = len(self.checked)
+        self.parent = self.tracker.open_sweep(
+            identity, f"sweep-{identity[:8]}", {COMMAND_TAG: command, "jobs": jobs or "?"}
+        )
+        sweep_dir = Path(config.hydra.sweep.dir)
+        sweep_dir.mkdir(parents=True, exist_ok=True)
+        sweep = {"sweep_id": identity, "parent_run_id": self.parent.run_id, "command": command}
+        text = json.dumps(sweep, indent=2).encode()
+        atomic_write(sweep_dir / SWEEP_FILE, lambda f: f.write(text))
+        print(f"sweep {identity} (MLflow run {self.parent.run_id}): {jobs or '?'} trials")
+        if jobs:
+            self.progress = SweepProgress(sweep_dir, jobs, OUTCOME_FILE).start()
 
     def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
+        if self.progress is not None:
+            self.progress.stop()
         sweep_dir = Path(config.hydra.sweep.dir)
         outcomes = []
         for path in sorted(sweep_dir.glob(f"*/{OUTCOME_FILE}")):
@@ -205,7 +275,12 @@ class SweepCallback(CheckJobs):
         for o in outcomes:
             if o["status"] == "failed":
                 print(f"  FAILED {o['name']}: {o['error']}")
-        if counts["failed"] or missing:
+        failed = bool(counts["failed"] or missing)
+        if self.tracker is not None and self.parent is not None:
+            self.parent.log_metrics({f"trials_{status}": count for status, count in counts.items()})
+            self.parent.log_json(summary, "summary.json")
+            self.tracker.close(self.parent, failed)
+        if failed:
             sys.exit(1)
 
 

@@ -15,6 +15,7 @@ import dataclasses
 import hashlib
 import json
 import logging
+import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,7 +28,8 @@ from src.control.lqr import LQR
 from src.data.cache import Dataset, DatasetCache
 from src.data.indirect import IndirectSettings
 from src.data.solver import SolverSettings
-from src.evaluation import evaluate, monte_carlo_set
+from src.evaluation import EvaluationReport, MonteCarloSet, evaluate, monte_carlo_set
+from src.evaluation.figures import trial_figures
 from src.evaluation.simulate import SimulationSettings
 from src.models import Controller, Scaling, make_controller
 from src.models.io import load_controller_with_extra, save_controller
@@ -36,8 +38,9 @@ from src.problems.base import OptimalControlProblem
 from src.provenance import code_version
 from src.settings import SettingsError, check_fields, require
 from src.tracking import TrackedRun, Tracker, run_metrics
+from src.tracking.controller_model import save_controller_model
 from src.tracking.records import find_record, make_record, write_record
-from src.tracking.store import PROCESS_TAG
+from src.tracking.store import KIND_TAG, PROCESS_TAG
 from src.training import TrainSettings, train
 
 log = logging.getLogger(__name__)
@@ -189,11 +192,13 @@ def run_trial(
     n_jobs: int = 1,
     progress: bool = True,
     records_dir: str | Path | None = None,
+    tags: dict[str, str] | None = None,
 ) -> TrialOutcome:
     """Run ``spec`` unless a finished run of its key exists, as a run in ``tracker``.
 
     With ``records_dir``, a trial with a record there (:mod:`src.tracking.records`) counts
-    as finished too, and a trial that finishes writes its record there.
+    as finished too, and a trial that finishes writes its record there. ``tags``: more tags
+    of a new run (a sweep's parent run and id).
 
     A trial that raises is recorded as a failed run (the error as its tag and ``error.txt``)
     and returned as a ``failed`` outcome; an interrupt propagates (the run is marked killed).
@@ -203,7 +208,9 @@ def run_trial(
     outcome, nothing done.
     """
     with tracker.trial_lock(spec.key()):
-        return _run_unless_done(spec, tracker, cache_dir, models_dir, n_jobs, progress, records_dir)
+        return _run_unless_done(
+            spec, tracker, cache_dir, models_dir, n_jobs, progress, records_dir, tags or {}
+        )
 
 
 def _run_unless_done(
@@ -214,6 +221,7 @@ def _run_unless_done(
     n_jobs: int,
     progress: bool,
     records_dir: str | Path | None,
+    extra_tags: dict[str, str],
 ) -> TrialOutcome:
     key = spec.key()
     record = None if records_dir is None else find_record(records_dir, spec.name, key)
@@ -232,9 +240,11 @@ def _run_unless_done(
             spec.name, key, "running", live.info.run_id, error=f"running in process {where}"
         )
     tags = {
+        KIND_TAG: "trial",
         "arch": spec.arch["name"],
         "problem": spec.problem["name"],
         "model_key": spec.model_key(),
+        **extra_tags,
     }
     run = None
     try:
@@ -270,12 +280,12 @@ def _execute(
     lqr = solve_lqr(problem)
     ev = spec.evaluation
 
-    def data_set(split: str, seed: int, ntraj: int):
+    def data_set(split: str, seed: int, ntraj: int) -> tuple[Dataset, Path]:
         cache = DatasetCache(cache_dir, problem, split, seed, spec.solver)
-        return cache.get(ntraj, n_jobs=n_jobs, progress=progress)[0]
+        return cache.get(ntraj, n_jobs=n_jobs, progress=progress)
 
     start = time.perf_counter()
-    train_set = data_set("train", spec.seed, spec.ntraj)
+    train_set, train_path = data_set("train", spec.seed, spec.ntraj)
     sets_key = (
         str(cache_dir.resolve()),
         json.dumps(spec.problem, sort_keys=True),
@@ -287,7 +297,7 @@ def _execute(
         ev.mc_radius,
     )
     if sets_key not in _EVALUATION_SETS:
-        test_set = data_set("test", ev.test_seed, ev.test_ntraj)
+        test_set, test_path = data_set("test", ev.test_seed, ev.test_ntraj)
         mc_set = monte_carlo_set(
             problem,
             cache_dir,
@@ -299,9 +309,10 @@ def _execute(
             progress=progress,
         )
         _EVALUATION_SETS.clear()  # one pair kept: a sweep's trials share theirs
-        _EVALUATION_SETS[sets_key] = test_set, mc_set
-    test_set, mc_set = _EVALUATION_SETS[sets_key]
+        _EVALUATION_SETS[sets_key] = test_set, test_path, mc_set
+    test_set, test_path, mc_set = _EVALUATION_SETS[sets_key]
     seconds_data = time.perf_counter() - start
+    _log_datasets(run, problem.name, (train_set, train_path), (test_set, test_path), mc_set)
     model, training, model_path, reused = trained_model(spec, problem, lqr, train_set, models_dir)
     run.log_tags({"model_reused": reused})
     report = evaluate(problem, model, test_set, mc_set, ev.simulation)
@@ -314,6 +325,10 @@ def _execute(
     run.log_metrics(metrics)
     run.log_metric_history("train_loss", history)
     run.log_artifact(model_path, "model")
+    trained_history = history if training.get("iterations") else []  # LQR is not trained
+    _log_pictures_and_controller(
+        run, spec, problem, lqr, model, report, mc_set, trained_history, test_set
+    )
     sim = report.simulation
     result = {
         "name": spec.name,
@@ -334,6 +349,64 @@ def _execute(
     }
     run.log_json(result, "result.json")
     return result
+
+
+def _log_datasets(
+    run: TrackedRun,
+    problem: str,
+    train: tuple[Dataset, Path],
+    test: tuple[Dataset, Path],
+    monte_carlo: MonteCarloSet,
+) -> None:
+    """The trial's three sets as MLflow dataset inputs, each named by its split, seed and
+    size and identified by its cache key's digest and size (:attr:`Dataset.digest`)."""
+    for context, (dataset, path) in (("training", train), ("test", test)):
+        meta = dataset.metadata
+        run.log_dataset(
+            f"{problem}-{meta['key']['split']}-s{meta['key']['seed']}-n{dataset.n_trajectories}",
+            dataset.digest,
+            context,
+            str(path),
+            {"trajectories": dataset.n_trajectories, "points": dataset.n_points},
+        )
+    meta = monte_carlo.metadata
+    run.log_dataset(
+        f"{problem}-montecarlo-s{monte_carlo.seed}-n{len(monte_carlo.x0)}-r{monte_carlo.radius:g}",
+        Dataset.digest_of(meta),
+        "monte_carlo",
+        str(monte_carlo.path),
+        {"initial_conditions": len(monte_carlo.x0), "radius": monte_carlo.radius},
+    )
+
+
+def _log_pictures_and_controller(
+    run: TrackedRun,
+    spec: TrialSpec,
+    problem: OptimalControlProblem,
+    lqr: LQR,
+    model: Controller,
+    report: EvaluationReport,
+    mc_set: MonteCarloSet,
+    history: list[float],
+    test_set: Dataset,
+) -> None:
+    """The trial's pictures (``figures/``) and its controller as an MLflow model
+    (``controller/``, :mod:`src.tracking.controller_model`)."""
+    figures = trial_figures(
+        problem,
+        model,
+        report,
+        mc_set,
+        history,
+        np.linalg.eigvals(lqr.closed_loop_matrix),
+        spec.evaluation.simulation,
+        spec.name,
+    )
+    for name, figure in figures.items():
+        run.log_figure(figure, f"figures/{name}")
+    with tempfile.TemporaryDirectory() as work:
+        path = save_controller_model(model, Path(work, "controller"), test_set.x[:3])
+        run.log_artifacts(path, "controller")
 
 
 def _is_number(value: Any) -> bool:

@@ -146,7 +146,7 @@ def test_a_trial_logs_params_metrics_and_artifacts(tmp_path, cache_dir):
     assert run.data.tags["mlflow.source.git.commit"] == commit
     assert run.data.tags["qrlab.git_dirty"] in ("True", "False")
     artifacts = {a.path for a in tracker.client.list_artifacts(outcome.run_id)}
-    assert artifacts == {"model", "result.json"}
+    assert artifacts == {"controller", "figures", "model", "result.json"}
     result = json.loads(
         Path(
             tracker.client.download_artifacts(outcome.run_id, "result.json", str(tmp_path))
@@ -233,7 +233,7 @@ def test_a_sweep_logs_every_trial_a_rerun_skips_them_and_workers_change_nothing(
     serial.mkdir()
     sweep = ("arch=u_qrnet,lqr", "ntraj=3,4")
     done = _sweep(parallel, *sweep, "hydra.launcher.n_jobs=2", cache_dir=cache_dir)
-    assert done.returncode == 0, done.stderr[-3000:]
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
     assert "4 finished, 0 skipped" in done.stdout
     assert re.search(r"Joblib\.Parallel\(n_jobs=2,.* is launching 4 jobs", done.stdout)
     tracker = Tracker(TrackingSettings(f"sqlite:///{parallel}/mlflow.db"))
@@ -248,11 +248,26 @@ def test_a_sweep_logs_every_trial_a_rerun_skips_them_and_workers_change_nothing(
     assert all(np.isfinite(r.data.metrics["u_relative_mean_l2"]) for r in runs)
     assert (parallel / "data" / "models").is_dir() and (parallel / "mlartifacts").is_dir()
     assert _summary(parallel)["counts"] == {"finished": 4, "skipped": 0, "running": 0, "failed": 0}
+    # one parent run, the trials its children, each with its pictures and controller
+    (parent,) = tracker.runs_of_kind("sweep")
+    assert parent.info.status == FINISHED and parent.data.metrics["trials_finished"] == 4
+    assert parent.data.tags["qrlab.command"].startswith("python -m src.run -m ")
+    assert "arch=u_qrnet,lqr" in parent.data.tags["qrlab.command"]
+    for run in runs:
+        assert run.data.tags["mlflow.parentRunId"] == parent.info.run_id
+        assert run.data.tags["qrlab.sweep_id"] == parent.data.tags["qrlab.sweep_id"]
+        assert run.data.tags["mlflow.source.name"] == "python -m src.run"
+        artifacts = {a.path for a in tracker.client.list_artifacts(run.info.run_id)}
+        assert artifacts == {"controller", "figures", "model", "result.json"}
+    assert "[sweep] 4/4 trials done (4 run, 0 skipped, 0 failed)" in done.stdout
 
     rerun = _sweep(parallel, *sweep, cache_dir=cache_dir)
     assert rerun.returncode == 0, rerun.stderr[-3000:]
     assert "0 finished, 4 skipped" in rerun.stdout
     assert len(tracker.runs()) == 4
+    (reattached,) = tracker.runs_of_kind("sweep")  # the same sweep: the same parent
+    assert reattached.info.run_id == parent.info.run_id
+    assert reattached.info.status == FINISHED and reattached.data.metrics["trials_skipped"] == 4
 
     one_worker = _sweep(serial, *sweep, "hydra.launcher.n_jobs=1", cache_dir=cache_dir)
     assert one_worker.returncode == 0, one_worker.stderr[-3000:]

@@ -1,9 +1,8 @@
 """Aggregation over trials and the paper's figures (`sec: numerical results`), from the
 results table of the finished runs (:func:`src.tracking.results_table`)."""
 
-from src.analysis.aggregate import architecture_summary, trial_statistics
+from src.analysis.aggregate import architecture_summary, headline_metrics, trial_statistics
 from src.analysis.figures import (
-    closed_loop_figure,
     eigenvalue_figure,
     final_state_figure,
     missing_figure,
@@ -11,12 +10,14 @@ from src.analysis.figures import (
     suboptimality_figure,
     training_time_figure,
 )
+from src.evaluation.figures import closed_loop_figure
 
 __all__ = [
     "architecture_summary",
     "closed_loop_figure",
     "eigenvalue_figure",
     "final_state_figure",
+    "headline_metrics",
     "missing_figure",
     "save_figure",
     "suboptimality_figure",

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -54,3 +56,31 @@ def architecture_summary(table: pd.DataFrame) -> pd.DataFrame:
             }
         )
     return pd.DataFrame(rows)
+
+
+#: The columns of :func:`architecture_summary` that are headline metrics.
+HEADLINE = (
+    "trials",
+    "median_relative_error",
+    "median_train_seconds",
+    "fraction_locally_stable",
+    "fraction_mc_stable",
+    "median_mean_extra_cost_stable",
+)
+
+
+def headline_metrics(summary: pd.DataFrame, verdicts: Sequence[str] = ()) -> dict[str, Any]:
+    """The summary's headline numbers as ``{arch: {"n<size>": {column: value}}}`` (NaN as
+    ``None``), with the count of claims per verdict under ``"claims"``: the ``metrics.json``
+    that ``dvc metrics show`` and ``dvc metrics diff`` read."""
+    metrics: dict[str, Any] = {}
+    for row in summary.itertuples(index=False):
+        values = {}
+        for column in HEADLINE:
+            value = float(getattr(row, column))
+            values[column] = None if math.isnan(value) else value
+        values["trials"] = int(row.trials)
+        metrics.setdefault(str(row.arch), {})[f"n{int(row.ntraj)}"] = values
+    if verdicts:
+        metrics["claims"] = {v: sum(x == v for x in verdicts) for v in sorted(set(verdicts))}
+    return metrics

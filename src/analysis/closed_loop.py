@@ -21,15 +21,14 @@ import pandas as pd
 
 from src.analysis.aggregate import REFERENCE_ARCH
 from src.evaluation import ClosedLoop
+from src.evaluation.figures import DENSE_POINTS
+from src.evaluation.monte_carlo import worst_index
 from src.evaluation.simulate import SimulatedTrajectory, SimulationSettings, simulate
 from src.models.io import load_controller
 from src.problems import make_problem
 from src.problems.base import OptimalControlProblem
 from src.tracking import Tracker
-from src.tracking.records import find_record, worst_index
-
-#: Points drawn per integrator step: the heat map is resolved in time, not in step-long blocks.
-DENSE_POINTS = 10
+from src.tracking.records import find_record
 
 
 @dataclass(frozen=True)

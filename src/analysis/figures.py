@@ -1,5 +1,6 @@
 """The paper's figures (protocol §5) as matplotlib figures: Fig. 1 (a closed-loop
-simulation) and the result figures 2–5, one marker per model.
+simulation, drawn by :func:`src.evaluation.figures.closed_loop_figure`) and the result
+figures 2–5, one marker per model.
 
 Built on :class:`matplotlib.figure.Figure` directly (no pyplot state), so they can be made in
 worker processes and tests without a display.
@@ -159,40 +160,6 @@ def suboptimality_figure(table: pd.DataFrame) -> Figure:
         True,
         "LQR",
     )
-
-
-def closed_loop_figure(
-    t: np.ndarray,
-    x: np.ndarray,
-    u: np.ndarray,
-    nodes: np.ndarray | None = None,
-    title: str = "",
-) -> Figure:
-    """Fig. 1: a closed-loop simulation — the state ``x`` ``(T, n)`` over time as a heat map
-    over the spatial ``nodes`` of a discretised PDE (zero boundary values added at ±1), or
-    its components against time without nodes — and the control ``u`` ``(T, m)`` below."""
-    fig = Figure(figsize=(8, 6), layout="constrained")
-    top, bottom = fig.subplots(2, 1, sharex=True, height_ratios=[2, 1])
-    if nodes is not None:
-        xi = np.concatenate([[1.0], nodes, [-1.0]])
-        X = np.pad(x, ((0, 0), (1, 1)))
-        order = np.argsort(xi)
-        mesh = top.pcolormesh(t, xi[order], X[:, order].T, shading="nearest", cmap="RdBu_r")
-        fig.colorbar(mesh, ax=top, label="X(t, ξ)")
-        top.set_ylabel("ξ")
-    else:
-        for j in range(x.shape[1]):
-            top.plot(t, x[:, j], label=f"x{j + 1}")
-        top.set_ylabel("state")
-        top.legend(fontsize="small")
-    for k in range(u.shape[1]):
-        bottom.plot(t, u[:, k], label=f"u{k + 1}")
-    bottom.set_xlabel("t")
-    bottom.set_ylabel("control")
-    bottom.legend(fontsize="small")
-    if title:
-        top.set_title(title)
-    return fig
 
 
 def missing_figure(title: str, reason: str) -> Figure:

@@ -87,6 +87,19 @@ class Dataset:
     def arrays(self) -> dict[str, np.ndarray]:
         return {k: getattr(self, k) for k in self.ARRAYS}
 
+    @property
+    def digest(self) -> str:
+        """What identifies the set's content: its cache key's digest and its number of
+        trajectories (a set of ``N`` is its key's first ``N``); ``""`` outside the cache."""
+        return self.digest_of(self.metadata)
+
+    @staticmethod
+    def digest_of(metadata: dict[str, Any]) -> str:
+        """:attr:`digest` from a set's ``metadata``."""
+        if "key" not in metadata or "ntraj" not in metadata:
+            return ""
+        return f"{key_digest(metadata['key'])}-n{metadata['ntraj']}"
+
 
 def cache_key(
     problem: OptimalControlProblem,

@@ -46,6 +46,13 @@ class MonteCarloSet:
         return cls(dataset.x0, dataset.V[first], float(radius), int(seed), path, dataset.metadata)
 
 
+def worst_index(final_norm: Any) -> int:
+    """The Monte Carlo initial condition with the largest final norm (a NaN one, from a
+    failed integration, counting as the largest)."""
+    norms = np.asarray(final_norm, dtype=float)
+    return int(np.argmax(np.where(np.isnan(norms), np.inf, norms)))
+
+
 def monte_carlo_set(
     problem: OptimalControlProblem,
     cache_dir: str | Path,

@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from src.evaluation.monte_carlo import worst_index
 from src.files import atomic_write
 
 log = logging.getLogger(__name__)
@@ -44,13 +45,6 @@ def _jsonable(value: Any) -> Any:
     if hasattr(value, "tolist"):
         return value.tolist()
     raise TypeError(f"not JSON serialisable: {type(value).__name__}")
-
-
-def worst_index(final_norm: Any) -> int:
-    """The Monte Carlo initial condition with the largest final norm (a NaN one, from a
-    failed integration, counting as the largest)."""
-    norms = np.asarray(final_norm, dtype=float)
-    return int(np.argmax(np.where(np.isnan(norms), np.inf, norms)))
 
 
 def record_path(directory: str | Path, name: str, key: str) -> Path:

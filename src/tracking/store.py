@@ -10,6 +10,7 @@ with the error, never dropped.
 from __future__ import annotations
 
 import contextlib
+import getpass
 import json
 import logging
 import math
@@ -19,7 +20,7 @@ import sqlite3
 import sys
 import time
 import traceback
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,10 +28,20 @@ from typing import Any, ClassVar
 from urllib.parse import urlparse
 
 os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
+# a sweep worker's log is read line by line: no progress bars of artifact transfers
+os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")
 
 from mlflow import MlflowClient
-from mlflow.entities import Metric, Param, Run, RunStatus, RunTag
+from mlflow.entities import Dataset, DatasetInput, InputTag, Metric, Param, Run, RunStatus, RunTag
 from mlflow.exceptions import MlflowException
+from mlflow.utils.mlflow_tags import (
+    MLFLOW_DATASET_CONTEXT,
+    MLFLOW_GIT_COMMIT,
+    MLFLOW_PARENT_RUN_ID,
+    MLFLOW_SOURCE_NAME,
+    MLFLOW_SOURCE_TYPE,
+    MLFLOW_USER,
+)
 
 from src.files import exclusive_lock
 from src.provenance import code_version
@@ -43,7 +54,20 @@ TRIAL_KEY_TAG = "qrlab.trial_key"
 #: The tag holding the error of a failed run.
 ERROR_TAG = "qrlab.error"
 #: MLflow's tag of the commit the run's code is at (the UI's version column).
-COMMIT_TAG = "mlflow.source.git.commit"
+COMMIT_TAG = MLFLOW_GIT_COMMIT
+#: MLflow's tag of a child run's parent (the UI nests children under it).
+PARENT_TAG = MLFLOW_PARENT_RUN_ID
+#: What a run is: ``trial`` (one trained and tested model), ``sweep`` (a multirun, the
+#: parent of its trials) or ``analysis`` (tables, figures and claims over trials).
+KIND_TAG = "qrlab.kind"
+#: The tag of a sweep's id (on the sweep's run and on each of its trials).
+SWEEP_TAG = "qrlab.sweep_id"
+#: The command line that started a sweep or an analysis.
+COMMAND_TAG = "qrlab.command"
+#: The experiment tag by which MLflow's UI (3.x) shows an experiment as a model-training
+#: one (its runs) rather than as a GenAI one (its traces).
+EXPERIMENT_KIND_TAG = "mlflow.experimentKind"
+EXPERIMENT_KIND = "custom_model_development"
 #: Whether the checkout had uncommitted changes (``True``/``False``; absent outside git).
 DIRTY_TAG = "qrlab.git_dirty"
 #: Where a run's process lives: ``<host>:<pid>:<start>`` (its start time in clock ticks since
@@ -121,10 +145,19 @@ def flatten(mapping: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
 
 
 class TrackedRun:
-    """An open MLflow run: batched params and metrics, files and JSON as artifacts."""
+    """An open MLflow run: batched params and metrics, files and JSON as artifacts.
 
-    def __init__(self, client: MlflowClient, run: Run) -> None:
+    ``lock(name)``: the store's lock of that name (:meth:`Tracker._lock`), which serialises
+    what MLflow's stores do not make safe between processes."""
+
+    def __init__(
+        self,
+        client: MlflowClient,
+        run: Run,
+        lock: Callable[[str], contextlib.AbstractContextManager[None]] | None = None,
+    ) -> None:
         self.client, self.run_id = client, run.info.run_id
+        self._lock = lock or (lambda name: contextlib.nullcontext())
 
     def log_params(self, params: Mapping[str, Any]) -> None:
         entries = [
@@ -159,6 +192,42 @@ class TrackedRun:
 
     def log_artifact(self, path: str | Path, artifact_path: str | None = None) -> None:
         self.client.log_artifact(self.run_id, str(path), artifact_path)
+
+    def log_artifacts(self, directory: str | Path, artifact_path: str | None = None) -> None:
+        """The files of ``directory`` under ``artifact_path``."""
+        self.client.log_artifacts(self.run_id, str(directory), artifact_path)
+
+    def log_dataset(
+        self,
+        name: str,
+        digest: str,
+        context: str,
+        source: str,
+        profile: Mapping[str, Any] | None = None,
+    ) -> None:
+        """A data set the run used, as an MLflow dataset input (the runs table's Dataset
+        column): ``context`` ``training``, ``test``, …; ``digest`` what identifies its
+        content (at most 36 characters, MLflow's limit)."""
+        dataset = Dataset(
+            name=name,
+            digest=digest[:36],
+            source_type="local",
+            source=json.dumps({"uri": source}),
+            profile=json.dumps(dict(profile or {}), default=_jsonable),
+        )
+        inputs = [DatasetInput(dataset, [InputTag(MLFLOW_DATASET_CONTEXT, context)])]
+        # MLflow's SQL store inserts a data set it has not seen without a lock: two trials
+        # logging the same set at once collide on its unique key. Serialised here on one
+        # machine; elsewhere the loser retries once, when the set is in the store
+        with self._lock("datasets"):
+            try:
+                self.client.log_inputs(self.run_id, datasets=inputs)
+            except MlflowException:
+                self.client.log_inputs(self.run_id, datasets=inputs)
+
+    def log_figure(self, figure: Any, name: str) -> None:
+        """A matplotlib figure as the PNG artifact ``name``."""
+        self.client.log_figure(self.run_id, figure, name)
 
     def log_json(self, data: Any, name: str) -> None:
         """``data`` as the JSON artifact ``name`` (NaN written as ``NaN``, as Python reads)."""
@@ -236,9 +305,14 @@ class Tracker:
             self.client = MlflowClient(tracking_uri=settings.uri)
             self.experiment_id = self._experiment_id()
         if create:
+            experiment = self.client.get_experiment(self.experiment_id)
+            if experiment.tags.get(EXPERIMENT_KIND_TAG) != EXPERIMENT_KIND:
+                self.client.set_experiment_tag(
+                    self.experiment_id, EXPERIMENT_KIND_TAG, EXPERIMENT_KIND
+                )
             # MLflow makes a local artifact root only with the first artifact; a sweep whose
             # trials are all recorded before logs none, and its output folder must exist
-            root = urlparse(self.client.get_experiment(self.experiment_id).artifact_location)
+            root = urlparse(experiment.artifact_location)
             if root.scheme == "file":
                 Path(root.path).mkdir(parents=True, exist_ok=True)
 
@@ -287,16 +361,28 @@ class Tracker:
             return experiment.experiment_id
 
     def runs(self, key: str | None = None, status: str | None = None) -> list[Run]:
-        """Runs of the experiment (of trial ``key`` and/or with ``status``), newest first."""
+        """Trial runs of the experiment (of trial ``key`` and/or with ``status``), newest
+        first; sweep and analysis runs, which have no trial key, are not among them."""
         filters = []
         if key is not None:
             filters.append(f"tags.`{TRIAL_KEY_TAG}` = '{key}'")
         if status is not None:
             filters.append(f"attributes.status = '{status}'")
+        runs = self.client.search_runs(
+            [self.experiment_id],
+            filter_string=" and ".join(filters),
+            order_by=["attributes.start_time DESC"],
+            max_results=50_000,
+        )
+        return [run for run in runs if TRIAL_KEY_TAG in run.data.tags]
+
+    def runs_of_kind(self, kind: str) -> list[Run]:
+        """The experiment's runs of :data:`KIND_TAG` ``kind`` (``sweep``, ``analysis``),
+        newest first."""
         return list(
             self.client.search_runs(
                 [self.experiment_id],
-                filter_string=" and ".join(filters),
+                filter_string=f"tags.`{KIND_TAG}` = '{kind}'",
                 order_by=["attributes.start_time DESC"],
                 max_results=50_000,
             )
@@ -321,22 +407,20 @@ class Tracker:
 
     @contextmanager
     def start(
-        self, key: str, run_name: str, tags: Mapping[str, Any] | None = None
+        self, key: str | None, run_name: str, tags: Mapping[str, Any] | None = None
     ) -> Iterator[TrackedRun]:
-        """A new run of trial ``key``: ``FINISHED`` when the block ends, ``FAILED`` with the
-        error (tag and ``error.txt``) when it raises; the exception propagates. The run is
-        tagged with the commit of the code (:func:`src.provenance.code_version`) and with this
-        process (:data:`PROCESS_TAG`)."""
-        code = code_version()
+        """A new run (of trial ``key``, if given): ``FINISHED`` when the block ends, ``FAILED``
+        with the error (tag and ``error.txt``) when it raises; the exception propagates. The
+        run carries :func:`standard_tags` and this process (:data:`PROCESS_TAG`)."""
         all_tags = {
-            TRIAL_KEY_TAG: key,
+            **({TRIAL_KEY_TAG: key} if key is not None else {}),
             PROCESS_TAG: this_process(),
-            **({COMMIT_TAG: code["commit"], DIRTY_TAG: code["dirty"]} if code["commit"] else {}),
+            **standard_tags(),
             **(tags or {}),
         }
         all_tags = {k: str(v) for k, v in all_tags.items()}
         run = self.client.create_run(self.experiment_id, tags=all_tags, run_name=run_name)
-        tracked = TrackedRun(self.client, run)
+        tracked = TrackedRun(self.client, run, self._lock)
         try:
             yield tracked
         except BaseException as exc:
@@ -351,6 +435,74 @@ class Tracker:
                 self.client.set_terminated(run.info.run_id, RunStatus.to_string(status))
             raise
         self.client.set_terminated(run.info.run_id, RunStatus.to_string(RunStatus.FINISHED))
+
+    def open_sweep(self, sweep_id: str, run_name: str, tags: Mapping[str, Any]) -> TrackedRun:
+        """The parent run of sweep ``sweep_id``, marked running: the one a previous launch
+        of the same sweep made (a resumed sweep reattaches to it), else a new one. Close it
+        with :meth:`close`."""
+        with self._lock(f"sweep-{self.experiment_id}-{sweep_id}"):
+            found = self.client.search_runs(
+                [self.experiment_id],
+                filter_string=f"tags.`{SWEEP_TAG}` = '{sweep_id}' and tags.`{KIND_TAG}` = 'sweep'",
+                order_by=["attributes.start_time ASC"],
+                max_results=1,
+            )
+            all_tags = {
+                KIND_TAG: "sweep",
+                SWEEP_TAG: sweep_id,
+                PROCESS_TAG: this_process(),
+                **standard_tags(),
+                **tags,
+            }
+            if found:
+                run = found[0]
+                self.client.update_run(run.info.run_id, RunStatus.to_string(RunStatus.RUNNING))
+                tracked = TrackedRun(self.client, run, self._lock)
+                tracked.log_tags(all_tags)
+                return tracked
+            run = self.client.create_run(
+                self.experiment_id,
+                tags={k: str(v) for k, v in all_tags.items()},
+                run_name=run_name,
+            )
+            return TrackedRun(self.client, run, self._lock)
+
+    def close(self, run: TrackedRun, failed: bool) -> None:
+        """End ``run``: ``FAILED`` or ``FINISHED``."""
+        status = RunStatus.FAILED if failed else RunStatus.FINISHED
+        self.client.set_terminated(run.run_id, RunStatus.to_string(status))
+
+
+def standard_tags() -> dict[str, str]:
+    """MLflow's own tags of a run that fill the UI's columns: the source (``mlflow.source.*``),
+    the user and, in a git checkout, the commit (:func:`src.provenance.code_version`) with
+    whether it had uncommitted changes."""
+    code = code_version()
+    tags = {
+        MLFLOW_SOURCE_NAME: source_name(),
+        MLFLOW_SOURCE_TYPE: "LOCAL",
+        MLFLOW_USER: getpass.getuser(),
+    }
+    if code["commit"]:
+        tags.update({COMMIT_TAG: code["commit"], DIRTY_TAG: str(code["dirty"])})
+    return tags
+
+
+def source_name() -> str:
+    """The entry point of this process as a command (``python -m src.run``), from the
+    module ``python -m`` ran, else the script; a worker process of a launcher reads its
+    parent's from ``QRLAB_SOURCE`` (set by :func:`src.run.main`)."""
+    if os.environ.get(SOURCE_ENV):
+        return os.environ[SOURCE_ENV]
+    main = sys.modules.get("__main__")
+    spec = getattr(main, "__spec__", None)
+    if spec is not None and spec.name:
+        return f"python -m {spec.name.removesuffix('.__main__')}"
+    return Path(sys.argv[0]).name if sys.argv and sys.argv[0] else "python"
+
+
+#: The environment variable that hands a launcher's entry point to its workers.
+SOURCE_ENV = "QRLAB_SOURCE"
 
 
 def check_store(settings: TrackingSettings, create: bool = True) -> None:

@@ -1,0 +1,172 @@
+"""Pictures of one trial's evaluation (protocol §4): the closed-loop spectrum at the
+equilibrium, the Monte Carlo final norms, the worst Monte Carlo trajectory (Fig. 1's kind) and
+the training loss.
+
+Built on :class:`matplotlib.figure.Figure` directly (no pyplot state), so they can be drawn in
+sweep workers and tests without a display.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from src.evaluation.closed_loop import ClosedLoop
+from src.evaluation.monte_carlo import STABILITY_THRESHOLD, MonteCarloSet, worst_index
+from src.evaluation.simulate import Simulation, SimulationSettings, simulate
+from src.evaluation.suite import EvaluationReport
+from src.models import Controller
+from src.problems.base import OptimalControlProblem
+
+#: Points drawn per integrator step of a replayed trajectory (resolved in time, not in
+#: step-long blocks).
+DENSE_POINTS = 10
+
+
+def closed_loop_figure(
+    t: np.ndarray,
+    x: np.ndarray,
+    u: np.ndarray,
+    nodes: np.ndarray | None = None,
+    title: str = "",
+) -> Figure:
+    """Fig. 1: a closed-loop simulation — the state ``x`` ``(T, n)`` over time as a heat map
+    over the spatial ``nodes`` of a discretised PDE (zero boundary values added at ±1), or
+    its components against time without nodes — and the control ``u`` ``(T, m)`` below."""
+    fig = Figure(figsize=(8, 6), layout="constrained")
+    top, bottom = fig.subplots(2, 1, sharex=True, height_ratios=[2, 1])
+    if nodes is not None:
+        xi = np.concatenate([[1.0], nodes, [-1.0]])
+        X = np.pad(x, ((0, 0), (1, 1)))
+        order = np.argsort(xi)
+        mesh = top.pcolormesh(t, xi[order], X[:, order].T, shading="nearest", cmap="RdBu_r")
+        fig.colorbar(mesh, ax=top, label="X(t, ξ)")
+        top.set_ylabel("ξ")
+    else:
+        for j in range(x.shape[1]):
+            top.plot(t, x[:, j], label=f"x{j + 1}")
+        top.set_ylabel("state")
+        top.legend(fontsize="small")
+    for k in range(u.shape[1]):
+        bottom.plot(t, u[:, k], label=f"u{k + 1}")
+    bottom.set_xlabel("t")
+    bottom.set_ylabel("control")
+    bottom.legend(fontsize="small")
+    if title:
+        top.set_title(title)
+    return fig
+
+
+def spectrum_figure(
+    eigenvalues: np.ndarray, reference: np.ndarray | None = None, title: str = ""
+) -> Figure:
+    """The eigenvalues of the closed-loop Jacobian at the equilibrium in the complex plane
+    (protocol §4.2), with LQR's ``A - BK`` as the ``reference`` where given."""
+    fig = Figure(figsize=(6, 4.5), layout="constrained")
+    ax = fig.add_subplot()
+    if reference is not None:
+        ref = np.asarray(reference, dtype=complex)
+        ax.scatter(ref.real, ref.imag, s=40, facecolors="none", edgecolors="gray", label="LQR")
+    values = np.asarray(eigenvalues, dtype=complex)
+    if values.size:
+        ax.scatter(values.real, values.imag, s=12, color="C0", label="closed loop")
+    ax.axvline(0.0, color="black", lw=0.8)
+    ax.set_xlabel("Re λ")
+    ax.set_ylabel("Im λ")
+    ax.legend(fontsize="small")
+    ax.set_title(title or "closed-loop eigenvalues at the equilibrium")
+    return fig
+
+
+def final_norm_figure(
+    final_norm: Sequence[float],
+    status: Sequence[str],
+    threshold: float = STABILITY_THRESHOLD,
+    title: str = "",
+) -> Figure:
+    """The final norm ``‖x(t_f) - x_f‖`` of each Monte Carlo initial condition (protocol §4.3),
+    one marker per IC, coloured by how its simulation ended, with the threshold line."""
+    fig = Figure(figsize=(7, 4), layout="constrained")
+    ax = fig.add_subplot()
+    norms = np.asarray(final_norm, dtype=float)
+    shown = np.where(np.isfinite(norms) & (norms > 0), norms, np.nan)
+    status = np.asarray(status)
+    for i, kind in enumerate(sorted(set(status.tolist()))):
+        where = np.flatnonzero(status == kind)
+        ax.scatter(where, shown[where], s=14, color=f"C{i}", label=kind)
+    ax.axhline(threshold, color="red", lw=1, ls="--", label=f"threshold {threshold:g}")
+    ax.set_yscale("log")
+    ax.set_xlabel("Monte Carlo initial condition")
+    ax.set_ylabel("final norm ‖x(t_f) - x_f‖")
+    ax.legend(fontsize="small")
+    ax.set_title(title or "Monte Carlo final norms")
+    return fig
+
+
+def loss_figure(history: Sequence[float], title: str = "") -> Figure:
+    """The training loss per L-BFGS iteration."""
+    fig = Figure(figsize=(6, 4), layout="constrained")
+    ax = fig.add_subplot()
+    loss = np.asarray(history, dtype=float)
+    ax.semilogy(np.arange(1, loss.size + 1), loss)
+    ax.set_xlabel("L-BFGS iteration")
+    ax.set_ylabel("training loss")
+    ax.set_title(title or "training loss")
+    return fig
+
+
+def worst_trajectory_figure(
+    problem: OptimalControlProblem,
+    controller: Controller,
+    monte_carlo: MonteCarloSet,
+    simulation: Simulation,
+    settings: SimulationSettings | None = None,
+    title: str = "",
+) -> Figure:
+    """The closed loop from the Monte Carlo initial condition with the largest final norm,
+    simulated again with its trajectory recorded (Fig. 1's picture for one model)."""
+    index = worst_index(simulation.final_norm)
+    replay = simulate(
+        ClosedLoop.feedback(problem, controller),
+        monte_carlo.x0[index][None, :],
+        settings,
+        record=True,
+        dense_points=DENSE_POINTS,
+    )
+    trajectory = replay.trajectories[0]
+    heading = f"Monte Carlo IC {index}: {replay.status[0]}, final norm {replay.final_norm[0]:.2e}"
+    return closed_loop_figure(
+        trajectory.t,
+        trajectory.x,
+        trajectory.u,
+        getattr(problem, "xi", None),
+        f"{title}: {heading}" if title else heading,
+    )
+
+
+def trial_figures(
+    problem: OptimalControlProblem,
+    controller: Controller,
+    report: EvaluationReport,
+    monte_carlo: MonteCarloSet,
+    loss_history: Sequence[float],
+    reference_eigenvalues: np.ndarray | None = None,
+    settings: SimulationSettings | None = None,
+    title: str = "",
+) -> dict[str, Figure]:
+    """A trial's pictures by file name: ``spectrum.png``, ``monte_carlo_final_norms.png``,
+    ``worst_trajectory.png`` and (a trained model) ``training_loss.png``."""
+    figures = {
+        "spectrum.png": spectrum_figure(report.linear.eigenvalues, reference_eigenvalues, title),
+        "monte_carlo_final_norms.png": final_norm_figure(
+            report.simulation.final_norm, report.simulation.status, title=title
+        ),
+        "worst_trajectory.png": worst_trajectory_figure(
+            problem, controller, monte_carlo, report.simulation, settings, title
+        ),
+    }
+    if len(loss_history):
+        figures["training_loss.png"] = loss_figure(loss_history, title)
+    return figures
