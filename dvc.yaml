@@ -122,15 +122,26 @@ stages:
         - src/config.py
         - conf/analysis.yaml
       outs:
-        - experiments/${key}/results.csv: {cache: false}
         - experiments/${key}/training_time.csv: {cache: false}
         - experiments/${key}/summary.csv: {cache: false}
         - experiments/${key}/claims.md: {cache: false}
         - experiments/${key}/claims.json: {cache: false}
-        - experiments/${key}/fig1_closed_loop.png: {cache: false}
         - experiments/${key}/fig1:   # Fig. 1's model, kept to redraw it from a clone
             cache: false
             persist: true
+      # dvc metrics show / diff: the headline numbers per architecture and size
+      metrics:
+        - experiments/${key}/metrics.json: {cache: false}
+      # dvc plots show / diff: the paper's figures as images, and each model's extra cost
+      # against its test error drawn by DVC from the results table (Fig. 5's data)
+      plots:
+        - experiments/${key}/results.csv:
+            cache: false
+            template: scatter
+            x: u_relative_mean_l2
+            y: mean_percent_extra_cost
+            title: extra cost (%) against relative test error, one point per model
+        - experiments/${key}/fig1_closed_loop.png: {cache: false}
         - experiments/${key}/fig2_training_time.png: {cache: false}
         - experiments/${key}/fig3_eigenvalues.png: {cache: false}
         - experiments/${key}/fig4_final_state.png: {cache: false}

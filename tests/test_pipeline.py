@@ -1,6 +1,7 @@
 """``dvc repro`` of the repository's dvc.yaml in a temporary git repository: a real DVC
 pipeline on a small Van der Pol protocol (data stages → sweep → tables and figures)."""
 
+import json
 import os
 import shutil
 import subprocess
@@ -38,12 +39,14 @@ def _dvc(cwd, *args):
 @pytest.fixture
 def repo(tmp_path):
     """A git + DVC repository holding the pipeline, the code it depends on and small params."""
-    for name in ("dvc.yaml", ".dvcignore"):
+    for name in ("dvc.yaml", ".dvcignore", ".gitignore"):
         shutil.copy(ROOT / name, tmp_path / name)
     for name in ("src", "conf"):
         shutil.copytree(ROOT / name, tmp_path / name, ignore=shutil.ignore_patterns("__pycache__"))
     (tmp_path / "params.yaml").write_text(yaml.safe_dump(_params()))
     _run(tmp_path, "git", "init", "-q")
+    _run(tmp_path, "git", "config", "user.email", "test@example.org")
+    _run(tmp_path, "git", "config", "user.name", "test")
     _dvc(tmp_path, "init", "-q")
     _dvc(tmp_path, "config", "core.analytics", "false")
     return tmp_path
@@ -91,10 +94,33 @@ def test_dvc_repro_runs_the_protocol_and_a_rerun_resumes(repo):
     assert "Running stage" not in again  # nothing changed, nothing runs
     assert "up to date" in _dvc(repo, "status")
 
+    # the results as DVC metrics and plots
+    metrics = json.loads(_dvc(repo, "metrics", "show", "--json"))
+    (shown,) = (v["data"] for v in metrics.values())
+    headline = shown["experiments/van_der_pol/metrics.json"]["data"]
+    assert headline == json.loads((figures / "metrics.json").read_text())
+    assert headline["u_qrnet"]["n3"]["trials"] == 1
+    assert headline["u_qrnet"]["n3"]["fraction_mc_stable"] in (0.0, 1.0)
+    _dvc(repo, "plots", "show", "-o", "plots-html")
+    page = (repo / "plots-html" / "index.html").read_text()
+    assert "fig1_closed_loop.png" in page and "u_relative_mean_l2" in page
+
     tracker = Tracker(TrackingSettings(f"sqlite:///{repo}/mlflow.db"))
+    (analysis,) = tracker.runs_of_kind("analysis")  # the aggregation's run in the store
+    logged = {a.path for a in tracker.client.list_artifacts(analysis.info.run_id)}
+    assert {"claims.md", "metrics.json", "results.csv", "fig1_closed_loop.png"} <= logged
     first = {r.info.run_name: r.info.run_id for r in tracker.runs()}
-    (repo / "params.yaml").write_text(yaml.safe_dump(_params(seeds="0,1")))
-    resumed = _dvc(repo, "repro", "aggregate@van_der_pol")  # one problem's stages
+
+    # a variant of the protocol as a DVC experiment: params set on the command line
+    _run(repo, "git", "add", "-A")
+    _run(repo, "git", "commit", "-q", "-m", "the small protocol")
+    resumed = _dvc(
+        repo, "exp", "run", "-S", "problems.van_der_pol.sweep.seeds='0,1'", "aggregate@van_der_pol"
+    )
+    experiments = _dvc(repo, "exp", "show", "--csv").splitlines()
+    column = experiments[0].split(",").index("problems.van_der_pol.sweep.seeds")
+    assert column > 0 and '"0,1"' in experiments[1]  # the workspace: the experiment's params
+    assert "metrics.json" in _dvc(repo, "metrics", "diff", "HEAD")
     assert "Running stage 'train_sets@van_der_pol'" in resumed
     assert "Running stage 'sweep@van_der_pol'" in resumed
     assert "Running stage 'test_set@van_der_pol'" not in resumed  # its params did not change

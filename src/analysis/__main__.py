@@ -4,16 +4,21 @@ Reads the finished trials of the ``problem`` group's problem from the trial reco
 ``records_dir`` (default ``<out_dir>/trials``) and the MLflow store of the ``tracking`` group
 (a store that does not exist is skipped where there are records) and writes, under
 ``out_dir``: ``results.csv`` (one row per trial), ``training_time.csv`` (the ten-trial
-statistics of Fig. 2), ``summary.csv`` (per architecture and size), the claims report
-``claims.md`` / ``claims.json`` (:mod:`src.analysis.claims`) and the PNGs
-``fig1_closed_loop`` (the least stable model from its worst Monte Carlo initial condition,
-replayed; its model kept in ``fig1/``), ``fig2_training_time``, ``fig3_eigenvalues``,
-``fig4_final_state``, ``fig5_suboptimality``.
+statistics of Fig. 2), ``summary.csv`` (per architecture and size), ``metrics.json`` (its
+headline numbers, for ``dvc metrics``), the claims report ``claims.md`` / ``claims.json``
+(:mod:`src.analysis.claims`) and the PNGs ``fig1_closed_loop`` (the least stable model from
+its worst Monte Carlo initial condition, replayed; its model kept in ``fig1/``),
+``fig2_training_time``, ``fig3_eigenvalues``, ``fig4_final_state``, ``fig5_suboptimality``.
+
+Where the store exists, all of it is logged there too, as an *analysis* run of the experiment
+(tag ``qrlab.kind = analysis``) with the headline numbers as its metrics.
 """
 
 from __future__ import annotations
 
+import json
 import logging
+import sys
 import tempfile
 from pathlib import Path
 
@@ -26,6 +31,7 @@ from src.analysis import (
     closed_loop_figure,
     eigenvalue_figure,
     final_state_figure,
+    headline_metrics,
     missing_figure,
     save_figure,
     suboptimality_figure,
@@ -38,8 +44,9 @@ from src.config import check_folder, config_dict, exit_invalid, hydra_cli
 from src.files import atomic_write
 from src.problems import PROBLEMS
 from src.settings import SettingsError, check_known, setting_error
-from src.tracking import Tracker, TrackingSettings, tracking_from_config
+from src.tracking import Tracker, TrackingSettings, flatten, tracking_from_config
 from src.tracking.results import trials_table
+from src.tracking.store import COMMAND_TAG, KIND_TAG
 
 log = logging.getLogger("src.analysis")
 
@@ -98,17 +105,40 @@ def analyse(cfg: DictConfig) -> Path:
     _write_text(summary.to_csv(index=False), out / "summary.csv")
     _write_text(claims_markdown(claims, protocol_notes(table)), out / "claims.md")
     _write_text(claims_json(claims), out / "claims.json")
+    headline = headline_metrics(summary, [c.verdict.name.lower() for c in claims])
+    _write_text(json.dumps(headline, indent=2), out / "metrics.json")
     save_figure(training_time_figure(stats), out / "fig2_training_time.png")
     save_figure(eigenvalue_figure(table), out / "fig3_eigenvalues.png")
     save_figure(final_state_figure(table), out / "fig4_final_state.png")
     save_figure(suboptimality_figure(table), out / "fig5_suboptimality.png")
     _closed_loop_figure(table, tracker, records_dir, out)
+    if tracker is not None:
+        _log_analysis_run(tracker, problem, out, headline)
     with pd.option_context("display.width", 120, "display.max_columns", 20):
         print(summary.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
     for claim in claims:
         print(f"{claim.verdict.value:>17}  {claim.name}")
     print(f"{len(table)} trials → {out}")
     return out
+
+
+#: What the analysis run logs of ``out_dir`` (its tables, figures, claims and Fig. 1's model).
+OUTPUTS = ("*.csv", "*.json", "*.md", "*.png")
+
+
+def _log_analysis_run(tracker: Tracker, problem: str, out: Path, headline: dict) -> None:
+    """Log the outputs under ``out`` as an analysis run of ``problem``; its metrics are the
+    headline numbers (``<arch>.n<size>.<column>``)."""
+    tags = {KIND_TAG: "analysis", "problem": problem, COMMAND_TAG: " ".join(sys.argv)}
+    with tracker.start(None, f"analysis-{problem}", tags) as run:
+        numbers = {k: v for k, v in flatten(headline).items() if v is not None}
+        run.log_metrics(numbers)
+        for pattern in OUTPUTS:
+            for path in sorted(out.glob(pattern)):
+                run.log_artifact(path)
+        if (out / "fig1").is_dir():
+            run.log_artifacts(out / "fig1", "fig1")
+    log.info("analysis logged as run %s in %s", run.run_id, tracker.settings.uri)
 
 
 def _closed_loop_figure(
