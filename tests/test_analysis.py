@@ -174,6 +174,7 @@ def test_the_cli_writes_tables_and_figures(store, tmp_path):
         "results.csv",
         "training_time.csv",
         "summary.csv",
+        "metrics.json",
         "claims.md",
         "claims.json",
         "fig1_closed_loop.png",  # saying why there is no example: these runs have no models
@@ -183,6 +184,12 @@ def test_the_cli_writes_tables_and_figures(store, tmp_path):
         "fig5_suboptimality.png",
     }
     assert len(pd.read_csv(out / "results.csv")) == len(ARCHS) * len(SIZES) * len(SEEDS) + 1
+    headline = json.loads((out / "metrics.json").read_text())
+    assert set(headline) == {*ARCHS, "lqr", "claims"}
+    tracker = Tracker(TrackingSettings(f"sqlite:///{root}/mlflow.db"), create=False)
+    (analysis,) = tracker.runs_of_kind("analysis")  # the outputs, logged in the store
+    logged = {a.path for a in tracker.client.list_artifacts(analysis.info.run_id)}
+    assert logged == names
     other = subprocess.run(
         [*command, "problem=van_der_pol"], cwd=tmp_path, env=env, capture_output=True, text=True
     )
