@@ -1,4 +1,4 @@
-"""Monte Carlo benchmark on Burgers 64, one core (issue 4).
+"""Monte Carlo benchmark on Burgers 64, one core.
 
 The 100 Monte Carlo initial conditions at ``‖x0‖_w = 1.2`` (seed 0, from the dataset cache,
 solved if missing) under LQR and under a u-QRnet trained on ``--ntraj`` training trajectories
@@ -26,18 +26,19 @@ from threadpoolctl import threadpool_limits
 
 from src.config import solver_settings
 from src.control import solve_lqr
-from src.data.cache import DatasetCache
+from src.data.cache import fetch, monte_carlo_set
+from src.data.dataset import DatasetSpec
 from src.evaluation import (
     ClosedLoop,
     evaluate,
     monte_carlo_optimality,
-    monte_carlo_set,
     monte_carlo_stability,
     simulate,
     simulate_reference,
 )
 from src.models import Scaling, make_controller
 from src.problems import make_problem
+from src.runtime import reuse_freed_memory
 from src.training import TrainSettings, train
 
 
@@ -95,17 +96,17 @@ def main() -> None:
     parser.add_argument("--cache-dir", default="data/cache")
     parser.add_argument("--n-jobs", type=int, default=2, help="workers to solve missing data")
     args = parser.parse_args()
+    reuse_freed_memory()  # as the entry points do (src/runtime.py)
 
     problem = make_problem("burgers")
     lqr = solve_lqr(problem)
     settings = solver_settings("burgers")
-    mc = monte_carlo_set(problem, args.cache_dir, seed=0, settings=settings, n_jobs=args.n_jobs)
-    train_set, _ = DatasetCache(args.cache_dir, problem, "train", 0, settings).get(
-        args.ntraj, n_jobs=args.n_jobs
-    )
-    test_set, _ = DatasetCache(args.cache_dir, problem, "test", 0, settings).get(
-        args.test_ntraj, n_jobs=args.n_jobs
-    )
+    mc_spec = DatasetSpec.monte_carlo(problem, 0, settings, 1.2)
+    mc = monte_carlo_set(args.cache_dir, mc_spec, 100, n_jobs=args.n_jobs)
+    train_spec = DatasetSpec(problem, "train", 0, settings)
+    train_set, _ = fetch(args.cache_dir, train_spec, args.ntraj, n_jobs=args.n_jobs)
+    test_spec = DatasetSpec(problem, "test", 0, settings)
+    test_set, _ = fetch(args.cache_dir, test_spec, args.test_ntraj, n_jobs=args.n_jobs)
     # Everything timed below runs on one core.
     threadpool_limits(1)
     torch.set_num_threads(1)

@@ -1,4 +1,4 @@
-"""The Monte Carlo simulator's tolerances, chosen by convergence against the reference (issue 11).
+"""The Monte Carlo simulator's tolerances, chosen by convergence against the reference.
 
 For a panel of trained Burgers controllers (``--models arch:ntraj:seed``, trained here with
 the protocol's settings, or loaded from ``--models-dir`` when trained before) and LQR: a
@@ -33,13 +33,15 @@ from threadpoolctl import threadpool_limits
 
 from src.config import solver_settings
 from src.control import solve_lqr
-from src.data.cache import DatasetCache
-from src.evaluation import ClosedLoop, monte_carlo_set, simulate, simulate_reference
+from src.data.cache import fetch, monte_carlo_set
+from src.data.dataset import DatasetSpec
+from src.evaluation import ClosedLoop, simulate, simulate_reference
 from src.evaluation.monte_carlo import STABILITY_THRESHOLD
 from src.evaluation.simulate import CONVERGED, SimulationSettings
 from src.models import Scaling, make_controller
 from src.models.io import load_controller, save_controller
 from src.problems import make_problem
+from src.runtime import reuse_freed_memory
 from src.training import TrainSettings, train
 
 DEFAULT_MODELS = ["u_qrnet:8:0", "qrnet:8:0", "sqrnet:8:0", "u_nn:8:0", "v_nn:16:0", "u_nn:64:0"]
@@ -54,8 +56,8 @@ def trained(problem, lqr, spec: str, models_dir: Path, dtype: str, cache_dir: st
     path = models_dir / f"{arch}-n{ntraj}-s{seed}-{dtype}.pt"
     if path.exists():
         return load_controller(path, problem, arch=arch)
-    cache = DatasetCache(cache_dir, problem, "train", int(seed), solver_settings("burgers"))
-    data, _ = cache.get(int(ntraj), progress=False)
+    train_spec = DatasetSpec(problem, "train", int(seed), solver_settings("burgers"))
+    data, _ = fetch(cache_dir, train_spec, int(ntraj), progress=False)
     scaling = Scaling.from_data(data.x, data.lam, data.u, data.V)
     model = make_controller(arch, problem, lqr, scaling, seed=int(seed))
     train(model, data, TrainSettings(dtype=dtype))
@@ -96,9 +98,11 @@ def main() -> None:
     parser.add_argument("--models-dir", default="data/bench-models")
     parser.add_argument("--cache-dir", default="data/cache")
     args = parser.parse_args()
+    reuse_freed_memory()  # as the entry points do (src/runtime.py)
     problem = make_problem("burgers")
     lqr = solve_lqr(problem)
-    mc = monte_carlo_set(problem, args.cache_dir, settings=solver_settings("burgers"))
+    mc_spec = DatasetSpec.monte_carlo(problem, 0, solver_settings("burgers"), 1.2)
+    mc = monte_carlo_set(args.cache_dir, mc_spec, 100)
     threadpool_limits(1)
     torch.set_num_threads(1)
     k = max(1, min(args.reference_count, len(mc.x0)))

@@ -1,18 +1,19 @@
-"""Where the protocol's time goes: a trial's phases, timed, extrapolated to the protocol (issue 11).
+"""Where the protocol's time goes: a trial's phases, timed, extrapolated to the protocol.
 
 Runs a sample of trials (every architecture × ``--sizes``, seed ``--seed``) through
 :func:`src.trial.run_trial` exactly as a sweep job does (a temporary SQLite MLflow store and
 models folder, one thread), and reads each trial's phases off its metrics: data (the training,
 test and Monte Carlo sets from the cache), training, accuracy, equilibrium and eigenvalues,
-Monte Carlo simulation; "logging and overhead" is the rest of the trial's wall time. With
-``--store`` it runs nothing and reads the finished runs of a sweep instead (the median over
-seeds per architecture and size; ``--dtype`` picks one training precision of a mixed store;
-the overhead is the run's wall time in MLflow less its phases). Then it
-extrapolates the full protocol (``--protocol-sizes`` × ``--protocol-seeds`` per architecture,
-LQR once per size): a phase's seconds at a size not sampled are interpolated linearly in
-``log(size)`` between the sampled sizes (and held constant beyond them). The figures are
-core-seconds; the sweep runs one job per core, so the wall time is about their sum divided by
-the cores.
+Monte Carlo simulation, the run's pictures (the worst Monte Carlo trajectory simulated again
+included) and the controller's export as an MLflow model; "logging and overhead" is the rest
+of the trial's wall time. With ``--store`` it runs nothing and reads the finished runs of a
+sweep instead (the median over seeds per architecture and size; ``--dtype`` picks one training
+precision of a mixed store; the overhead is the run's wall time in MLflow less its phases).
+Then it extrapolates the full protocol (``--protocol-sizes`` × ``--protocol-seeds`` per
+architecture, LQR once per size): a phase's seconds at a size not sampled are interpolated
+linearly in ``log(size)`` between the sampled sizes (and held constant beyond them). The
+figures are core-seconds; the sweep runs one job per core, so the wall time is about their sum
+divided by the cores.
 
     python benchmarks/protocol.py [--sizes 8 32 128] [--archs ...] [--seed 0]
         [--set train.dtype=float32 eval.simulation.rtol=1e-6 ...] [--cache-dir data/cache]
@@ -36,6 +37,7 @@ import numpy as np
 from src.config import compose_config
 from src.models import ARCHITECTURES
 from src.run import spec_from_config
+from src.runtime import reuse_freed_memory
 from src.tracking import Tracker, TrackingSettings, run_metrics
 from src.trial import run_trial
 
@@ -45,6 +47,8 @@ PHASES = {
     "accuracy": "seconds_accuracy",
     "equilibrium + eigenvalues": "seconds_linear_stability",
     "Monte Carlo": "seconds_monte_carlo",
+    "pictures": "seconds_pictures",
+    "controller export": "seconds_controller_export",
 }
 OVERHEAD = "logging and overhead"
 
@@ -106,6 +110,7 @@ def main() -> None:
     parser.add_argument("--store", help="read a sweep's runs from this tracking URI instead")
     parser.add_argument("--dtype", help="with --store: the runs of this training precision")
     args = parser.parse_args()
+    reuse_freed_memory()  # as the entry points do (src/runtime.py)
     os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
     names = [*PHASES, OVERHEAD]
     if args.store:

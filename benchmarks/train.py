@@ -1,4 +1,4 @@
-"""Training benchmark on Burgers 64, one torch thread (issues 3 and 11).
+"""Training benchmark on Burgers 64, one torch thread.
 
 Per architecture and training-set size (trajectories of seed 0 from the dataset cache, solved
 if missing): milliseconds per loss-and-gradient evaluation in float64 (``ms64``; the value
@@ -25,6 +25,7 @@ import torch
 from src.config import solver_settings
 from src.control import solve_lqr
 from src.data.cache import DatasetCache
+from src.data.dataset import DatasetSpec
 from src.models import ARCHITECTURES, Scaling, make_controller
 from src.problems import make_problem
 from src.runtime import reuse_freed_memory
@@ -69,12 +70,14 @@ def main() -> None:
     parser.add_argument("--n-jobs", type=int, default=2, help="workers to solve missing data")
     args = parser.parse_args()
     torch.set_num_threads(1)
-    # what train() does: keep freed activations in the heap (src/runtime.py)
+    # as the entry points do: keep freed activations in the heap (src/runtime.py)
     print(f"glibc malloc thresholds raised: {reuse_freed_memory()}")
 
     problem = make_problem("burgers")
     lqr = solve_lqr(problem)
-    cache = DatasetCache(args.cache_dir, problem, "train", 0, solver_settings("burgers"))
+    cache = DatasetCache(
+        args.cache_dir, DatasetSpec(problem, "train", 0, solver_settings("burgers"))
+    )
     rows = []
     print(
         f"Burgers 64, training sets of seed 0, one torch thread, max_iter={args.max_iter}, "

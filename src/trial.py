@@ -12,6 +12,7 @@ conditions (and weight initialisations)", protocol §2).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
 import logging
@@ -25,10 +26,11 @@ import numpy as np
 
 from src.control import solve_lqr
 from src.control.lqr import LQR
-from src.data.cache import Dataset, DatasetCache
+from src.data.cache import fetch
+from src.data.dataset import Dataset, DatasetSpec, MonteCarloSet
 from src.data.indirect import IndirectSettings
 from src.data.solver import SolverSettings
-from src.evaluation import EvaluationReport, MonteCarloSet, evaluate, monte_carlo_set
+from src.evaluation import EvaluationReport, evaluate
 from src.evaluation.figures import trial_figures
 from src.evaluation.simulate import SimulationSettings
 from src.models import Controller, Scaling, make_controller
@@ -259,9 +261,15 @@ def _run_unless_done(
     return TrialOutcome(spec.name, key, "finished", run.run_id, result["metrics"])
 
 
-#: The test and Monte Carlo sets last read, by what they are: a process running one trial after
-#: another (a sweep's reused worker) reads and verifies them once. Cache entries never change.
-_EVALUATION_SETS: dict[tuple, tuple[Dataset, Any]] = {}
+@functools.lru_cache(maxsize=3)
+def _fetch(
+    cache_dir: Path, spec: DatasetSpec, ntraj: int, n_jobs: int, progress: bool
+) -> tuple[Dataset, Path]:
+    """:func:`src.data.cache.fetch`, remembering the last three sets read: a process running
+    one trial after another (a sweep's reused worker) reads and verifies the test and Monte
+    Carlo sets once, and a training set once for all the architectures trained on it. Cache
+    entries never change."""
+    return fetch(cache_dir, spec, ntraj, n_jobs, progress)
 
 
 def _execute(
@@ -280,55 +288,42 @@ def _execute(
     lqr = solve_lqr(problem)
     ev = spec.evaluation
 
-    def data_set(split: str, seed: int, ntraj: int) -> tuple[Dataset, Path]:
-        cache = DatasetCache(cache_dir, problem, split, seed, spec.solver)
-        return cache.get(ntraj, n_jobs=n_jobs, progress=progress)
-
+    requests = {
+        "training": (DatasetSpec(problem, "train", spec.seed, spec.solver), spec.ntraj),
+        "test": (DatasetSpec(problem, "test", ev.test_seed, spec.solver), ev.test_ntraj),
+        "monte_carlo": (
+            DatasetSpec.monte_carlo(problem, ev.mc_seed, spec.solver, ev.mc_radius),
+            ev.mc_count,
+        ),
+    }
     start = time.perf_counter()
-    train_set, train_path = data_set("train", spec.seed, spec.ntraj)
-    sets_key = (
-        str(cache_dir.resolve()),
-        json.dumps(spec.problem, sort_keys=True),
-        json.dumps(spec.solver.to_dict(), sort_keys=True),
-        ev.test_seed,
-        ev.test_ntraj,
-        ev.mc_seed,
-        ev.mc_count,
-        ev.mc_radius,
-    )
-    if sets_key not in _EVALUATION_SETS:
-        test_set, test_path = data_set("test", ev.test_seed, ev.test_ntraj)
-        mc_set = monte_carlo_set(
-            problem,
-            cache_dir,
-            seed=ev.mc_seed,
-            count=ev.mc_count,
-            radius=ev.mc_radius,
-            settings=spec.solver,
-            n_jobs=n_jobs,
-            progress=progress,
-        )
-        _EVALUATION_SETS.clear()  # one pair kept: a sweep's trials share theirs
-        _EVALUATION_SETS[sets_key] = test_set, test_path, mc_set
-    test_set, test_path, mc_set = _EVALUATION_SETS[sets_key]
+    sets = {
+        context: _fetch(cache_dir.resolve(), data, ntraj, n_jobs, progress)
+        for context, (data, ntraj) in requests.items()
+    }
     seconds_data = time.perf_counter() - start
-    _log_datasets(run, problem.name, (train_set, train_path), (test_set, test_path), mc_set)
+    for context, (dataset, path) in sets.items():
+        _log_dataset(run, context, dataset, path)
+    train_set, test_set = sets["training"][0], sets["test"][0]
+    mc_set = MonteCarloSet.from_dataset(sets["monte_carlo"][0])
     model, training, model_path, reused = trained_model(spec, problem, lqr, train_set, models_dir)
     run.log_tags({"model_reused": reused})
     report = evaluate(problem, model, test_set, mc_set, ev.simulation)
     history = training.pop("loss_history")
+    run.log_metric_history("train_loss", history)
+    run.log_artifact(model_path, "model")
+    trained_history = history if training.get("iterations") else []  # LQR is not trained
+    seconds_pictures, seconds_controller = _log_pictures_and_controller(
+        run, spec, problem, lqr, model, report, mc_set, trained_history, test_set
+    )
     metrics = {
         **{f"train_{k}": float(v) for k, v in training.items() if _is_number(v)},
         **report.metrics(),
         "seconds_data": seconds_data,
+        "seconds_pictures": seconds_pictures,
+        "seconds_controller_export": seconds_controller,
     }
     run.log_metrics(metrics)
-    run.log_metric_history("train_loss", history)
-    run.log_artifact(model_path, "model")
-    trained_history = history if training.get("iterations") else []  # LQR is not trained
-    _log_pictures_and_controller(
-        run, spec, problem, lqr, model, report, mc_set, trained_history, test_set
-    )
     sim = report.simulation
     result = {
         "name": spec.name,
@@ -351,32 +346,14 @@ def _execute(
     return result
 
 
-def _log_datasets(
-    run: TrackedRun,
-    problem: str,
-    train: tuple[Dataset, Path],
-    test: tuple[Dataset, Path],
-    monte_carlo: MonteCarloSet,
-) -> None:
-    """The trial's three sets as MLflow dataset inputs, each named by its split, seed and
-    size and identified by its cache key's digest and size (:attr:`Dataset.digest`)."""
-    for context, (dataset, path) in (("training", train), ("test", test)):
-        meta = dataset.metadata
-        run.log_dataset(
-            f"{problem}-{meta['key']['split']}-s{meta['key']['seed']}-n{dataset.n_trajectories}",
-            dataset.digest,
-            context,
-            str(path),
-            {"trajectories": dataset.n_trajectories, "points": dataset.n_points},
-        )
-    meta = monte_carlo.metadata
-    run.log_dataset(
-        f"{problem}-montecarlo-s{monte_carlo.seed}-n{len(monte_carlo.x0)}-r{monte_carlo.radius:g}",
-        Dataset.digest_of(meta),
-        "monte_carlo",
-        str(monte_carlo.path),
-        {"initial_conditions": len(monte_carlo.x0), "radius": monte_carlo.radius},
-    )
+def _log_dataset(run: TrackedRun, context: str, dataset: Dataset, path: Path) -> None:
+    """One of the trial's sets as an MLflow dataset input, named by its split, seed and size
+    (:attr:`Dataset.name`) and identified by its key's digest and size (:attr:`Dataset.digest`)."""
+    key = dataset.metadata["key"]
+    profile = {"trajectories": dataset.n_trajectories, "points": dataset.n_points}
+    if "radius" in key:
+        profile = {"initial_conditions": dataset.n_trajectories, "radius": key["radius"]}
+    run.log_dataset(dataset.name, dataset.digest, context, str(path), profile)
 
 
 def _log_pictures_and_controller(
@@ -389,9 +366,10 @@ def _log_pictures_and_controller(
     mc_set: MonteCarloSet,
     history: list[float],
     test_set: Dataset,
-) -> None:
+) -> tuple[float, float]:
     """The trial's pictures (``figures/``) and its controller as an MLflow model
-    (``controller/``, :mod:`src.tracking.controller_model`)."""
+    (``controller/``, :mod:`src.tracking.controller_model`); the seconds each took."""
+    start = time.perf_counter()
     figures = trial_figures(
         problem,
         model,
@@ -404,9 +382,11 @@ def _log_pictures_and_controller(
     )
     for name, figure in figures.items():
         run.log_figure(figure, f"figures/{name}")
+    pictures = time.perf_counter() - start
     with tempfile.TemporaryDirectory() as work:
         path = save_controller_model(model, Path(work, "controller"), test_set.x[:3])
         run.log_artifacts(path, "controller")
+    return pictures, time.perf_counter() - start - pictures
 
 
 def _is_number(value: Any) -> bool:

@@ -17,6 +17,31 @@ def reference_costs() -> dict:
     return json.loads(REFERENCE_COSTS.read_text())
 
 
+def small_trial_spec(
+    arch: str = "u_qrnet",
+    *,
+    problem: dict | None = None,
+    seed: int = 1,
+    max_iter: int = 40,
+    test_ntraj: int = 6,
+    mc_count: int = 6,
+    **evaluation,
+):
+    """A Van der Pol trial that runs in seconds: 3 training trajectories, a 2 × 8 network
+    (none for LQR), ``max_iter`` L-BFGS iterations, small test and Monte Carlo sets."""
+    from src.training import TrainSettings
+    from src.trial import EvaluationSpec, TrialSpec
+
+    return TrialSpec(
+        problem=problem or {"name": "van_der_pol"},
+        arch={"name": arch} if arch == "lqr" else {"name": arch, "hidden_layers": 2, "neurons": 8},
+        ntraj=3,
+        seed=seed,
+        train=TrainSettings(max_iter=max_iter),
+        evaluation=EvaluationSpec(test_ntraj=test_ntraj, mc_count=mc_count, **evaluation),
+    )
+
+
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(1234)
@@ -34,15 +59,16 @@ def finite_difference_jacobian(fun, x: np.ndarray, eps: float = 1e-6) -> np.ndar
 
 def _datasets(tmp_path_factory, problem_name: str, n_train: int, n_test: int, **params):
     from src.config import solver_settings
-    from src.data.cache import DatasetCache
+    from src.data.cache import fetch
+    from src.data.dataset import DatasetSpec
     from src.problems import make_problem
 
     root = tmp_path_factory.mktemp(f"data-{problem_name}")
     problem = make_problem(problem_name, **params)
     get = {}
     for split, count in (("train", n_train), ("test", n_test)):
-        cache = DatasetCache(root, problem, split, 0, solver_settings(problem_name))
-        get[split], _ = cache.get(count, n_jobs=1, progress=False)
+        spec = DatasetSpec(problem, split, 0, solver_settings(problem_name))
+        get[split], _ = fetch(root, spec, count, progress=False)
     return problem, get["train"], get["test"]
 
 

@@ -11,20 +11,18 @@ import numpy as np
 import pytest
 
 from src.config import solver_settings
-from src.data.cache import CorruptCacheFile, DatasetCache, load_dataset
+from src.data.cache import DatasetCache, monte_carlo_set
+from src.data.dataset import CorruptCacheFile, DatasetSpec, load_dataset
 from src.problems import make_problem
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def _cache(tmp_path, seed=0, split="train", **settings):
-    return DatasetCache(
-        tmp_path,
-        make_problem("van_der_pol"),
-        split,
-        seed,
-        solver_settings("van_der_pol", **settings),
+    spec = DatasetSpec(
+        make_problem("van_der_pol"), split, seed, solver_settings("van_der_pol", **settings)
     )
+    return DatasetCache(tmp_path, spec)
 
 
 def _same(a, b):
@@ -35,11 +33,13 @@ def _same(a, b):
 def test_growing_a_set_solves_only_the_new_trajectories(tmp_path):
     cache = _cache(tmp_path)
     small, _ = cache.get(3, progress=False)
-    stamps = {p.name: p.stat().st_mtime_ns for p in cache.trajectory_dir.iterdir()}
+    stamps = {p.name: p.stat().st_mtime_ns for p in cache.trajectories.directory.iterdir()}
     big, path = cache.get(5, progress=False)
     assert big.metadata["newly_solved"] == 2 and small.metadata["newly_solved"] == 3
     assert {
-        p.name: p.stat().st_mtime_ns for p in cache.trajectory_dir.iterdir() if p.name in stamps
+        p.name: p.stat().st_mtime_ns
+        for p in cache.trajectories.directory.iterdir()
+        if p.name in stamps
     } == stamps
     first = big.traj < 3
     np.testing.assert_array_equal(big.x[first], small.x)
@@ -62,7 +62,10 @@ def test_key_covers_solver_settings_and_problem(tmp_path):
     a = _cache(tmp_path)
     b = _cache(tmp_path, tol=1e-6)
     c = DatasetCache(
-        tmp_path, make_problem("van_der_pol", mu=1.0), "train", 0, solver_settings("van_der_pol")
+        tmp_path,
+        DatasetSpec(
+            make_problem("van_der_pol", mu=1.0), "train", 0, solver_settings("van_der_pol")
+        ),
     )
     assert len({a.directory, b.directory, c.directory}) == 3
 
@@ -70,7 +73,7 @@ def test_key_covers_solver_settings_and_problem(tmp_path):
 def test_corrupt_trajectory_file_is_detected_and_solved_again(tmp_path, caplog):
     cache = _cache(tmp_path)
     good, path = cache.get(3, progress=False)
-    victim = cache.trajectory_path(1)
+    victim = cache.trajectories.path(1)
     victim.write_bytes(victim.read_bytes()[:100])  # truncated, as by a crash mid-write
     path.unlink()
     again, _ = cache.get(3, progress=False)
@@ -141,9 +144,6 @@ def test_cli_bad_input_is_a_clear_error(tmp_path):
 
 @pytest.mark.slow
 def test_cli_generates_the_monte_carlo_set_that_evaluation_reads(tmp_path):
-    from src.evaluation import monte_carlo_set
-    from src.problems import make_problem
-
     out = _cli(
         "problem=van_der_pol",
         "split=montecarlo",
@@ -155,14 +155,12 @@ def test_cli_generates_the_monte_carlo_set_that_evaluation_reads(tmp_path):
     assert out.returncode == 0, out.stderr
     path = Path(out.stdout.splitlines()[0])
     written = path.stat().st_mtime_ns
-    mc = monte_carlo_set(
-        make_problem("van_der_pol"),
-        tmp_path / "cache",
-        count=2,
-        settings=solver_settings("van_der_pol"),
-        progress=False,
+    spec = DatasetSpec.monte_carlo(
+        make_problem("van_der_pol"), 0, solver_settings("van_der_pol"), 1.2
     )
-    assert mc.path == path and path.stat().st_mtime_ns == written  # read, not solved again
+    mc = monte_carlo_set(tmp_path / "cache", spec, 2, progress=False)
+    assert DatasetCache(tmp_path / "cache", spec).dataset_path(2) == path
+    assert path.stat().st_mtime_ns == written  # read, not solved again
     np.testing.assert_allclose(np.linalg.norm(mc.x0, axis=1), 1.2, rtol=1e-12)
 
 
@@ -171,11 +169,12 @@ import sys, time
 from pathlib import Path
 from src.config import solver_settings
 from src.data.cache import DatasetCache
+from src.data.dataset import DatasetSpec
 from src.problems import make_problem
 
 root, me, other, ntraj = Path(sys.argv[1]), sys.argv[2], sys.argv[3], int(sys.argv[4])
 settings = solver_settings("van_der_pol")
-cache = DatasetCache(root / "cache", make_problem("van_der_pol"), "train", 0, settings)
+cache = DatasetCache(root / "cache", DatasetSpec(make_problem("van_der_pol"), "train", 0, settings))
 (root / me).touch()
 while not (root / other).exists():  # a barrier: both ask for their set at the same moment
     time.sleep(0.001)
@@ -224,16 +223,16 @@ def _flip_bytes_of_a_trajectory_file(tmp_path, stride):
     trajectory (a byte nothing reads) or nothing (the file discarded)."""
     cache = _cache(tmp_path)
     cache.get(1, progress=False)
-    path = cache.trajectory_path(0)
+    path = cache.trajectories.path(0)
     original = path.read_bytes()
-    good = cache.load_trajectory(0)
+    good = cache.trajectories.load(0)
     discarded = 0
     positions = sorted(_zip_header_bytes(path) | set(range(0, len(original), stride)))
     for i in positions:
         data = bytearray(original)
         data[i] ^= 0xFF
         path.write_bytes(bytes(data))
-        got = cache.load_trajectory(0)
+        got = cache.trajectories.load(0)
         if got is None:
             discarded += 1
             assert not path.exists()

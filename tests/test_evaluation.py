@@ -11,7 +11,8 @@ from scipy.linalg import expm
 
 from src.config import compose_config, solver_settings
 from src.control import solve_lqr
-from src.data.cache import load_dataset
+from src.data.cache import fetch, monte_carlo_set
+from src.data.dataset import DatasetSpec
 from src.evaluation import (
     ClosedLoop,
     SimulationSettings,
@@ -19,7 +20,6 @@ from src.evaluation import (
     evaluate,
     linear_stability,
     monte_carlo_optimality,
-    monte_carlo_set,
     monte_carlo_stability,
     simulate,
     simulate_reference,
@@ -41,14 +41,17 @@ def _trained(arch, problem, data, max_iter):
 
 @pytest.fixture(scope="module")
 def burgers16(tmp_path_factory):
-    """Burgers with 16 states: problem, Monte Carlo set (4 ICs), a trained u-QRnet."""
-    from src.data.cache import DatasetCache
-
+    """Burgers with 16 states: problem, Monte Carlo set (4 ICs), training set, a trained
+    u-QRnet, the cache root."""
     root = tmp_path_factory.mktemp("burgers16")
     problem = make_problem("burgers", n_states=16)
-    mc = monte_carlo_set(problem, root, seed=0, count=4, settings=BURGERS, progress=False)
-    data, _ = DatasetCache(root, problem, "train", 0, BURGERS).get(4, progress=False)
-    return problem, mc, data, _trained("u_qrnet", problem, data, 200)
+    mc = monte_carlo_set(root, _mc_spec(problem), 4, progress=False)
+    data, _ = fetch(root, DatasetSpec(problem, "train", 0, BURGERS), 4, progress=False)
+    return problem, mc, data, _trained("u_qrnet", problem, data, 200), root
+
+
+def _mc_spec(problem, seed=0, solver=BURGERS, radius=1.2):
+    return DatasetSpec.monte_carlo(problem, seed, solver, radius)
 
 
 @pytest.fixture(scope="module")
@@ -56,7 +59,7 @@ def van_der_pol(van_der_pol_data, tmp_path_factory):
     """Van der Pol: problem, Monte Carlo set (4 ICs), test set, a trained λ-QRnet."""
     problem, train_set, test_set = van_der_pol_data
     mc = monte_carlo_set(
-        problem, tmp_path_factory.mktemp("vdp-mc"), count=4, settings=VDP, progress=False
+        tmp_path_factory.mktemp("vdp-mc"), _mc_spec(problem, solver=VDP), 4, progress=False
     )
     return problem, mc, test_set, _trained("lambda_qrnet", problem, train_set, 200)
 
@@ -231,17 +234,15 @@ def test_a_failed_root_search_is_reported_not_stable():
 
 # ------------------------------------------------------------------------------ Monte Carlo
 def test_monte_carlo_set_is_fixed_by_its_seed(burgers16, tmp_path):
-    problem, mc = burgers16[:2]
-    again = monte_carlo_set(
-        problem, mc.path.parents[3], seed=0, count=4, settings=BURGERS, progress=False
-    )
+    problem, mc, root = burgers16[0], burgers16[1], burgers16[4]
+    again = monte_carlo_set(root, _mc_spec(problem), 4, progress=False)
     np.testing.assert_array_equal(again.x0, mc.x0)
     np.testing.assert_array_equal(again.V0, mc.V0)
     # the same draw solved from scratch in another cache is bit-identical too
-    fresh = monte_carlo_set(problem, tmp_path, seed=0, count=2, settings=BURGERS, progress=False)
+    fresh = monte_carlo_set(tmp_path, _mc_spec(problem), 2, progress=False)
     np.testing.assert_array_equal(fresh.x0, mc.x0[:2])
     np.testing.assert_array_equal(fresh.V0, mc.V0[:2])
-    other = monte_carlo_set(problem, tmp_path, seed=1, count=2, settings=BURGERS, progress=False)
+    other = monte_carlo_set(tmp_path, _mc_spec(problem, seed=1), 2, progress=False)
     assert not np.allclose(other.x0, mc.x0[:2])
     np.testing.assert_allclose(problem.norm(mc.x0), 1.2, rtol=1e-12)
     assert np.all(mc.V0 > 0)
@@ -253,8 +254,8 @@ def test_monte_carlo_set_is_fixed_by_its_seed(burgers16, tmp_path):
 def test_replayed_optimal_control_has_no_extra_cost(burgers16):
     # The BVP's optimal control u*(t), replayed open loop (interpolated in time) until the
     # data end, then LQR for the last ~1e-5 of the cost: ≈ 0 % extra over V(x0).
-    problem, mc = burgers16[:2]
-    data = load_dataset(mc.path)
+    problem, mc, root = burgers16[0], burgers16[1], burgers16[4]
+    data, _ = fetch(root, _mc_spec(problem), 4, progress=False)
     K = solve_lqr(problem).K
 
     def replay(i):
@@ -433,7 +434,7 @@ def test_bad_simulation_inputs_are_clear_errors():
     with pytest.raises(ValueError, match=r"eval\.simulation\.f_tol: must be a number"):
         SimulationSettings(f_tol="small")
     with pytest.raises(ValueError, match="radius"):
-        monte_carlo_set(problem, "/nonexistent", radius=-1.0, settings=VDP)
+        _mc_spec(problem, solver=VDP, radius=-1.0)
 
 
 # -------------------------------------------------------------------------------- accuracy
@@ -455,7 +456,7 @@ def test_accuracy_metrics_are_the_papers_definitions(van_der_pol):
 
 # ------------------------------------------------------------------------ the whole suite
 def test_evaluate_runs_all_four_tests(burgers16):
-    problem, mc, data, model = burgers16
+    problem, mc, data, model, _ = burgers16
     report = evaluate(problem, model, data, mc)
     metrics = report.metrics()
     assert report.linear.stable and report.stability.stable

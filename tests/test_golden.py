@@ -3,7 +3,7 @@
 A small fixed trial (Van der Pol, two architectures) is run from scratch and its metrics and
 data compared with ``tests/data/golden_trial.json``. Trial and dataset keys hold settings,
 not code, so a code change that changes results must bump ``TRIAL_VERSION`` (src/trial.py)
-or, for the data, ``FORMAT_VERSION`` (src/data/cache.py): otherwise finished runs and cached
+or, for the data, ``FORMAT_VERSION`` (src/data/dataset.py): otherwise finished runs and cached
 sets computed by the old code would be served as if current. This test fails when the
 numbers change while the versions do not.
 
@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from src.data import cache as data_cache
+from src.data import dataset as data_format
 from src.data.indirect import IndirectSettings
 from src.evaluation.simulate import SimulationSettings
 from src.tracking import Tracker, TrackingSettings
@@ -61,7 +61,7 @@ def _data_summary(cache_dir: Path) -> dict:
     """Per assembled set: points and the sums of its arrays (what the trial read)."""
     summary = {}
     for path in sorted(cache_dir.rglob("ntraj*.npz")):
-        data = data_cache.load_dataset(path)
+        data = data_format.load_dataset(path)
         name = f"{path.parts[-3]}/{path.name}"
         summary[name] = {k: float(np.sum(v)) for k, v in data.arrays().items()}
         summary[name]["n_points"] = data.n_points
@@ -95,7 +95,7 @@ def golden_run(tmp_path_factory):
         }
     return {
         "trial_version": TRIAL_VERSION,
-        "data_format_version": data_cache.FORMAT_VERSION,
+        "data_format_version": data_format.FORMAT_VERSION,
         "trials": trials,
         "data": _data_summary(root / "cache"),
     }
@@ -106,7 +106,7 @@ def test_results_change_only_with_a_version_bump(golden_run):
     stale = (
         golden is None
         or golden["trial_version"] != TRIAL_VERSION
-        or golden["data_format_version"] != data_cache.FORMAT_VERSION
+        or golden["data_format_version"] != data_format.FORMAT_VERSION
         or {a: t["key"] for a, t in golden["trials"].items()}
         != {a: t["key"] for a, t in golden_run["trials"].items()}
     )
@@ -129,7 +129,7 @@ def _compare(golden: dict, run: dict) -> None:
         for change in _changed(golden["data"].get(name, {}), run["data"].get(name, {}))
     ]
     assert not data, (
-        "the data changed while FORMAT_VERSION (src/data/cache.py) did not; bump it:\n  "
+        "the data changed while FORMAT_VERSION (src/data/dataset.py) did not; bump it:\n  "
         + "\n  ".join(data)
     )
     metrics = [

@@ -8,7 +8,7 @@ from pathlib import Path
 import yaml
 
 from src.config import CONF_DIR, compose_config, solver_settings
-from src.data.cache import cache_key, key_digest
+from src.data.dataset import DatasetSpec
 from src.problems import make_problem
 from src.run import spec_from_config
 
@@ -28,7 +28,7 @@ def _edited_conf(tmp_path: Path, relative: str, key: str, value) -> Path:
 def _keys(conf: Path, method: str = "indirect") -> tuple[str, str, str]:
     """(dataset key of the training set, trial key, model key) of the small trial."""
     settings = solver_settings("van_der_pol", method, conf_dir=conf)
-    dataset = key_digest(cache_key(make_problem("van_der_pol"), "train", 0, settings))
+    dataset = DatasetSpec(make_problem("van_der_pol"), "train", 0, settings).digest
     spec = spec_from_config(compose_config("config", [*OVERRIDES, f"solver={method}"], conf))
     return dataset, spec.key(), spec.model_key()
 

@@ -20,10 +20,9 @@ import numpy as np
 import pandas as pd
 
 from src.analysis.aggregate import REFERENCE_ARCH
-from src.evaluation import ClosedLoop
-from src.evaluation.figures import DENSE_POINTS
+from src.evaluation.figures import replay_trajectory
 from src.evaluation.monte_carlo import worst_index
-from src.evaluation.simulate import SimulatedTrajectory, SimulationSettings, simulate
+from src.evaluation.simulate import SimulatedTrajectory, SimulationSettings
 from src.models.io import load_controller
 from src.problems import make_problem
 from src.problems.base import OptimalControlProblem
@@ -131,13 +130,7 @@ def replay(source: ExampleSource) -> ClosedLoopExample:
     problem = make_problem(problem_params.pop("name"), **problem_params)
     controller = load_controller(source.model, problem)
     settings = SimulationSettings(**source.params["evaluation"]["simulation"])
-    sim = simulate(
-        ClosedLoop.feedback(problem, controller),
-        source.x0[None, :],
-        settings,
-        record=True,
-        dense_points=DENSE_POINTS,
-    )
+    sim = replay_trajectory(problem, controller, source.x0, settings)
     return ClosedLoopExample(
         source.name, source.index, problem, sim.trajectories[0], str(sim.status[0])
     )

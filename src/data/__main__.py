@@ -1,7 +1,7 @@
 """``python -m src.data problem=burgers split=train seed=3 ntraj=128``: generate a named set.
 
 ``split=montecarlo radius=1.2 ntraj=100`` generates the Monte Carlo set into the cache entry
-that :func:`src.evaluation.monte_carlo_set` reads.
+that :func:`src.data.cache.monte_carlo_set` reads.
 
 A Hydra app (config ``conf/data.yaml``), so ``-m seed=0,1,2`` generates many sets in one
 multirun, which Hydra's launchers can spread over processes or a cluster.
@@ -24,8 +24,10 @@ from src.config import (
     hydra_cli,
 )
 from src.data.cache import DatasetCache
+from src.data.dataset import DatasetSpec
 from src.data.solver import solver_settings_from_dict
 from src.problems import make_problem
+from src.runtime import reuse_freed_memory
 from src.settings import SettingsError, check_known
 
 log = logging.getLogger("src.data")
@@ -58,14 +60,8 @@ def check_config(cfg: DictConfig) -> tuple[DatasetCache, dict]:
     check_scalar(params, "progress", bool)
     check_jobs(params)
     check_folder("cache_dir", params["cache_dir"], writable=False)
-    cache = DatasetCache(
-        to_absolute_path(params["cache_dir"]),
-        problem,
-        params["split"],
-        params["seed"],
-        settings,
-        radius=params["radius"],
-    )
+    spec = DatasetSpec(problem, params["split"], params["seed"], settings, params["radius"])
+    cache = DatasetCache(to_absolute_path(params["cache_dir"]), spec)
     return cache, params
 
 
@@ -75,7 +71,8 @@ def generate(cache: DatasetCache, params: dict) -> str:
     meta = dataset.metadata
     summary = (
         f"{path}\n"
-        f"  {cache.problem.name} {cache.split} seed {cache.seed}: {dataset.n_trajectories} "
+        f"  {cache.spec.problem.name} {cache.spec.split} seed {cache.spec.seed}: "
+        f"{dataset.n_trajectories} "
         f"trajectories, {dataset.n_points} points, {meta['rejected']} rejected, "
         f"{meta['seconds_per_trajectory_median']:.3f} s per trajectory (median), "
         f"{meta.get('newly_solved', 0)} newly solved in {meta.get('wall_seconds_new', 0.0):.1f} s"
@@ -90,6 +87,7 @@ def main(cfg: DictConfig) -> str | None:
         cache, params = check_config(cfg)
     except (ValueError, TypeError) as exc:  # nothing solved, nothing written
         exit_invalid(exc)
+    reuse_freed_memory()
     try:
         return generate(cache, params)
     except SettingsError as exc:  # e.g. a read-only cache that lacks trajectories

@@ -13,9 +13,9 @@ interior five-point Lobatto nodes of each interval, exceeds the tolerance, with 
 nodes as an ``h³`` error model asks for. The cost-to-go ``V`` is the Simpson quadrature of
 ``L`` that the same collocation applies to ``V̇ = -L``.
 
-This module is numpy, with torch's LAPACK (MKL) for the per-interval factorisations: at
-128 × 128 it is 1.5–3× faster here than scipy's OpenBLAS, and far less sensitive to a busy
-second core. It knows the problem only through two callables (the Jacobian may come in the
+This module is numpy, with torch's LAPACK (MKL) for the per-interval factorisations (faster
+than scipy's OpenBLAS at these sizes and less disturbed by a busy second core; the README's
+solver decisions). It knows the problem only through two callables (the Jacobian may come in the
 block form :class:`HamiltonianBlocks`, which makes the Newton matrices cheaper to build).
 """
 

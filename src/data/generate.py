@@ -19,9 +19,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from src.control.lqr import LQR
+from src.data.dataset import DatasetSpec
 from src.data.solver import SolverSettings, TrajectorySolver, make_solver
 from src.data.trajectory import BVPFailure, Trajectory
 from src.problems.base import OptimalControlProblem
+from src.runtime import limited_threads, reuse_freed_memory
 
 
 def split_id(split: str) -> int:
@@ -61,29 +63,14 @@ def _solver(problem: OptimalControlProblem, lqr: LQR, settings: SolverSettings) 
     return _SOLVERS[key]
 
 
-def solve_one(
-    problem: OptimalControlProblem,
-    lqr: LQR,
-    settings: SolverSettings,
-    seed: int,
-    split: str,
-    index: int,
-    max_attempts: int = 20,
-    radius: float | None = None,
-) -> SolvedTrajectory:
-    """Draw and solve trajectory ``index``, redrawing after each failed solve.
-
-    ``radius`` rescales each draw to ``‖x0 - x_f‖ = radius`` (the Monte Carlo set).
-    """
+def solve_one(spec: DatasetSpec, lqr: LQR, index: int, max_attempts: int = 20) -> SolvedTrajectory:
+    """Draw and solve trajectory ``index`` of ``spec``, redrawing after each failed solve."""
     start = time.perf_counter()
-    solver = _solver(problem, lqr, settings)
-    rng = trajectory_rng(seed, split, index)
+    solver = _solver(spec.problem, lqr, spec.solver)
+    rng = trajectory_rng(spec.seed, spec.split, index)
     failures: list[str] = []
     for attempt in range(max_attempts):
-        if radius is None:
-            x0 = problem.sample_initial_conditions(rng, 1)[0]
-        else:
-            x0 = problem.sample_at_norm(rng, 1, radius)[0]
+        x0 = spec.initial_condition(rng)
         try:
             traj = solver.solve(x0)
         except BVPFailure as exc:
@@ -91,46 +78,33 @@ def solve_one(
             continue
         return SolvedTrajectory(index, x0, traj, attempt, time.perf_counter() - start, failures)
     raise TooManyRejections(
-        f"trajectory {index} of {split!r} (seed {seed}): all {max_attempts} initial conditions "
-        f"failed; last: {failures[-1]}"
+        f"trajectory {index} of {spec.split!r} (seed {spec.seed}): all {max_attempts} initial "
+        f"conditions failed; last: {failures[-1]}"
     )
 
 
-def _limit_threads() -> None:
-    """One BLAS thread per worker: the parallelism is across trajectories."""
-    from threadpoolctl import threadpool_limits
-
-    threadpool_limits(1)
-    os.environ["OMP_NUM_THREADS"] = "1"
-
-
-def _solve_in_worker(*args, **kwargs) -> SolvedTrajectory:
-    _limit_threads()
-    return solve_one(*args, **kwargs)
+def _solve_in_worker(spec: DatasetSpec, lqr: LQR, index: int) -> SolvedTrajectory:
+    """:func:`solve_one` in a worker process: its entry point, so it sets the process up
+    (:mod:`src.runtime`; one thread, since the parallelism is across trajectories)."""
+    os.environ["OMP_NUM_THREADS"] = "1"  # for libraries that start OpenMP later (IPOPT's)
+    reuse_freed_memory()
+    with limited_threads(1):
+        return solve_one(spec, lqr, index)
 
 
 def solve_many(
-    problem: OptimalControlProblem,
-    lqr: LQR,
-    settings: SolverSettings,
-    seed: int,
-    split: str,
-    indices: list[int],
-    n_jobs: int = 1,
-    radius: float | None = None,
+    spec: DatasetSpec, lqr: LQR, indices: list[int], n_jobs: int = 1
 ) -> Iterator[SolvedTrajectory]:
-    """Solve trajectories ``indices``, yielding them as they finish (order not guaranteed).
+    """Solve trajectories ``indices`` of ``spec``, yielding them as they finish (order not
+    guaranteed).
 
     ``n_jobs > 1`` spreads them over worker processes (joblib/loky); ``-1`` uses every core.
     """
     if n_jobs == 1 or len(indices) <= 1:
         for i in indices:
-            yield solve_one(problem, lqr, settings, seed, split, i, radius=radius)
+            yield solve_one(spec, lqr, i)
         return
     from joblib import Parallel, delayed
 
     parallel = Parallel(n_jobs=n_jobs, return_as="generator_unordered")
-    yield from parallel(
-        delayed(_solve_in_worker)(problem, lqr, settings, seed, split, i, radius=radius)
-        for i in indices
-    )
+    yield from parallel(delayed(_solve_in_worker)(spec, lqr, i) for i in indices)

@@ -15,7 +15,7 @@ from src.data.checks import QUADRATURE_TOL, accept, reached_steady_state
 from src.data.collocation import HamiltonianBlocks, initial_layer, solve_collocation
 from src.data.trajectory import BVPFailure, Trajectory, lqr_warm_start
 from src.problems.base import OptimalControlProblem
-from src.runtime import single_threaded
+from src.runtime import limited_threads
 from src.settings import check_fields, require
 
 BACKENDS = ("riccati", "scipy")
@@ -195,10 +195,10 @@ class IndirectSolver:
     def solve(self, x0: np.ndarray) -> Trajectory:
         """Solve from ``x0``; raises :class:`BVPFailure` on non-convergence or a failed check.
 
-        Runs single-threaded (:func:`src.runtime.single_threaded`): parallelism is across
+        Runs single-threaded (:func:`src.runtime.limited_threads`): parallelism is across
         trajectories.
         """
-        with single_threaded():
+        with limited_threads(1):
             return self._solve(x0)
 
     def _solve(self, x0: np.ndarray) -> Trajectory:

@@ -24,7 +24,6 @@ from src.data.direct import DirectSettings, DirectSolver
 from src.data.indirect import IndirectSettings, IndirectSolver
 from src.data.trajectory import Trajectory
 from src.problems.base import OptimalControlProblem
-from src.runtime import reuse_freed_memory
 from src.settings import setting_error, settings_from_dict
 
 #: The settings of a trajectory solver (one type per method).
@@ -56,12 +55,7 @@ class TrajectorySolver(Protocol):
 def make_solver(
     problem: OptimalControlProblem, lqr: LQR, settings: SolverSettings
 ) -> TrajectorySolver:
-    """The solver of ``settings``' method.
-
-    Also keeps freed arrays in the heap (:func:`src.runtime.reuse_freed_memory`): the
-    solvers allocate and free megabytes of Newton matrices per iteration.
-    """
-    reuse_freed_memory()
+    """The solver of ``settings``' method."""
     if isinstance(settings, IndirectSettings):
         return IndirectSolver(problem, lqr, settings)
     if isinstance(settings, DirectSettings):

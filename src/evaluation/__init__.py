@@ -3,12 +3,7 @@ stability and optimality, with the batched closed-loop simulator they run on."""
 
 from src.evaluation.accuracy import Accuracy, accuracy
 from src.evaluation.closed_loop import ClosedLoop
-from src.evaluation.monte_carlo import (
-    MonteCarloSet,
-    monte_carlo_optimality,
-    monte_carlo_set,
-    monte_carlo_stability,
-)
+from src.evaluation.monte_carlo import monte_carlo_optimality, monte_carlo_stability
 from src.evaluation.simulate import Simulation, SimulationSettings, simulate, simulate_reference
 from src.evaluation.stability import LinearStability, linear_stability
 from src.evaluation.suite import EvaluationReport, evaluate
@@ -18,14 +13,12 @@ __all__ = [
     "ClosedLoop",
     "EvaluationReport",
     "LinearStability",
-    "MonteCarloSet",
     "Simulation",
     "SimulationSettings",
     "accuracy",
     "evaluate",
     "linear_stability",
     "monte_carlo_optimality",
-    "monte_carlo_set",
     "monte_carlo_stability",
     "simulate",
     "simulate_reference",

@@ -13,8 +13,9 @@ from collections.abc import Sequence
 import numpy as np
 from matplotlib.figure import Figure
 
+from src.data.dataset import MonteCarloSet
 from src.evaluation.closed_loop import ClosedLoop
-from src.evaluation.monte_carlo import STABILITY_THRESHOLD, MonteCarloSet, worst_index
+from src.evaluation.monte_carlo import STABILITY_THRESHOLD, worst_index
 from src.evaluation.simulate import Simulation, SimulationSettings, simulate
 from src.evaluation.suite import EvaluationReport
 from src.models import Controller
@@ -23,6 +24,23 @@ from src.problems.base import OptimalControlProblem
 #: Points drawn per integrator step of a replayed trajectory (resolved in time, not in
 #: step-long blocks).
 DENSE_POINTS = 10
+
+
+def replay_trajectory(
+    problem: OptimalControlProblem,
+    controller: Controller,
+    x0: np.ndarray,
+    settings: SimulationSettings | None = None,
+) -> Simulation:
+    """The closed loop from the one initial condition ``x0`` ``(n,)``, its trajectory recorded
+    at :data:`DENSE_POINTS` per step, for a picture."""
+    return simulate(
+        ClosedLoop.feedback(problem, controller),
+        np.asarray(x0)[None, :],
+        settings,
+        record=True,
+        dense_points=DENSE_POINTS,
+    )
 
 
 def closed_loop_figure(
@@ -128,13 +146,7 @@ def worst_trajectory_figure(
     """The closed loop from the Monte Carlo initial condition with the largest final norm,
     simulated again with its trajectory recorded (Fig. 1's picture for one model)."""
     index = worst_index(simulation.final_norm)
-    replay = simulate(
-        ClosedLoop.feedback(problem, controller),
-        monte_carlo.x0[index][None, :],
-        settings,
-        record=True,
-        dense_points=DENSE_POINTS,
-    )
+    replay = replay_trajectory(problem, controller, monte_carlo.x0[index], settings)
     trajectory = replay.trajectories[0]
     heading = f"Monte Carlo IC {index}: {replay.status[0]}, final norm {replay.final_norm[0]:.2e}"
     return closed_loop_figure(

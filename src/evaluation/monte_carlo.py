@@ -1,49 +1,23 @@
-"""The Monte Carlo set and the Monte Carlo stability and optimality tests (protocol §4.3–4.4).
+"""The Monte Carlo stability and optimality tests (protocol §4.3–4.4).
 
-The set is ``count`` (100) initial conditions drawn from the problem's distribution and
-rescaled to ``‖x0 - x_f‖ = radius`` (1.2, `sec: numerical semi-global stability`), solved by
-the BVP for their optimal costs ``V(x0)``. It is a data set of the dataset cache (split
-``montecarlo``, the radius in its key), so it is solved once, shared by every controller, and
-the same seed gives the same set.
+They read a :class:`~src.data.dataset.MonteCarloSet`: ``count`` (100) initial conditions drawn
+from the problem's distribution and rescaled to ``‖x0 - x_f‖ = radius`` (1.2,
+`sec: numerical semi-global stability`) and their optimal costs ``V(x0)``, a set of the
+dataset cache (:func:`src.data.cache.monte_carlo_set`) solved once and shared by every
+controller.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from pathlib import Path
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from src.data.cache import Dataset, DatasetCache
-from src.data.indirect import IndirectSettings
-from src.data.solver import SolverSettings
 from src.evaluation.simulate import Simulation
-from src.problems.base import OptimalControlProblem
 
-MONTE_CARLO_SPLIT = "montecarlo"
 #: The worst-case final norm below which a controller counts as stable (protocol §4.3).
 STABILITY_THRESHOLD = 1e-3
-
-
-@dataclass
-class MonteCarloSet:
-    """Initial conditions ``x0`` ``(count, n)`` and their optimal costs ``V0`` ``(count,)``."""
-
-    x0: np.ndarray
-    V0: np.ndarray
-    radius: float
-    seed: int
-    path: Path | None = None
-    metadata: dict[str, Any] = field(default_factory=dict)
-
-    @classmethod
-    def from_dataset(cls, dataset: Dataset, radius: float, seed: int, path=None) -> MonteCarloSet:
-        """``V(x0)`` is the first sample (``t = 0``) of each trajectory."""
-        _, first = np.unique(dataset.traj, return_index=True)
-        if not np.allclose(dataset.t[first], 0.0) or not np.allclose(dataset.x[first], dataset.x0):
-            raise ValueError("the Monte Carlo data set does not start at its initial conditions")
-        return cls(dataset.x0, dataset.V[first], float(radius), int(seed), path, dataset.metadata)
 
 
 def worst_index(final_norm: Any) -> int:
@@ -51,25 +25,6 @@ def worst_index(final_norm: Any) -> int:
     failed integration, counting as the largest)."""
     norms = np.asarray(final_norm, dtype=float)
     return int(np.argmax(np.where(np.isnan(norms), np.inf, norms)))
-
-
-def monte_carlo_set(
-    problem: OptimalControlProblem,
-    cache_dir: str | Path,
-    seed: int = 0,
-    count: int = 100,
-    radius: float = 1.2,
-    settings: SolverSettings | None = None,
-    n_jobs: int = 1,
-    progress: bool = True,
-) -> MonteCarloSet:
-    """The Monte Carlo set from the dataset cache under ``cache_dir``, solved where missing
-    (``settings``: the solver's; default the generic indirect settings)."""
-    cache = DatasetCache(
-        cache_dir, problem, MONTE_CARLO_SPLIT, seed, settings or IndirectSettings(), radius=radius
-    )
-    dataset, path = cache.get(count, n_jobs=n_jobs, progress=progress)
-    return MonteCarloSet.from_dataset(dataset, radius, seed, path)
 
 
 @dataclass

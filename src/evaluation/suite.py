@@ -7,11 +7,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from src.data.dataset import MonteCarloSet
 from src.evaluation.accuracy import Accuracy, accuracy
 from src.evaluation.closed_loop import ClosedLoop
 from src.evaluation.monte_carlo import (
     MonteCarloOptimality,
-    MonteCarloSet,
     MonteCarloStability,
     monte_carlo_optimality,
     monte_carlo_stability,
