@@ -1,4 +1,4 @@
-"""Open-loop solver benchmark on Burgers 64, one core (issue 2).
+"""Open-loop solver benchmark on Burgers 64, one core.
 
 Solves the same seeded initial conditions (half from the training distribution, half rescaled
 to ``‖x0‖_w = 1.2``) with each solver and prints, per solver, the median seconds per
@@ -27,6 +27,7 @@ from src.data.checks import reached_steady_state
 from src.data.solver import make_solver
 from src.data.trajectory import BVPFailure, lqr_warm_start
 from src.problems import make_problem
+from src.runtime import reuse_freed_memory
 
 REFERENCE = Path(__file__).resolve().parents[1] / "tests" / "data" / "optimal_costs.json"
 
@@ -90,6 +91,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=2026)
     parser.add_argument("--skip-baseline", action="store_true")
     args = parser.parse_args()
+    reuse_freed_memory()  # as the entry points do (src/runtime.py)
 
     threadpool_limits(1)
     problem = make_problem("burgers")

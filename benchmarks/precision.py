@@ -1,4 +1,4 @@
-"""Float32- against float64-trained controllers on a panel of trials (issue 11).
+"""Float32- against float64-trained controllers on a panel of trials.
 
 Reads an MLflow store holding the same sweep trained in each precision (every other setting
 equal), for example::

@@ -24,12 +24,10 @@ from pathlib import Path
 from typing import Any
 
 import hydra
-import torch
 from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from hydra.utils import to_absolute_path
 from omegaconf import DictConfig
-from threadpoolctl import threadpool_limits
 
 from src.config import (
     CheckJobs,
@@ -45,6 +43,7 @@ from src.data.solver import solver_settings_from_dict
 from src.evaluation.simulate import SimulationSettings
 from src.files import atomic_write
 from src.progress import SweepProgress
+from src.runtime import limited_threads, reuse_freed_memory
 from src.settings import SettingsError, check_known, settings_from_dict
 from src.tracking import Tracker, check_store, tracking_from_config
 from src.tracking.store import COMMAND_TAG, PARENT_TAG, SOURCE_ENV, SWEEP_TAG
@@ -115,10 +114,8 @@ def check_config(cfg: DictConfig) -> TrialSpec:
 def run_job(cfg: DictConfig, spec: TrialSpec) -> TrialOutcome:
     """Run ``spec`` on ``cfg.threads`` threads; any failure (a trial's, or the store's)
     becomes the outcome."""
-    previous = torch.get_num_threads()
-    torch.set_num_threads(int(cfg.threads))
     try:
-        with threadpool_limits(limits=int(cfg.threads)):
+        with limited_threads(int(cfg.threads)):
             return run_trial(
                 spec,
                 Tracker(tracking_from_config(cfg)),
@@ -133,8 +130,6 @@ def run_job(cfg: DictConfig, spec: TrialSpec) -> TrialOutcome:
         log.exception("%s failed", spec.name)
         error = f"{type(exc).__name__}: {exc}"
         return TrialOutcome(spec.name, spec.key(), "failed", None, error=error)
-    finally:
-        torch.set_num_threads(previous)
 
 
 def _sweep_tags() -> dict[str, str]:
@@ -171,6 +166,7 @@ def main(cfg: DictConfig) -> dict[str, Any]:
         name = " ".join(hydra_cfg.overrides.task)
         outcome = TrialOutcome(name, "", "failed", None, error=f"invalid settings: {exc}")
     else:
+        reuse_freed_memory()  # a job's process: set up once, for every trial it runs
         outcome = run_job(cfg, spec)
     record = vars(outcome)
     output_dir = Path(hydra_cfg.runtime.output_dir)

@@ -1,17 +1,19 @@
-"""Process-level settings that numeric hot loops depend on.
+"""Process settings the numeric hot loops depend on: their thread count and glibc's reuse of
+freed memory.
 
-:func:`single_threaded`: the trajectory solvers factor hundreds of small matrices one after
-another; a second BLAS/OpenMP thread cannot help them and, beside a busy core, costs several
-times over (measured: 0.49 → 1.5 s per Burgers BVP with torch's two default threads).
+:func:`limited_threads`: the trajectory solvers factor hundreds of small matrices one after
+another and training is one full-batch loss after another; extra BLAS/OpenMP threads cannot
+help them, and an idle OpenBLAS thread spins on a second core that a sweep's other job needs.
+The parallelism of the platform is across processes (trajectories, trials), each on its own
+threads' budget.
 
 :func:`reuse_freed_memory`: glibc hands blocks above its ``mmap`` threshold (128 KiB by
 default, raised only lazily) straight back to the kernel when they are freed, so a loop that
-allocates the same few-MiB activations on every evaluation (L-BFGS on ~20k points: each
-``(N, 32)`` layer output is ~6 MiB) page-faults them in afresh each time. Raising the
-``mmap`` and trim thresholds keeps freed blocks in the heap for reuse. Measured here: 8–12 %
-less time per loss-and-gradient evaluation, ~7 % per BVP solve and per batched simulation.
-Training, the trajectory solvers and the simulator call it; the cost is that the process
-keeps its peak heap.
+allocates the same few-MiB arrays on every iteration page-faults them in afresh each time.
+Raising the ``mmap`` and trim thresholds keeps freed blocks in the heap for reuse, at the cost
+of the process keeping its peak heap. It changes the whole process, so the entry points call
+it (``src.run``'s jobs, ``src.data``, ``src.analysis``, the data workers, the benchmarks),
+never a library function a notebook calls.
 """
 
 from __future__ import annotations
@@ -45,16 +47,17 @@ def reuse_freed_memory() -> bool:
 
 
 @contextlib.contextmanager
-def single_threaded() -> Iterator[None]:
-    """Run the block with one torch thread and one thread in every BLAS/OpenMP pool
-    (threadpoolctl), restoring the previous settings afterwards."""
+def limited_threads(threads: int = 1) -> Iterator[None]:
+    """Run the block with ``threads`` torch threads and as many in every BLAS/OpenMP pool
+    (numpy's and scipy's included, through threadpoolctl), restoring the previous settings
+    afterwards."""
     import torch
     from threadpoolctl import threadpool_limits
 
     previous = torch.get_num_threads()
-    torch.set_num_threads(1)
+    torch.set_num_threads(threads)
     try:
-        with threadpool_limits(limits=1):
+        with threadpool_limits(limits=threads):
             yield
     finally:
         torch.set_num_threads(previous)

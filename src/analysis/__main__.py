@@ -43,6 +43,7 @@ from src.analysis.closed_loop import example_source, keep_model, least_stable_ru
 from src.config import check_folder, config_dict, exit_invalid, hydra_cli
 from src.files import atomic_write
 from src.problems import PROBLEMS
+from src.runtime import reuse_freed_memory
 from src.settings import SettingsError, check_known, setting_error
 from src.tracking import Tracker, TrackingSettings, flatten, tracking_from_config
 from src.tracking.results import trials_table
@@ -169,6 +170,7 @@ def _closed_loop_figure(
 
 @hydra.main(config_path="../../conf", config_name="analysis", version_base="1.3")
 def main(cfg: DictConfig) -> None:
+    reuse_freed_memory()
     try:
         analyse(cfg)
     except SettingsError as exc:

@@ -25,7 +25,6 @@ from scipy.integrate import solve_ivp
 
 from src.evaluation.closed_loop import ClosedLoop
 from src.evaluation.radau import BatchedRadau
-from src.runtime import reuse_freed_memory
 from src.settings import check_fields, require
 
 CONVERGED, TIME_LIMIT, DIVERGED, FAILED = "converged", "time_limit", "diverged", "failed"
@@ -171,7 +170,6 @@ def simulate(
     if isinstance(dense_points, bool) or not isinstance(dense_points, int) or dense_points < 1:
         raise ValueError(f"dense_points: must be a positive integer, got {dense_points!r}")
     s = settings or SimulationSettings()
-    reuse_freed_memory()  # the sweeps allocate and free megabytes of stage arrays
     start = time.perf_counter()
     x0 = _initial_states(closed_loop, x0)
     problem, n = closed_loop.problem, closed_loop.n_states

@@ -23,12 +23,11 @@ from typing import Any, ClassVar
 import numpy as np
 import scipy.optimize
 import torch
-from threadpoolctl import threadpool_limits
 from torch.nn.utils import parameters_to_vector, vector_to_parameters
 from tqdm.auto import tqdm
 
 from src.models.base import Controller
-from src.runtime import reuse_freed_memory
+from src.runtime import limited_threads
 from src.settings import check_fields, require, settings_from_dict
 
 #: The training precisions.
@@ -147,12 +146,6 @@ def _train(model: Controller, data: Any, settings: TrainSettings) -> TrainResult
             loss = float(model.loss(**tensors))
         return TrainResult(0.0, 0, 1, loss, loss, "no trainable parameters", True, [loss])
 
-    reuse_freed_memory()
-    previous_threads = torch.get_num_threads()
-    torch.set_num_threads(settings.threads)
-    # numpy's and scipy's OpenBLAS too: left alone, an idle BLAS thread spins on a second
-    # core for the whole run (twice the CPU time for the same wall time).
-    blas_limits = threadpool_limits(limits=settings.threads)
     history: list[float] = []
     evaluations = 0
 
@@ -176,28 +169,27 @@ def _train(model: Controller, data: Any, settings: TrainSettings) -> TrainResult
     model.train()
     start = time.perf_counter()
     try:
-        theta0 = parameters_to_vector(params).detach().cpu().numpy().astype(np.float64)
-        initial = loss_and_grad(theta0)[0]
-        result = scipy.optimize.minimize(
-            loss_and_grad,
-            theta0,
-            jac=True,
-            method="L-BFGS-B",
-            callback=callback,
-            options={
-                "maxiter": settings.max_iter,
-                "maxfun": 10 * settings.max_iter,
-                "ftol": settings.ftol,
-                "gtol": settings.gtol,
-                "maxcor": settings.history,
-            },
-        )
+        with limited_threads(settings.threads):
+            theta0 = parameters_to_vector(params).detach().cpu().numpy().astype(np.float64)
+            initial = loss_and_grad(theta0)[0]
+            result = scipy.optimize.minimize(
+                loss_and_grad,
+                theta0,
+                jac=True,
+                method="L-BFGS-B",
+                callback=callback,
+                options={
+                    "maxiter": settings.max_iter,
+                    "maxfun": 10 * settings.max_iter,
+                    "ftol": settings.ftol,
+                    "gtol": settings.gtol,
+                    "maxcor": settings.history,
+                },
+            )
         with torch.no_grad():
             vector_to_parameters(torch.from_numpy(result.x).to(dtype), params)
     finally:
         bar.close()
-        blas_limits.restore_original_limits()
-        torch.set_num_threads(previous_threads)
         model.eval()
     seconds = time.perf_counter() - start
     for p in params:
