@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import small_trial_spec
 from matplotlib.image import imread
 
 from src.analysis import (
@@ -24,8 +25,7 @@ from src.analysis import (
 from src.analysis.closed_loop import example_source, keep_model, least_stable_run, replay
 from src.tracking import Tracker, TrackingSettings, results_table
 from src.tracking.records import export_records
-from src.training import TrainSettings
-from src.trial import EvaluationSpec, TrialSpec, run_trial
+from src.trial import run_trial
 
 ARCHS, SIZES, SEEDS = ("v_nn", "u_qrnet"), (8, 16), (0, 1, 2, 3)
 
@@ -215,14 +215,7 @@ def test_the_closed_loop_figure_draws_the_state_over_space_and_time():
 
 def test_replaying_a_run_reproduces_its_worst_monte_carlo_trajectory(tmp_path):
     tracker = Tracker(TrackingSettings(f"sqlite:///{tmp_path}/mlflow.db"))
-    spec = TrialSpec(
-        problem={"name": "van_der_pol"},
-        arch={"name": "u_nn", "hidden_layers": 2, "neurons": 8},
-        ntraj=3,
-        seed=0,
-        train=TrainSettings(max_iter=20),
-        evaluation=EvaluationSpec(test_ntraj=4, mc_count=5),
-    )
+    spec = small_trial_spec("u_nn", seed=0, max_iter=20, test_ntraj=4, mc_count=5)
     outcome = run_trial(spec, tracker, tmp_path / "cache", tmp_path / "models", progress=False)
     table = results_table(tracker)
     row = least_stable_run(table)

@@ -10,6 +10,7 @@ import mlflow
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import small_trial_spec
 
 from src.analysis import headline_metrics
 from src.control import solve_lqr
@@ -20,8 +21,7 @@ from src.run import sweep_id
 from src.tracking import Tracker, TrackingSettings
 from src.tracking.controller_model import save_controller_model
 from src.tracking.store import EXPERIMENT_KIND, EXPERIMENT_KIND_TAG, KIND_TAG
-from src.training import TrainSettings
-from src.trial import EvaluationSpec, TrialSpec, run_trial
+from src.trial import run_trial
 
 ARCHS = ("v_nn", "qrnet", "sqrnet", "lambda_nn", "lambda_qrnet", "u_nn", "u_qrnet", "lqr")
 
@@ -48,14 +48,7 @@ def trial(tmp_path_factory):
     """One small Van der Pol trial of a value model, run in this process."""
     root = tmp_path_factory.mktemp("mlflow-trial")
     tracker = Tracker(TrackingSettings(f"sqlite:///{root}/mlflow.db", "t", (root / "a").as_uri()))
-    spec = TrialSpec(
-        problem={"name": "van_der_pol"},
-        arch={"name": "qrnet", "hidden_layers": 2, "neurons": 8},
-        ntraj=3,
-        seed=0,
-        train=TrainSettings(max_iter=30),
-        evaluation=EvaluationSpec(test_ntraj=6, mc_count=6),
-    )
+    spec = small_trial_spec("qrnet", seed=0, max_iter=30)
     outcome = run_trial(spec, tracker, root / "cache", root / "models", progress=False)
     assert outcome.status == "finished", outcome.error
     return tracker, outcome, root

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import small_trial_spec
 from hydra import compose, initialize_config_dir
 from mlflow.entities import RunStatus
 from omegaconf import OmegaConf
@@ -21,7 +22,7 @@ from src.run import spec_from_config
 from src.tracking import Tracker, TrackingSettings, tracking_from_config
 from src.tracking.store import ERROR_TAG, PROCESS_TAG, TRIAL_KEY_TAG, this_process
 from src.training import TrainSettings
-from src.trial import EvaluationSpec, TrialSpec, run_trial
+from src.trial import TrialSpec, run_trial
 
 CONF = str(Path(__file__).resolve().parents[1] / "conf")
 #: A small Van der Pol trial: 3 training trajectories, 6 test, 6 Monte Carlo ICs, 40 iterations.
@@ -61,16 +62,12 @@ def cache_dir(tmp_path_factory):
     return tmp_path_factory.mktemp("run-cache")
 
 
+#: Van der Pol's parameters written out: the trial's key holds the problem as configured.
+VAN_DER_POL = {"name": "van_der_pol", "mu": 2.0, "b": 1.5, "u_max": 1.0, "x_bounds": [3, 4]}
+
+
 def _small_spec(arch="u_qrnet", **evaluation):
-    params = {"test_ntraj": 6, "mc_count": 6, **evaluation}
-    return TrialSpec(
-        problem={"name": "van_der_pol", "mu": 2.0, "b": 1.5, "u_max": 1.0, "x_bounds": [3, 4]},
-        arch={"name": arch, "hidden_layers": 2, "neurons": 8} if arch != "lqr" else {"name": arch},
-        ntraj=3,
-        seed=1,
-        train=TrainSettings(max_iter=40),
-        evaluation=EvaluationSpec(**params),
-    )
+    return small_trial_spec(arch, problem=VAN_DER_POL, **evaluation)
 
 
 def _tracker(path):

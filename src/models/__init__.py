@@ -7,32 +7,38 @@ Adding an architecture: a subclass of one family (``value``, ``costate``, ``cont
 
 from __future__ import annotations
 
-import importlib
 from typing import Any
 
 import torch
 
 from src.control.lqr import LQR
 from src.models.base import Controller, Prediction
+from src.models.control import ControlNN, UJacQRnet, UQRnet
+from src.models.costate import CostateNN, LambdaJacQRnet, LambdaQRnet
+from src.models.lqr import LQRController
 from src.models.scaling import Scaling
+from src.models.value import QRnet, SQRnet, ValueNN
 from src.problems.base import OptimalControlProblem
 from src.settings import SettingsError, check_parameters, setting_error
 
 #: Constructor arguments the platform supplies itself (not settings of an architecture).
 _SUPPLIED = ("problem", "lqr", "scaling", "n_out", "generator")
 
-#: name -> "module:Class" (protocol §3 plus the two jac variants).
-ARCHITECTURES: dict[str, str] = {
-    "lqr": "src.models.lqr:LQRController",
-    "v_nn": "src.models.value:ValueNN",
-    "qrnet": "src.models.value:QRnet",
-    "sqrnet": "src.models.value:SQRnet",
-    "lambda_nn": "src.models.costate:CostateNN",
-    "lambda_qrnet": "src.models.costate:LambdaQRnet",
-    "lambda_jac_qrnet": "src.models.costate:LambdaJacQRnet",
-    "u_nn": "src.models.control:ControlNN",
-    "u_qrnet": "src.models.control:UQRnet",
-    "u_jac_qrnet": "src.models.control:UJacQRnet",
+#: name -> class (protocol §3 plus the two jac variants).
+ARCHITECTURES: dict[str, type[Controller]] = {
+    cls.name: cls
+    for cls in (
+        LQRController,
+        ValueNN,
+        QRnet,
+        SQRnet,
+        CostateNN,
+        LambdaQRnet,
+        LambdaJacQRnet,
+        ControlNN,
+        UQRnet,
+        UJacQRnet,
+    )
 }
 
 
@@ -43,8 +49,7 @@ def controller_class(arch: str) -> type[Controller]:
             "arch.name",
             f"unknown architecture {arch!r}; available: {', '.join(sorted(ARCHITECTURES))}",
         )
-    module, cls = ARCHITECTURES[arch].split(":")
-    return getattr(importlib.import_module(module), cls)
+    return ARCHITECTURES[arch]
 
 
 def make_controller(

@@ -412,13 +412,7 @@ class Tracker:
         """A new run (of trial ``key``, if given): ``FINISHED`` when the block ends, ``FAILED``
         with the error (tag and ``error.txt``) when it raises; the exception propagates. The
         run carries :func:`standard_tags` and this process (:data:`PROCESS_TAG`)."""
-        all_tags = {
-            **({TRIAL_KEY_TAG: key} if key is not None else {}),
-            PROCESS_TAG: this_process(),
-            **standard_tags(),
-            **(tags or {}),
-        }
-        all_tags = {k: str(v) for k, v in all_tags.items()}
+        all_tags = run_tags({TRIAL_KEY_TAG: key} if key is not None else {}, tags or {})
         run = self.client.create_run(self.experiment_id, tags=all_tags, run_name=run_name)
         tracked = TrackedRun(self.client, run, self._lock)
         try:
@@ -447,30 +441,27 @@ class Tracker:
                 order_by=["attributes.start_time ASC"],
                 max_results=1,
             )
-            all_tags = {
-                KIND_TAG: "sweep",
-                SWEEP_TAG: sweep_id,
-                PROCESS_TAG: this_process(),
-                **standard_tags(),
-                **tags,
-            }
+            all_tags = run_tags({KIND_TAG: "sweep", SWEEP_TAG: sweep_id}, tags)
             if found:
                 run = found[0]
                 self.client.update_run(run.info.run_id, RunStatus.to_string(RunStatus.RUNNING))
                 tracked = TrackedRun(self.client, run, self._lock)
                 tracked.log_tags(all_tags)
                 return tracked
-            run = self.client.create_run(
-                self.experiment_id,
-                tags={k: str(v) for k, v in all_tags.items()},
-                run_name=run_name,
-            )
+            run = self.client.create_run(self.experiment_id, tags=all_tags, run_name=run_name)
             return TrackedRun(self.client, run, self._lock)
 
     def close(self, run: TrackedRun, failed: bool) -> None:
         """End ``run``: ``FAILED`` or ``FINISHED``."""
         status = RunStatus.FAILED if failed else RunStatus.FINISHED
         self.client.set_terminated(run.run_id, RunStatus.to_string(status))
+
+
+def run_tags(own: Mapping[str, Any], extra: Mapping[str, Any]) -> dict[str, str]:
+    """A new run's tags as strings: ``own`` (what the run is), this process
+    (:data:`PROCESS_TAG`), :func:`standard_tags`, then the caller's ``extra``."""
+    tags = {**own, PROCESS_TAG: this_process(), **standard_tags(), **extra}
+    return {k: str(v) for k, v in tags.items()}
 
 
 def standard_tags() -> dict[str, str]:
