@@ -134,9 +134,31 @@ class Controller(nn.Module):
             buffer("u_max", problem.u_max)
             buffer("c1", c1)
             buffer("c2", c2)
-        self.scaling = scaling
-        for key, value in vars(scaling).items():
-            buffer(f"scale_{key}", value)
+        # the scaling is kept in buffers only: saved and loaded with the weights
+        buffer("scale_x_center", scaling.x_center)
+        buffer("scale_x_half_range", scaling.x_half_range)
+        buffer("scale_lam_center", scaling.lam_center)
+        buffer("scale_lam_half_range", scaling.lam_half_range)
+        buffer("scale_u_center", scaling.u_center)
+        buffer("scale_u_half_range", scaling.u_half_range)
+        buffer("scale_V_max", scaling.V_max)
+
+    @property
+    def scaling(self) -> Scaling:
+        """The scaling of inputs and targets (protocol §3), read off the buffers."""
+
+        def array(t: torch.Tensor) -> np.ndarray:
+            return t.detach().cpu().numpy().astype(np.float64)
+
+        return Scaling(
+            x_center=array(self.scale_x_center),
+            x_half_range=array(self.scale_x_half_range),
+            lam_center=array(self.scale_lam_center),
+            lam_half_range=array(self.scale_lam_half_range),
+            u_center=array(self.scale_u_center),
+            u_half_range=array(self.scale_u_half_range),
+            V_max=float(self.scale_V_max),
+        )
 
     # ------------------------------------------------------------------ building blocks
     def hyperparameters(self) -> dict[str, Any]:

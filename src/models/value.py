@@ -6,37 +6,18 @@ from typing import Any, ClassVar
 
 import torch
 
-from src.models.base import Controller, LQRTerms, Prediction
-from src.models.mlp import MLP
+from src.models.base import LQRTerms, Prediction
+from src.models.network import NetworkController
 
 
-class ValueModel(Controller):
+class ValueModel(NetworkController):
     """Common part of ``v_nn``, ``qrnet`` and ``sqrnet``: the MLP ``N: R^n → R`` on scaled
     inputs and the gradient of :meth:`value_of` inside the prediction."""
 
     family = "value"
 
-    def __init__(
-        self,
-        problem,
-        lqr,
-        scaling,
-        hidden_layers: int = 5,
-        neurons: int = 32,
-        value_weight: float = 0.2,
-        costate_weight: float = 0.0,
-        generator: torch.Generator | None = None,
-    ) -> None:
-        super().__init__(problem, lqr, scaling, value_weight, costate_weight)
-        self.hidden_layers, self.neurons = int(hidden_layers), int(neurons)
-        self.net = MLP(problem.n_states, 1, self.hidden_layers, self.neurons, generator)
-
-    def hyperparameters(self) -> dict[str, Any]:
-        return {
-            **super().hyperparameters(),
-            "hidden_layers": self.hidden_layers,
-            "neurons": self.neurons,
-        }
+    def __init__(self, problem, lqr, scaling, value_weight: float = 0.2, **kwargs: Any) -> None:
+        super().__init__(problem, lqr, scaling, 1, value_weight=value_weight, **kwargs)
 
     #: Whether the raw output is read as a scaled value ``2V/V_max - 1`` (else dimensionless).
     output_in_value_units: ClassVar[bool] = True
