@@ -114,14 +114,20 @@ def test_batched_radau_solves_a_stiff_linear_system_to_its_tolerance():
     while integ.n_active:
         accepted, failed = integ.step()
         assert not failed.any()
-        mid = 0.5 * (integ.t_old + integ.t)
+        mid = 0.5 * (integ.state.t_old + integ.state.t)
         acc = np.flatnonzero(accepted)
         np.testing.assert_allclose(
-            integ.dense(acc, mid[acc]), exact(mid[acc], integ.index[acc]).real, rtol=1e-6, atol=1e-8
+            integ.dense(acc, mid[acc]),
+            exact(mid[acc], integ.state.index[acc]).real,
+            rtol=1e-6,
+            atol=1e-8,
         )
-        done = integ.t >= 3.0
+        done = integ.state.t >= 3.0
         for k in np.flatnonzero(done):
-            ends[integ.index[k]], steps[integ.index[k]] = integ.y[k].copy(), integ.n_steps[k]
+            ends[integ.state.index[k]], steps[integ.state.index[k]] = (
+                integ.state.y[k].copy(),
+                integ.state.n_steps[k],
+            )
         integ.remove(done)
     got = np.array([ends[i] for i in range(5)])
     assert np.max(_relative(got, exact(np.full(5, 3.0), np.arange(5)).real)) < 1e-7

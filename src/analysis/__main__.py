@@ -41,6 +41,7 @@ from src.analysis import (
 from src.analysis.claims import check_claims, claims_json, claims_markdown, protocol_notes
 from src.analysis.closed_loop import example_source, keep_model, least_stable_run, replay
 from src.config import check_folder, config_dict, exit_invalid, hydra_cli
+from src.evaluation.events import Status
 from src.files import atomic_write
 from src.problems import PROBLEMS
 from src.runtime import reuse_freed_memory
@@ -158,7 +159,7 @@ def _closed_loop_figure(
         save_figure(figure, out / "fig1_closed_loop.png")  # not an older run's
         return
     trajectory = example.trajectory
-    status = {"converged": "steady state"}.get(example.status, example.status)
+    status = {Status.CONVERGED: "steady state"}.get(example.status, example.status)
     title = (
         f"{example.name}, Monte Carlo IC {example.index} ({status}, "
         f"final norm {float(example.problem.norm(trajectory.x[-1])[0]):.2e})"

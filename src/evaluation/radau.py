@@ -20,7 +20,7 @@ not tabulated.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 import torch
@@ -94,6 +94,53 @@ def _rms(a: np.ndarray) -> np.ndarray:
     return np.sqrt(np.mean(a.reshape(a.shape[0], -1) ** 2, axis=1))
 
 
+@dataclass
+class RadauState:
+    """The per-trajectory arrays of :class:`BatchedRadau`, first axis the active trajectories.
+
+    ``index``: positions in the original batch; ``t``, ``y``, ``f``: current points; ``h``: the
+    next step to try; ``h_old``, ``err_old``: the last accepted step and its error (Gustafsson's
+    predictor); ``J``, ``jac_current``: the Jacobian and whether it is fresh at ``(t, y)``;
+    ``lu_*``, ``piv_*``: the factorisations of the Newton matrices, made for ``lu_h``;
+    ``rejected``, ``n_steps``, ``n_rejected``: step counters; ``has_step``, ``t_old``,
+    ``h_step``, ``y_old``, ``Z``: the last accepted step (dense output, Newton predictor).
+    """
+
+    index: np.ndarray
+    t: np.ndarray
+    y: np.ndarray
+    f: np.ndarray
+    h: np.ndarray
+    h_old: np.ndarray
+    err_old: np.ndarray
+    J: np.ndarray
+    jac_current: np.ndarray
+    lu_h: np.ndarray
+    lu_real: torch.Tensor
+    piv_real: torch.Tensor
+    lu_complex: torch.Tensor
+    piv_complex: torch.Tensor
+    rejected: np.ndarray
+    n_steps: np.ndarray
+    n_rejected: np.ndarray
+    has_step: np.ndarray
+    t_old: np.ndarray
+    h_step: np.ndarray
+    y_old: np.ndarray
+    Z: np.ndarray
+
+    def take(self, keep: np.ndarray) -> RadauState:
+        """The trajectories where ``keep`` is true, every field alike."""
+        keep_t = torch.from_numpy(keep)
+        return RadauState(
+            **{
+                f.name: value[keep_t] if isinstance(value, torch.Tensor) else value[keep]
+                for f in fields(self)
+                for value in (getattr(self, f.name),)
+            }
+        )
+
+
 class BatchedRadau:
     """Integrate ``y' = fun(t, y)`` for a batch of initial values, each with its own steps.
 
@@ -111,9 +158,10 @@ class BatchedRadau:
     first_step
         Initial step; by default chosen from ``f(t0, y0)`` as scipy does.
 
-    After each :meth:`step`, ``t``, ``y``, ``f`` hold the active trajectories' current points
-    (``index`` their positions in the original batch) and :meth:`dense` interpolates inside
-    the last accepted step. :meth:`remove` drops finished trajectories.
+    After each :meth:`step`, :attr:`state` (a :class:`RadauState`) holds the active
+    trajectories: ``state.t``, ``state.y``, ``state.f`` their current points, ``state.index``
+    their positions in the original batch; :meth:`dense` interpolates inside the last
+    accepted step. :meth:`remove` drops finished trajectories.
     """
 
     def __init__(
@@ -136,56 +184,51 @@ class BatchedRadau:
         self.newton_tol = max(10 * np.finfo(float).eps / rtol, min(0.03, rtol**0.5))
         y0 = np.array(y0, dtype=np.float64, ndmin=2)
         B, d = y0.shape
-        self.index = np.arange(B)
-        self.t = np.full(B, float(t0))
-        self.y = y0
-        self.f = fun(self.t, self.y)
-        self.h = np.full(B, float(first_step)) if first_step else self._initial_step(self.y, self.f)
-        self.h_old = np.full(B, np.nan)
-        self.err_old = np.full(B, np.nan)
-        self.J = jac(self.t, self.y)
-        self.jac_current = np.ones(B, dtype=bool)
-        self.lu_h = np.full(B, np.nan)  # the step size the stored factorisations are for
-        self.lu_real = torch.empty((B, d, d), dtype=torch.float64)
-        self.piv_real = torch.empty((B, d), dtype=torch.int32)
-        self.lu_complex = torch.empty((B, d, d), dtype=torch.complex128)
-        self.piv_complex = torch.empty((B, d), dtype=torch.int32)
-        self.rejected = np.zeros(B, dtype=bool)
-        self.n_steps = np.zeros(B, dtype=np.int64)
-        self.n_rejected = np.zeros(B, dtype=np.int64)
-        # The last accepted step, for dense output and the Newton predictor.
-        self.has_step = np.zeros(B, dtype=bool)
-        self.t_old = self.t.copy()
-        self.h_step = np.zeros(B)
-        self.y_old = self.y.copy()
-        self.Z = np.zeros((B, 3, d))
+        t = np.full(B, float(t0))
+        f = fun(t, y0)
+        self.state = RadauState(
+            index=np.arange(B),
+            t=t,
+            y=y0,
+            f=f,
+            h=np.full(B, float(first_step)) if first_step else self._initial_step(t, y0, f),
+            h_old=np.full(B, np.nan),
+            err_old=np.full(B, np.nan),
+            J=jac(t, y0),
+            jac_current=np.ones(B, dtype=bool),
+            lu_h=np.full(B, np.nan),
+            lu_real=torch.empty((B, d, d), dtype=torch.float64),
+            piv_real=torch.empty((B, d), dtype=torch.int32),
+            lu_complex=torch.empty((B, d, d), dtype=torch.complex128),
+            piv_complex=torch.empty((B, d), dtype=torch.int32),
+            rejected=np.zeros(B, dtype=bool),
+            n_steps=np.zeros(B, dtype=np.int64),
+            n_rejected=np.zeros(B, dtype=np.int64),
+            has_step=np.zeros(B, dtype=bool),
+            t_old=t.copy(),
+            h_step=np.zeros(B),
+            y_old=y0.copy(),
+            Z=np.zeros((B, 3, d)),
+        )
 
     # ------------------------------------------------------------------ bookkeeping
     @property
     def n_active(self) -> int:
-        return int(self.index.size)
+        return int(self.state.index.size)
 
     def remove(self, drop: np.ndarray) -> None:
         """Stop integrating the trajectories where ``drop`` (shape ``(A,)``) is true."""
         keep = ~np.asarray(drop, dtype=bool)
-        if keep.all():
-            return
-        for name in (
-            "index t y f h h_old err_old J jac_current lu_h rejected n_steps n_rejected "
-            "has_step t_old h_step y_old Z"
-        ).split():
-            setattr(self, name, getattr(self, name)[keep])
-        keep_t = torch.from_numpy(keep)
-        for name in ("lu_real", "piv_real", "lu_complex", "piv_complex"):
-            setattr(self, name, getattr(self, name)[keep_t])
+        if not keep.all():
+            self.state = self.state.take(keep)
 
-    def _initial_step(self, y: np.ndarray, f: np.ndarray) -> np.ndarray:
+    def _initial_step(self, t: np.ndarray, y: np.ndarray, f: np.ndarray) -> np.ndarray:
         """Hairer's first step: ``0.01·‖y‖/‖f‖`` refined by one Euler step (error order 3)."""
         scale = self.atol + np.abs(y) * self.rtol
         d0, d1 = _rms(y / scale), _rms(f / scale)
         h0 = np.where((d0 < 1e-5) | (d1 < 1e-5), 1e-6, 0.01 * d0 / np.maximum(d1, 1e-300))
-        h0 = np.minimum(h0, self.t_bound - self.t)
-        f1 = self.fun(self.t + h0, y + h0[:, None] * f)
+        h0 = np.minimum(h0, self.t_bound - t)
+        f1 = self.fun(t + h0, y + h0[:, None] * f)
         d2 = _rms((f1 - f) / scale) / h0
         small = (d1 <= 1e-15) & (d2 <= 1e-15)
         h1 = np.where(
@@ -198,22 +241,24 @@ class BatchedRadau:
     # -------------------------------------------------------------- linear algebra
     def _factorize(self, which: np.ndarray, h: np.ndarray) -> None:
         """LU of ``μ_r/h - J`` and ``μ_c/h - J`` for the trajectories ``which``."""
+        st = self.state
         if not which.any():
             return
-        J = torch.from_numpy(self.J[which])
+        J = torch.from_numpy(st.J[which])
         eye = torch.eye(J.shape[-1], dtype=torch.float64)
         inv_h = torch.from_numpy(1.0 / h[which])[:, None, None]
         sel = torch.from_numpy(which)
         # LAPACK's factors are column-major; they are stored transposed (row-major contiguous)
         # so that handing them back as ``.mT`` costs no copy in every solve.
         lu, piv = torch.linalg.lu_factor(TABLEAU.mu_real * inv_h * eye - J)
-        self.lu_real[sel], self.piv_real[sel] = lu.mT, piv
+        st.lu_real[sel], st.piv_real[sel] = lu.mT, piv
         lu, piv = torch.linalg.lu_factor(TABLEAU.mu_complex * inv_h * eye - J.to(torch.complex128))
-        self.lu_complex[sel], self.piv_complex[sel] = lu.mT, piv
-        self.lu_h[which] = h[which]
+        st.lu_complex[sel], st.piv_complex[sel] = lu.mT, piv
+        st.lu_h[which] = h[which]
 
     def _solve(self, real: bool, rhs: np.ndarray, which: np.ndarray | None) -> np.ndarray:
-        lu, piv = (self.lu_real, self.piv_real) if real else (self.lu_complex, self.piv_complex)
+        st = self.state
+        lu, piv = (st.lu_real, st.piv_real) if real else (st.lu_complex, st.piv_complex)
         if which is not None and not which.all():
             sel = torch.from_numpy(which)
             lu, piv = lu[sel], piv[sel]
@@ -229,20 +274,21 @@ class BatchedRadau:
         ``failed`` ones cannot go on (step size underflow, step limit, non-finite values) and
         should be removed by the caller. The others retry with a smaller step next sweep.
         """
+        st = self.state
         tab = TABLEAU
-        A, d = self.y.shape
-        t, y = self.t, self.y
-        h = np.minimum(self.h, self.t_bound - t)
-        self._factorize(~(self.lu_h == h), h)
+        A, d = st.y.shape
+        t, y = st.t, st.y
+        h = np.minimum(st.h, self.t_bound - t)
+        self._factorize(~(st.lu_h == h), h)
 
         # Newton predictor: the previous step's collocation polynomial extrapolated.
         Z = np.zeros((A, 3, d))
-        if self.has_step.any():
-            s = 1.0 + np.outer(h / np.where(self.h_step > 0, self.h_step, 1.0), tab.c)
-            q = np.einsum("ki,aid->akd", tab.P, self.Z)
+        if st.has_step.any():
+            s = 1.0 + np.outer(h / np.where(st.h_step > 0, st.h_step, 1.0), tab.c)
+            q = np.einsum("ki,aid->akd", tab.P, st.Z)
             powers = np.stack([s, s**2, s**3], axis=-1)  # (A, 3, 3): stage, power
             extrap = np.einsum("aik,akd->aid", powers, q) - q.sum(axis=1)[:, None, :]
-            Z = np.where(self.has_step[:, None, None], extrap, 0.0)
+            Z = np.where(st.has_step[:, None, None], extrap, 0.0)
         W = np.einsum("ij,ajd->aid", tab.TI, Z)
 
         scale = self.atol + np.abs(y) * self.rtol
@@ -289,13 +335,13 @@ class BatchedRadau:
 
         not_converged = ~converged
         # Newton failed: a fresh Jacobian first, then halve the step.
-        stale = not_converged & ~self.jac_current
+        stale = not_converged & ~st.jac_current
         if stale.any():
-            self.J[stale] = self.jac(t[stale], y[stale])
-            self.jac_current[stale] = True
+            st.J[stale] = self.jac(t[stale], y[stale])
+            st.jac_current[stale] = True
         halve = not_converged & ~stale
-        self.h = np.where(halve, 0.5 * h, h)
-        self.lu_h[not_converged] = np.nan
+        st.h = np.where(halve, 0.5 * h, h)
+        st.lu_h[not_converged] = np.nan
 
         accepted = np.zeros(A, dtype=bool)
         ok = np.flatnonzero(converged)
@@ -306,19 +352,20 @@ class BatchedRadau:
 
     def _finish(self, ok, h, Z, n_iter, rate, accepted) -> None:
         """Error estimate, acceptance and the next step size for converged trajectories."""
+        st = self.state
         tab = TABLEAU
         mask = np.zeros(self.n_active, dtype=bool)
         mask[ok] = True
         which = None if ok.size == self.n_active else mask
-        t, y, hk = self.t[ok], self.y[ok], h[ok]
+        t, y, hk = st.t[ok], st.y[ok], h[ok]
         Zk = Z[ok]
         y_new = y + Zk[:, 2]
         ZE = np.einsum("ajd,j->ad", Zk, tab.E) / hk[:, None]
-        err = self._solve(True, self.f[ok] + ZE, which)
+        err = self._solve(True, st.f[ok] + ZE, which)
         scale = self.atol + np.maximum(np.abs(y), np.abs(y_new)) * self.rtol
         err_norm = _rms(err / scale)
         # After a rejection the estimate is refined once (Hairer's second filter).
-        again = self.rejected[ok] & (err_norm > 1)
+        again = st.rejected[ok] & (err_norm > 1)
         if again.any():
             sub = mask.copy()
             sub[ok[~again]] = False
@@ -327,56 +374,58 @@ class BatchedRadau:
         err_norm = np.where(np.isfinite(err_norm), err_norm, np.inf)
         safety = 0.9 * (2 * NEWTON_MAXITER + 1) / (2 * NEWTON_MAXITER + n_iter[ok])
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-            known = np.isfinite(self.h_old[ok]) & np.isfinite(self.err_old[ok]) & (err_norm > 0)
+            known = np.isfinite(st.h_old[ok]) & np.isfinite(st.err_old[ok]) & (err_norm > 0)
             multiplier = np.where(
-                known, hk / self.h_old[ok] * (self.err_old[ok] / err_norm) ** 0.25, 1.0
+                known, hk / st.h_old[ok] * (st.err_old[ok] / err_norm) ** 0.25, 1.0
             )
             factor = np.minimum(1.0, multiplier) * err_norm**-0.25
         factor = np.where(np.isfinite(factor), factor, MAX_FACTOR)
 
         reject = err_norm > 1
         bad, good = ok[reject], ok[~reject]
-        self.h[bad] = hk[reject] * np.maximum(MIN_FACTOR, safety[reject] * factor[reject])
-        self.lu_h[bad] = np.nan
-        self.rejected[bad] = True
-        self.n_rejected[bad] += 1
+        st.h[bad] = hk[reject] * np.maximum(MIN_FACTOR, safety[reject] * factor[reject])
+        st.lu_h[bad] = np.nan
+        st.rejected[bad] = True
+        st.n_rejected[bad] += 1
         if good.size == 0:
             return
         g = ~reject
         accepted[good] = True
-        self.has_step[good] = True
-        self.t_old[good], self.y_old[good], self.h_step[good] = t[g], y[g], hk[g]
-        self.Z[good] = Zk[g]
-        self.t[good] = t[g] + hk[g]
-        self.y[good] = y_new[g]
-        self.h_old[good], self.err_old[good] = hk[g], err_norm[g]
-        self.rejected[good] = False
-        self.n_steps[good] += 1
-        self.f[good] = self.fun(self.t[good], self.y[good])
+        st.has_step[good] = True
+        st.t_old[good], st.y_old[good], st.h_step[good] = t[g], y[g], hk[g]
+        st.Z[good] = Zk[g]
+        st.t[good] = t[g] + hk[g]
+        st.y[good] = y_new[g]
+        st.h_old[good], st.err_old[good] = hk[g], err_norm[g]
+        st.rejected[good] = False
+        st.n_steps[good] += 1
+        st.f[good] = self.fun(st.t[good], st.y[good])
 
         with np.errstate(invalid="ignore"):
             recompute = (n_iter[good] > 2) & (rate[good] > 1e-3)
         grow = np.minimum(MAX_FACTOR, safety[g] * factor[g])
         keep = ~recompute & (grow < 1.2)
-        self.h[good] = hk[g] * np.where(keep, 1.0, grow)
+        st.h[good] = hk[g] * np.where(keep, 1.0, grow)
         if recompute.any():
             fresh = good[recompute]
-            self.J[fresh] = self.jac(self.t[fresh], self.y[fresh])
-        self.jac_current[good] = recompute
-        self.lu_h[good[~keep]] = np.nan
+            st.J[fresh] = self.jac(st.t[fresh], st.y[fresh])
+        st.jac_current[good] = recompute
+        st.lu_h[good[~keep]] = np.nan
 
     def _failures(self, accepted: np.ndarray) -> np.ndarray:
         """Trajectories that cannot continue: step underflow, step limit, non-finite state."""
-        tiny = self.h < 10 * np.finfo(float).eps * np.maximum(np.abs(self.t), 1.0)
-        too_many = (self.n_steps + self.n_rejected) >= self.max_steps
-        non_finite = ~np.isfinite(self.y).all(axis=1)
-        return (tiny | too_many | non_finite) & ~(accepted & (self.t >= self.t_bound))
+        st = self.state
+        tiny = st.h < 10 * np.finfo(float).eps * np.maximum(np.abs(st.t), 1.0)
+        too_many = (st.n_steps + st.n_rejected) >= self.max_steps
+        non_finite = ~np.isfinite(st.y).all(axis=1)
+        return (tiny | too_many | non_finite) & ~(accepted & (st.t >= self.t_bound))
 
     # ----------------------------------------------------------------- dense output
     def dense(self, which: np.ndarray, t: np.ndarray) -> np.ndarray:
         """``y(t)`` inside the last accepted step of the active trajectories ``which``."""
+        st = self.state
         which = np.asarray(which)
-        s = (np.asarray(t, dtype=np.float64) - self.t_old[which]) / self.h_step[which]
-        q = np.einsum("ki,aid->akd", TABLEAU.P, self.Z[which])
+        s = (np.asarray(t, dtype=np.float64) - st.t_old[which]) / st.h_step[which]
+        q = np.einsum("ki,aid->akd", TABLEAU.P, st.Z[which])
         powers = np.stack([s, s**2, s**3], axis=-1)
-        return self.y_old[which] + np.einsum("ak,akd->ad", powers, q)
+        return st.y_old[which] + np.einsum("ak,akd->ad", powers, q)

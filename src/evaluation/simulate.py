@@ -3,7 +3,8 @@
 Each trajectory runs until the closed loop reaches a steady state, ``‖f(x, û(x))‖₂ < f_tol``
 (default ``1e-5``; the Euclidean norm of the vector field), or ``t = t_final`` (150), or its
 state leaves the ball ``‖x - x_f‖ ≤ divergence_norm`` (default 100, about 80 times the Monte
-Carlo radius; the problem's norm), whichever comes first. The steady-state time is located
+Carlo radius; the problem's norm), whichever comes first (the events of :mod:`src.evaluation.events`, shared by both
+simulators). The steady-state time is located
 inside the step where it happens (dense output and a root finder), so the final state and the
 accumulated cost do not depend on the integrator's step sizes and two integrators can be
 compared on them.
@@ -24,10 +25,9 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from src.evaluation.closed_loop import ClosedLoop
+from src.evaluation.events import LeavesBall, Status, SteadyState, ivp_event
 from src.evaluation.radau import BatchedRadau
 from src.settings import check_fields, require
-
-CONVERGED, TIME_LIMIT, DIVERGED, FAILED = "converged", "time_limit", "diverged", "failed"
 
 
 @dataclass(frozen=True)
@@ -62,6 +62,10 @@ class SimulationSettings:
         for name in ("rtol", "loose_rtol"):
             require(getattr(self, name) < 1, self, name, "must be below 1")
         require(self.max_steps >= 1, self, "max_steps", "must be at least 1")
+
+    def events(self) -> tuple[LeavesBall, SteadyState]:
+        """The stopping rules, in the order they are checked (leaving the ball first)."""
+        return LeavesBall(self.divergence_norm), SteadyState(self.f_tol)
 
     def segments(self) -> list[tuple[float, float, float, float]]:
         """``(t_start, t_end, rtol, atol)`` of each stretch of one tolerance."""
@@ -104,12 +108,12 @@ class Simulation:
     @property
     def converged(self) -> np.ndarray:
         """Reached ``‖f‖ < f_tol`` (a steady state, not necessarily ``x_f``)."""
-        return self.status == CONVERGED
+        return self.status == Status.CONVERGED
 
     @property
     def diverged(self) -> np.ndarray:
         """Left the divergence ball, or the integration broke down on non-finite values."""
-        return self.status == DIVERGED
+        return self.status == Status.DIVERGED
 
 
 def _initial_states(closed_loop: ClosedLoop, x0: np.ndarray) -> np.ndarray:
@@ -124,16 +128,20 @@ def _initial_states(closed_loop: ClosedLoop, x0: np.ndarray) -> np.ndarray:
     return x0
 
 
-def _field_norm(closed_loop: ClosedLoop, t: np.ndarray, x: np.ndarray) -> np.ndarray:
-    with np.errstate(all="ignore"):
-        return np.linalg.norm(closed_loop.dynamics(t, x), axis=1)
-
-
-def _locate(integrator: BatchedRadau, closed_loop: ClosedLoop, which, g_old, g_new, f_tol):
-    """Times inside the last step where ``‖f‖`` falls to ``f_tol`` (Illinois regula falsi)."""
-    n = closed_loop.n_states
-    a, b = integrator.t_old[which].copy(), integrator.t[which].copy()
-    ga, gb = g_old - f_tol, g_new - f_tol
+def _locate(
+    integrator: BatchedRadau,
+    closed_loop: ClosedLoop,
+    event: SteadyState,
+    which: np.ndarray,
+    v_old: np.ndarray,
+    v_new: np.ndarray,
+) -> np.ndarray:
+    """Times inside the last step of the trajectories ``which`` where ``event``'s value
+    crosses zero, from ``v_old`` (step start) and ``v_new`` (step end), by Illinois regula
+    falsi on the dense output."""
+    n, st = closed_loop.n_states, integrator.state
+    a, b = st.t_old[which].copy(), st.t[which].copy()
+    ga, gb = v_old, v_new
     side = np.zeros(which.size, dtype=int)
     for _ in range(40):
         width = b - a
@@ -141,7 +149,8 @@ def _locate(integrator: BatchedRadau, closed_loop: ClosedLoop, which, g_old, g_n
             break
         m = b - gb * width / (gb - ga)
         m = np.where(np.isfinite(m) & (m > a) & (m < b), m, 0.5 * (a + b))
-        gm = _field_norm(closed_loop, m, integrator.dense(which, m)[:, :n]) - f_tol
+        x = integrator.dense(which, m)[:, :n]
+        gm = event.value(closed_loop, m, x)
         left = gm * ga > 0  # same sign as a: the root is right of m
         a, ga = np.where(left, m, a), np.where(left, gm, ga)
         b, gb = np.where(left, b, m), np.where(left, gb, gm)
@@ -149,7 +158,7 @@ def _locate(integrator: BatchedRadau, closed_loop: ClosedLoop, which, g_old, g_n
         gb = np.where(left & (side == 1), 0.5 * gb, gb)
         ga = np.where(~left & (side == -1), 0.5 * ga, ga)
         side = np.where(left, 1, -1)
-        if np.all(np.abs(gm) <= 1e-9 * f_tol):
+        if np.all(np.abs(gm) <= 1e-9 * event.scale):
             break
     return b
 
@@ -170,20 +179,20 @@ def simulate(
     if isinstance(dense_points, bool) or not isinstance(dense_points, int) or dense_points < 1:
         raise ValueError(f"dense_points: must be a positive integer, got {dense_points!r}")
     s = settings or SimulationSettings()
+    leaves, steady = s.events()
     start = time.perf_counter()
     x0 = _initial_states(closed_loop, x0)
-    problem, n = closed_loop.problem, closed_loop.n_states
-    B = x0.shape[0]
+    n, B = closed_loop.n_states, x0.shape[0]
     z0 = np.hstack([x0, np.zeros((B, 1))])
     z_final, t_final = z0.copy(), np.zeros(B)
-    status = np.full(B, FAILED, dtype=object)
+    status = np.full(B, Status.FAILED, dtype=object)
     n_steps = np.zeros(B, dtype=np.int64)
     records = [[(0.0, z0[i])] for i in range(B)] if record else None
 
-    g = _field_norm(closed_loop, np.zeros(B), x0)
-    status[g < s.f_tol] = CONVERGED
-    running = np.flatnonzero(g >= s.f_tol)  # the ICs still integrated, numbered in the batch
-    g_last = g.copy()
+    t0 = np.zeros(B)
+    v_steady = steady.value(closed_loop, t0, x0)
+    status[v_steady < 0] = steady.status
+    running = np.flatnonzero(v_steady >= 0)  # the ICs still integrated, numbered in the batch
     for t_start, t_end, rtol, atol in s.segments():
         if running.size == 0:
             break
@@ -202,44 +211,43 @@ def simulate(
         handed_over = []
         while integrator.n_active:
             accepted, failed = integrator.step()
-            idx = batch_index[integrator.index]
+            st = integrator.state
+            idx = batch_index[st.index]
             done = failed.copy()
-            status[idx[failed]] = FAILED
+            status[idx[failed]] = Status.FAILED
             acc = np.flatnonzero(accepted)
             if acc.size:
-                z = integrator.y[acc]
-                x = z[:, :n]
-                with np.errstate(all="ignore"):
-                    g_new = np.linalg.norm(integrator.f[acc, :n], axis=1)
-                    blown = ~np.isfinite(z).all(axis=1) | ~np.isfinite(g_new)
-                    norm = problem.norm(np.where(np.isfinite(x), x, np.inf))
-                    blown |= ~(norm <= s.divergence_norm)
-                steady = ~blown & (g_new < s.f_tol)
-                at_end = ~blown & ~steady & (integrator.t[acc] >= t_end)
+                z, t = st.y[acc], st.t[acc]
+                x, f = z[:, :n], st.f[acc, :n]
+                v_new = steady.value(closed_loop, t, x, f)
+                broken = ~np.isfinite(z).all(axis=1) | ~np.isfinite(v_new)
+                blown = broken | (leaves.value(closed_loop, t, x, f) < 0)
+                met = ~blown & (v_new < 0)
+                at_end = ~blown & ~met & (t >= t_end)
                 if records is not None:
-                    _record_steps(records, integrator, idx, acc[~steady], dense_points)
-                if steady.any():
-                    which = acc[steady]
+                    _record_steps(records, integrator, idx, acc[~met], dense_points)
+                if met.any():
+                    which = acc[met]
                     t_hit = _locate(
-                        integrator, closed_loop, which, g_last[idx[which]], g_new[steady], s.f_tol
+                        integrator, closed_loop, steady, which, v_steady[idx[which]], v_new[met]
                     )
                     z_hit = integrator.dense(which, t_hit)
                     z_final[idx[which]], t_final[idx[which]] = z_hit, t_hit
-                    status[idx[which]] = CONVERGED
+                    status[idx[which]] = steady.status
                     if records is not None:
                         for k, i in enumerate(idx[which]):
                             records[i].append((t_hit[k], z_hit[k]))
-                for mask, label in ((blown, DIVERGED), (at_end, TIME_LIMIT)):
+                for mask, label in ((blown, leaves.status), (at_end, Status.TIME_LIMIT)):
                     which = acc[mask]
-                    z_final[idx[which]], t_final[idx[which]] = z[mask], integrator.t[which]
+                    z_final[idx[which]], t_final[idx[which]] = z[mask], st.t[which]
                     status[idx[which]] = label
                 if not last:
                     handed_over.append(idx[acc[at_end]])
-                g_last[idx[acc]] = g_new
-                done[acc[blown | steady | at_end]] = True
+                v_steady[idx[acc]] = v_new
+                done[acc[blown | met | at_end]] = True
             for i in np.flatnonzero(failed):
-                z_final[idx[i]], t_final[idx[i]] = integrator.y[i], integrator.t[i]
-            n_steps[idx] = steps_before[integrator.index] + integrator.n_steps
+                z_final[idx[i]], t_final[idx[i]] = st.y[i], st.t[i]
+            n_steps[idx] = steps_before[st.index] + st.n_steps
             integrator.remove(done)
         running = np.sort(np.concatenate([np.zeros(0, dtype=np.int64), *handed_over]))
     return _result(
@@ -252,13 +260,14 @@ def _record_steps(records, integrator, idx, rows, points: int) -> None:
     ``points`` points of its dense output (the last one the step's end itself)."""
     if rows.size == 0:
         return
-    t_old, h = integrator.t_old[rows], integrator.h_step[rows]
+    st = integrator.state
+    t_old, h = st.t_old[rows], st.h_step[rows]
     inside = [integrator.dense(rows, t_old + h * (j / points)) for j in range(1, points)]
     for k, row in enumerate(rows):
         trajectory = records[idx[row]]
         for j, z_inside in enumerate(inside, start=1):
             trajectory.append((t_old[k] + h[k] * (j / points), z_inside[k]))
-        trajectory.append((integrator.t[row], integrator.y[row].copy()))  # y is updated in place
+        trajectory.append((st.t[row], st.y[row].copy()))  # y is updated in place
 
 
 def _result(closed_loop, x0, z_final, t_final, status, n_steps, seconds, records) -> Simulation:
@@ -302,13 +311,13 @@ def simulate_reference(
     stopping rules as terminal events. Same stopping rules as :func:`simulate`;
     ``settings.rtol/atol`` are ignored in favour of ``rtol``, ``atol``."""
     s = settings or SimulationSettings()
+    leaves, steady = s.events()
     start = time.perf_counter()
     x0 = _initial_states(closed_loop, x0)
-    problem, n = closed_loop.problem, closed_loop.n_states
-    B = x0.shape[0]
+    n, B = closed_loop.n_states, x0.shape[0]
     z_final = np.hstack([x0, np.zeros((B, 1))])
     t_final = np.zeros(B)
-    status = np.full(B, FAILED, dtype=object)
+    status = np.full(B, Status.FAILED, dtype=object)
     n_steps = np.zeros(B, dtype=np.int64)
     records = [] if record else None
 
@@ -318,20 +327,11 @@ def simulate_reference(
     def jac(t, z):
         return closed_loop.augmented_jacobian(np.array([t]), z[None, :])[0]
 
-    def steady(t, z):
-        return _field_norm(closed_loop, np.array([t]), z[None, :n])[0] - s.f_tol
-
-    def leaves(t, z):
-        with np.errstate(all="ignore"):
-            norm = problem.norm(z[None, :n])[0]
-        return s.divergence_norm - (norm if np.isfinite(norm) else np.inf)
-
-    steady.terminal, steady.direction = True, -1
-    leaves.terminal, leaves.direction = True, -1
+    events = (ivp_event(steady, closed_loop, n), ivp_event(leaves, closed_loop, n))
     for i in range(B):
         z0 = z_final[i].copy()
-        if steady(0.0, z0) < 0:
-            status[i] = CONVERGED
+        if events[0](0.0, z0) < 0:
+            status[i] = steady.status
             if records is not None:
                 records.append([(0.0, z0)])
             continue
@@ -344,18 +344,26 @@ def simulate_reference(
                 jac=jac,
                 rtol=rtol,
                 atol=atol,
-                events=(steady, leaves),
+                events=events,
             )
         n_steps[i] = sol.t.size - 1
         if sol.status == 1 and sol.t_events[0].size:
-            status[i], t_final[i], z_final[i] = CONVERGED, sol.t_events[0][0], sol.y_events[0][0]
+            status[i], t_final[i], z_final[i] = (
+                steady.status,
+                sol.t_events[0][0],
+                sol.y_events[0][0],
+            )
         elif sol.status == 1:
-            status[i], t_final[i], z_final[i] = DIVERGED, sol.t_events[1][0], sol.y_events[1][0]
+            status[i], t_final[i], z_final[i] = (
+                leaves.status,
+                sol.t_events[1][0],
+                sol.y_events[1][0],
+            )
         elif sol.status == 0:
-            status[i], t_final[i], z_final[i] = TIME_LIMIT, sol.t[-1], sol.y[:, -1]
+            status[i], t_final[i], z_final[i] = Status.TIME_LIMIT, sol.t[-1], sol.y[:, -1]
         else:
             last = sol.y[:, -1]
-            status[i] = DIVERGED if not np.isfinite(last).all() else FAILED
+            status[i] = Status.DIVERGED if not np.isfinite(last).all() else Status.FAILED
             t_final[i], z_final[i] = sol.t[-1], last
         if records is not None:
             records.append(list(zip(sol.t, sol.y.T, strict=True)))
