@@ -20,7 +20,9 @@ stages:
         - src/settings.py
         - src/config.py
         - src/files.py
+        - src/keys.py
         - src/provenance.py
+        - src/runtime.py
         - conf/data.yaml
         - conf/problem
         - conf/solver
@@ -86,7 +88,8 @@ stages:
         - src/training
         - src/evaluation
         - src/tracking
-        - src/trial.py
+        - src/trial
+        - src/keys.py
         - src/run.py
         - src/runtime.py
         - src/settings.py

@@ -1,6 +1,7 @@
 """The code a result was computed with: the git commit of the checkout and whether its tree
 had uncommitted changes (recorded in every MLflow run and dataset sidecar; keys leave it out,
-see ``TRIAL_VERSION`` in :mod:`src.trial` and ``FORMAT_VERSION`` in :mod:`src.data.dataset`)."""
+see ``TRIAL_VERSION`` in :mod:`src.trial.spec` and ``FORMAT_VERSION`` in
+:mod:`src.data.dataset`)."""
 
 from __future__ import annotations
 

@@ -40,6 +40,7 @@ from src.config import (
     hydra_cli,
 )
 from src.data.solver import solver_settings_from_dict
+from src.evaluation import EvaluationSpec
 from src.evaluation.simulate import SimulationSettings
 from src.files import atomic_write
 from src.progress import SweepProgress
@@ -48,7 +49,7 @@ from src.settings import SettingsError, check_known, settings_from_dict
 from src.tracking import Tracker, check_store, tracking_from_config
 from src.tracking.store import COMMAND_TAG, PARENT_TAG, SOURCE_ENV, SWEEP_TAG
 from src.training import TrainSettings
-from src.trial import EvaluationSpec, TrialOutcome, TrialSpec, run_trial
+from src.trial import TrialOutcome, TrialSpec, run_trial
 
 log = logging.getLogger("src.run")
 

@@ -29,8 +29,9 @@ def small_trial_spec(
 ):
     """A Van der Pol trial that runs in seconds: 3 training trajectories, a 2 × 8 network
     (none for LQR), ``max_iter`` L-BFGS iterations, small test and Monte Carlo sets."""
+    from src.evaluation import EvaluationSpec
     from src.training import TrainSettings
-    from src.trial import EvaluationSpec, TrialSpec
+    from src.trial import TrialSpec
 
     return TrialSpec(
         problem=problem or {"name": "van_der_pol"},

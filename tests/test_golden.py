@@ -2,7 +2,7 @@
 
 A small fixed trial (Van der Pol, two architectures) is run from scratch and its metrics and
 data compared with ``tests/data/golden_trial.json``. Trial and dataset keys hold settings,
-not code, so a code change that changes results must bump ``TRIAL_VERSION`` (src/trial.py)
+not code, so a code change that changes results must bump ``TRIAL_VERSION`` (src/trial/spec.py)
 or, for the data, ``FORMAT_VERSION`` (src/data/dataset.py): otherwise finished runs and cached
 sets computed by the old code would be served as if current. This test fails when the
 numbers change while the versions do not.
@@ -21,10 +21,11 @@ import pytest
 
 from src.data import dataset as data_format
 from src.data.indirect import IndirectSettings
+from src.evaluation import EvaluationSpec
 from src.evaluation.simulate import SimulationSettings
 from src.tracking import Tracker, TrackingSettings
 from src.training import TrainSettings
-from src.trial import TRIAL_VERSION, EvaluationSpec, TrialSpec, run_trial
+from src.trial import TRIAL_VERSION, TrialSpec, run_trial
 
 GOLDEN = Path(__file__).resolve().parent / "data" / "golden_trial.json"
 #: Agreement asked of a rerun on another machine of the same kind (BLAS rounding aside).
@@ -138,6 +139,6 @@ def _compare(golden: dict, run: dict) -> None:
         for change in _changed(golden["trials"][arch]["metrics"], run["trials"][arch]["metrics"])
     ]
     assert not metrics, (
-        "the golden trial's metrics changed while TRIAL_VERSION (src/trial.py) did not; bump "
+        "the golden trial's metrics changed while TRIAL_VERSION (src/trial/spec.py) did not; bump "
         "it:\n  " + "\n  ".join(metrics)
     )

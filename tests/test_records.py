@@ -6,6 +6,7 @@ import shutil
 import pandas as pd
 import pytest
 
+from src.evaluation import EvaluationSpec
 from src.tracking import Tracker, TrackingSettings, results_table
 from src.tracking.records import (
     RecordError,
@@ -15,7 +16,7 @@ from src.tracking.records import (
 )
 from src.tracking.results import records_table, trials_table
 from src.training import TrainSettings
-from src.trial import EvaluationSpec, TrialSpec, run_trial
+from src.trial import TrialSpec, run_trial
 
 
 def _spec(seed=0):

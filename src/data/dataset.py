@@ -24,6 +24,7 @@ import numpy as np
 
 from src.data.solver import SolverSettings
 from src.files import atomic_write
+from src.keys import digest as key_digest
 from src.problems.base import OptimalControlProblem
 from src.settings import setting_error
 
@@ -38,11 +39,6 @@ _SPLIT_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
 
 class CorruptCacheFile(RuntimeError):
     """A data file exists but cannot be read back whole."""
-
-
-def key_digest(key: dict[str, Any]) -> str:
-    """The first 16 hex digits of the sha256 of ``key`` as sorted JSON."""
-    return hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
 
 
 @dataclass(frozen=True, eq=False)
@@ -102,7 +98,7 @@ class DatasetSpec:
 
     @property
     def digest(self) -> str:
-        """:func:`key_digest` of :meth:`key`."""
+        """:func:`src.keys.digest` of :meth:`key`."""
         return key_digest(self.key())
 
     def __eq__(self, other: object) -> bool:

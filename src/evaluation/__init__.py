@@ -6,12 +6,13 @@ from src.evaluation.closed_loop import ClosedLoop
 from src.evaluation.monte_carlo import monte_carlo_optimality, monte_carlo_stability
 from src.evaluation.simulate import Simulation, SimulationSettings, simulate, simulate_reference
 from src.evaluation.stability import LinearStability, linear_stability
-from src.evaluation.suite import EvaluationReport, evaluate
+from src.evaluation.suite import EvaluationReport, EvaluationSpec, evaluate
 
 __all__ = [
     "Accuracy",
     "ClosedLoop",
     "EvaluationReport",
+    "EvaluationSpec",
     "LinearStability",
     "Simulation",
     "SimulationSettings",

@@ -3,8 +3,8 @@
 Each trajectory runs until the closed loop reaches a steady state, ``‖f(x, û(x))‖₂ < f_tol``
 (default ``1e-5``; the Euclidean norm of the vector field), or ``t = t_final`` (150), or its
 state leaves the ball ``‖x - x_f‖ ≤ divergence_norm`` (default 100, about 80 times the Monte
-Carlo radius; the problem's norm), whichever comes first (the events of :mod:`src.evaluation.events`, shared by both
-simulators). The steady-state time is located
+Carlo radius; the problem's norm), whichever comes first: the events of
+:mod:`src.evaluation.events`, shared by both simulators. The steady-state time is located
 inside the step where it happens (dense output and a root finder), so the final state and the
 accumulated cost do not depend on the integrator's step sizes and two integrators can be
 compared on them.

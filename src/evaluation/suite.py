@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
 
@@ -20,6 +21,32 @@ from src.evaluation.simulate import Simulation, SimulationSettings, simulate
 from src.evaluation.stability import LinearStability, linear_stability
 from src.models.base import Controller
 from src.problems.base import OptimalControlProblem
+from src.settings import check_fields, require
+
+
+@dataclass(frozen=True)
+class EvaluationSpec:
+    """The evaluation sets (protocol §2, §4): a test set of ``test_ntraj`` trajectories and
+    the Monte Carlo set of ``mc_count`` initial conditions at ``‖x0 - x_f‖ = mc_radius``."""
+
+    config_path: ClassVar[str] = "eval"
+
+    test_ntraj: int = 400
+    test_seed: int = 0
+    mc_count: int = 100
+    mc_radius: float = 1.2
+    mc_seed: int = 0
+    simulation: SimulationSettings = field(default_factory=SimulationSettings)
+
+    def __post_init__(self) -> None:
+        check_fields(self)
+        require(self.test_ntraj >= 1, self, "test_ntraj", "must be at least 1")
+        require(self.mc_count >= 1, self, "mc_count", "must be at least 1")
+        require(self.mc_radius > 0, self, "mc_radius", "must be positive")
+        require(self.test_seed >= 0, self, "test_seed", "must be non-negative")
+        require(self.mc_seed >= 0, self, "mc_seed", "must be non-negative")
+        if not isinstance(self.simulation, SimulationSettings):
+            raise TypeError("EvaluationSpec.simulation must be SimulationSettings")
 
 
 @dataclass

@@ -1,26 +1,19 @@
-"""One trial of the paper's protocol: data → train → evaluate → MLflow run (protocol §2–4).
+"""One trial run: data → train → evaluate → MLflow run (protocol §2–4).
 
-A trial is fixed by a :class:`TrialSpec` (problem, architecture, training-set size and seed,
-training and solver settings, the evaluation sets); its key hashes all of it, so a rerun of
-the same spec finds the finished run and skips it. The trained model is kept under
-``models_dir`` by a key that leaves the evaluation out: a trial whose evaluation failed (or
-was changed) retrains nothing. The seed draws both the training set's initial conditions
-and the network's weights ("ten trials each with different random initial
-conditions (and weight initialisations)", protocol §2).
+The seed draws both the training set's initial conditions and the network's weights ("ten
+trials each with different random initial conditions (and weight initialisations)", protocol
+§2). A rerun of the same spec finds the finished run (or the trial's record) and skips it.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import functools
-import hashlib
-import json
 import logging
 import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import Any
 
 import numpy as np
 
@@ -28,120 +21,20 @@ from src.control import solve_lqr
 from src.control.lqr import LQR
 from src.data.cache import fetch
 from src.data.dataset import Dataset, DatasetSpec, MonteCarloSet
-from src.data.indirect import IndirectSettings
-from src.data.solver import SolverSettings
 from src.evaluation import EvaluationReport, evaluate
 from src.evaluation.figures import trial_figures
-from src.evaluation.simulate import SimulationSettings
-from src.models import Controller, Scaling, make_controller
-from src.models.io import load_controller_with_extra, save_controller
+from src.models import Controller
 from src.problems import make_problem
 from src.problems.base import OptimalControlProblem
 from src.provenance import code_version
-from src.settings import SettingsError, check_fields, require
 from src.tracking import TrackedRun, Tracker, run_metrics
 from src.tracking.controller_model import save_controller_model
 from src.tracking.records import find_record, make_record, write_record
 from src.tracking.store import KIND_TAG, PROCESS_TAG
-from src.training import TrainSettings, train
+from src.trial.model_store import trained_model
+from src.trial.spec import TrialSpec
 
 log = logging.getLogger(__name__)
-
-#: Bump when what a trial computes changes (a code change that changes its metrics included):
-#: old runs and models then miss. ``tests/test_golden.py`` fails when a small fixed trial's
-#: metrics change while this does not.
-TRIAL_VERSION = 2
-#: Training settings that do not change the result (left out of the keys).
-_NOT_IN_KEY = ("threads", "progress")
-
-
-@dataclass(frozen=True)
-class EvaluationSpec:
-    """The evaluation sets (protocol §2, §4): a test set of ``test_ntraj`` trajectories and
-    the Monte Carlo set of ``mc_count`` initial conditions at ``‖x0 - x_f‖ = mc_radius``."""
-
-    config_path: ClassVar[str] = "eval"
-
-    test_ntraj: int = 400
-    test_seed: int = 0
-    mc_count: int = 100
-    mc_radius: float = 1.2
-    mc_seed: int = 0
-    simulation: SimulationSettings = field(default_factory=SimulationSettings)
-
-    def __post_init__(self) -> None:
-        check_fields(self)
-        require(self.test_ntraj >= 1, self, "test_ntraj", "must be at least 1")
-        require(self.mc_count >= 1, self, "mc_count", "must be at least 1")
-        require(self.mc_radius > 0, self, "mc_radius", "must be positive")
-        require(self.test_seed >= 0, self, "test_seed", "must be non-negative")
-        require(self.mc_seed >= 0, self, "mc_seed", "must be non-negative")
-        if not isinstance(self.simulation, SimulationSettings):
-            raise TypeError("EvaluationSpec.simulation must be SimulationSettings")
-
-
-@dataclass(frozen=True)
-class TrialSpec:
-    """What one trial trains and tests. ``problem`` and ``arch`` are ``{"name": …, **params}``
-    (the Hydra ``problem`` and ``arch`` groups)."""
-
-    problem: dict[str, Any]
-    arch: dict[str, Any]
-    ntraj: int
-    seed: int
-    train: TrainSettings = field(default_factory=TrainSettings)
-    solver: SolverSettings = field(default_factory=IndirectSettings)
-    evaluation: EvaluationSpec = field(default_factory=EvaluationSpec)
-
-    def __post_init__(self) -> None:
-        for group in ("problem", "arch"):
-            if not isinstance(getattr(self, group), dict) or "name" not in getattr(self, group):
-                raise SettingsError(f"{group}: the settings need a name")
-        for name in ("ntraj", "seed"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int | np.integer):
-                raise SettingsError(f"{name}: must be an integer, got {value!r}")
-            object.__setattr__(self, name, int(value))
-        if self.ntraj < 1:
-            raise SettingsError(f"ntraj: must be a positive integer, got {self.ntraj}")
-        if self.seed < 0:
-            raise SettingsError(f"seed: must be non-negative, got {self.seed}")
-
-    @property
-    def name(self) -> str:
-        """``<arch>-<problem>-n<ntraj>-s<seed>``: the run name."""
-        return f"{self.arch['name']}-{self.problem['name']}-n{self.ntraj}-s{self.seed}"
-
-    def model_identity(self) -> dict[str, Any]:
-        """Everything the trained model depends on."""
-        train = {k: v for k, v in dataclasses.asdict(self.train).items() if k not in _NOT_IN_KEY}
-        return {
-            "version": TRIAL_VERSION,
-            "problem": self.problem,
-            "arch": self.arch,
-            "ntraj": int(self.ntraj),
-            "seed": int(self.seed),
-            "train": train,
-            "solver": self.solver.to_dict(),
-        }
-
-    def identity(self) -> dict[str, Any]:
-        """Everything the trial's metrics depend on."""
-        return {**self.model_identity(), "evaluation": dataclasses.asdict(self.evaluation)}
-
-    def model_key(self) -> str:
-        return _digest(self.model_identity())
-
-    def key(self) -> str:
-        return _digest(self.identity())
-
-    def params(self) -> dict[str, Any]:
-        """The run's params (nested; the tracker flattens them)."""
-        return {**self.identity(), "train": dataclasses.asdict(self.train)}
-
-
-def _digest(identity: dict[str, Any]) -> str:
-    return hashlib.sha256(json.dumps(identity, sort_keys=True).encode()).hexdigest()[:16]
 
 
 @dataclass
@@ -156,34 +49,6 @@ class TrialOutcome:
     run_id: str | None
     metrics: dict[str, float] = field(default_factory=dict)
     error: str | None = None
-
-
-def trained_model(
-    spec: TrialSpec,
-    problem: OptimalControlProblem,
-    lqr: LQR,
-    train_set: Dataset,
-    models_dir: str | Path,
-) -> tuple[Controller, dict[str, Any], Path, bool]:
-    """The trial's trained controller, its training record, the model file and whether it
-    was reused: from ``models_dir`` if a previous run trained it (an unreadable file is
-    reported and trained again)."""
-    path = Path(models_dir) / f"{spec.name}-{spec.model_key()}.pt"
-    arch = dict(spec.arch)
-    name = arch.pop("name")
-    if path.exists():
-        try:
-            model, extra = load_controller_with_extra(path, problem, arch=name)
-            return model, extra["training"], path, True
-        except (ValueError, KeyError) as exc:  # a corrupt file included (CorruptModelFile)
-            log.warning("%s: %s; training again", path, exc)
-            path.unlink(missing_ok=True)
-    scaling = Scaling.from_data(train_set.x, train_set.lam, train_set.u, train_set.V)
-    model = make_controller(name, problem, lqr, scaling, seed=spec.seed, **arch)
-    result = dataclasses.asdict(train(model, train_set, spec.train))
-    result["n_points"] = train_set.n_points
-    save_controller(model, path, extra={"training": result, "spec": spec.model_identity()})
-    return model, result, path, False
 
 
 def run_trial(

@@ -1,0 +1,46 @@
+"""Trained models kept on disk by model key, so that a trial run again retrains nothing."""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+from pathlib import Path
+from typing import Any
+
+from src.control.lqr import LQR
+from src.data.dataset import Dataset
+from src.models import Controller, Scaling, make_controller
+from src.models.io import load_controller_with_extra, save_controller
+from src.problems.base import OptimalControlProblem
+from src.training import train
+from src.trial.spec import TrialSpec
+
+log = logging.getLogger(__name__)
+
+
+def trained_model(
+    spec: TrialSpec,
+    problem: OptimalControlProblem,
+    lqr: LQR,
+    train_set: Dataset,
+    models_dir: str | Path,
+) -> tuple[Controller, dict[str, Any], Path, bool]:
+    """The trial's trained controller, its training record, the model file and whether it
+    was reused: from ``models_dir`` if a previous run trained it (an unreadable file is
+    reported and trained again)."""
+    path = Path(models_dir) / f"{spec.name}-{spec.model_key()}.pt"
+    arch = dict(spec.arch)
+    name = arch.pop("name")
+    if path.exists():
+        try:
+            model, extra = load_controller_with_extra(path, problem, arch=name)
+            return model, extra["training"], path, True
+        except (ValueError, KeyError) as exc:  # a corrupt file included (CorruptModelFile)
+            log.warning("%s: %s; training again", path, exc)
+            path.unlink(missing_ok=True)
+    scaling = Scaling.from_data(train_set.x, train_set.lam, train_set.u, train_set.V)
+    model = make_controller(name, problem, lqr, scaling, seed=spec.seed, **arch)
+    result = dataclasses.asdict(train(model, train_set, spec.train))
+    result["n_points"] = train_set.n_points
+    save_controller(model, path, extra={"training": result, "spec": spec.model_identity()})
+    return model, result, path, False

@@ -1,0 +1,88 @@
+"""What a trial is (:class:`TrialSpec`) and its keys.
+
+The trial key hashes everything the trial's metrics depend on; the model key leaves the
+evaluation out, so a trial whose evaluation failed (or was changed) retrains nothing. Keys hold
+settings, not code: a code change that changes results bumps :data:`TRIAL_VERSION`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from src.data.indirect import IndirectSettings
+from src.data.solver import SolverSettings
+from src.evaluation.suite import EvaluationSpec
+from src.keys import digest
+from src.settings import SettingsError
+from src.training import TrainSettings
+
+#: Bump when what a trial computes changes (a code change that changes its metrics included):
+#: old runs and models then miss. ``tests/test_golden.py`` fails when a small fixed trial's
+#: metrics change while this does not.
+TRIAL_VERSION = 2
+#: Training settings that do not change the result (left out of the keys).
+_NOT_IN_KEY = ("threads", "progress")
+
+
+@dataclass(frozen=True)
+class TrialSpec:
+    """What one trial trains and tests. ``problem`` and ``arch`` are ``{"name": …, **params}``
+    (the Hydra ``problem`` and ``arch`` groups)."""
+
+    problem: dict[str, Any]
+    arch: dict[str, Any]
+    ntraj: int
+    seed: int
+    train: TrainSettings = field(default_factory=TrainSettings)
+    solver: SolverSettings = field(default_factory=IndirectSettings)
+    evaluation: EvaluationSpec = field(default_factory=EvaluationSpec)
+
+    def __post_init__(self) -> None:
+        for group in ("problem", "arch"):
+            if not isinstance(getattr(self, group), dict) or "name" not in getattr(self, group):
+                raise SettingsError(f"{group}: the settings need a name")
+        for name in ("ntraj", "seed"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | np.integer):
+                raise SettingsError(f"{name}: must be an integer, got {value!r}")
+            object.__setattr__(self, name, int(value))
+        if self.ntraj < 1:
+            raise SettingsError(f"ntraj: must be a positive integer, got {self.ntraj}")
+        if self.seed < 0:
+            raise SettingsError(f"seed: must be non-negative, got {self.seed}")
+
+    @property
+    def name(self) -> str:
+        """``<arch>-<problem>-n<ntraj>-s<seed>``: the run name."""
+        return f"{self.arch['name']}-{self.problem['name']}-n{self.ntraj}-s{self.seed}"
+
+    def model_identity(self) -> dict[str, Any]:
+        """Everything the trained model depends on."""
+        train = {k: v for k, v in dataclasses.asdict(self.train).items() if k not in _NOT_IN_KEY}
+        return {
+            "version": TRIAL_VERSION,
+            "problem": self.problem,
+            "arch": self.arch,
+            "ntraj": int(self.ntraj),
+            "seed": int(self.seed),
+            "train": train,
+            "solver": self.solver.to_dict(),
+        }
+
+    def identity(self) -> dict[str, Any]:
+        """Everything the trial's metrics depend on."""
+        return {**self.model_identity(), "evaluation": dataclasses.asdict(self.evaluation)}
+
+    def model_key(self) -> str:
+        return digest(self.model_identity())
+
+    def key(self) -> str:
+        return digest(self.identity())
+
+    def params(self) -> dict[str, Any]:
+        """The run's params (nested; the tracker flattens them)."""
+        return {**self.identity(), "train": dataclasses.asdict(self.train)}
