@@ -39,7 +39,7 @@ from src.models import ARCHITECTURES
 from src.run import spec_from_config
 from src.runtime import reuse_freed_memory
 from src.tracking import Tracker, TrackingSettings, run_metrics
-from src.trial import run_trial
+from src.trial import TrialRuntime, run_trial
 
 PHASES = {
     "data": "seconds_data",
@@ -59,7 +59,7 @@ def trial_phases(overrides: list[str], store: Path, models: Path, cache_dir: str
     settings = TrackingSettings(uri=f"sqlite:///{store}", artifact_location=str(models) + "-runs")
     tracker = Tracker(settings)
     start = time.perf_counter()
-    outcome = run_trial(spec, tracker, cache_dir, models, n_jobs=1, progress=False)
+    outcome = run_trial(spec, tracker, TrialRuntime(cache_dir, models, n_jobs=1, progress=False))
     wall = time.perf_counter() - start
     if outcome.status != "finished":
         raise RuntimeError(f"{spec.name}: {outcome.status} {outcome.error}")

@@ -22,10 +22,6 @@ records_dir: null       # a trial record per finished trial (src/tracking/record
                         # with a record here counts as finished, whatever the store holds
 progress: true
 
-train:
-  threads: ${threads}
-  progress: ${progress}
-
 hydra:
   # the joblib launcher's n_jobs defaults to -1: a worker process per core (jobs run on
   # `threads` threads each); hydra/launcher=submitit_slurm sends the jobs to a SLURM cluster

@@ -49,7 +49,7 @@ from src.settings import SettingsError, check_known, settings_from_dict
 from src.tracking import Tracker, check_store, tracking_from_config
 from src.tracking.store import COMMAND_TAG, PARENT_TAG, SOURCE_ENV, SWEEP_TAG
 from src.training import TrainSettings
-from src.trial import TrialOutcome, TrialSpec, run_trial
+from src.trial import TrialOutcome, TrialRuntime, TrialSpec, run_trial
 
 log = logging.getLogger("src.run")
 
@@ -112,21 +112,25 @@ def check_config(cfg: DictConfig) -> TrialSpec:
     return spec
 
 
+def runtime_from_config(cfg: DictConfig) -> TrialRuntime:
+    """The job's folders (absolute: Hydra runs a job in its own folder) and resources."""
+    return TrialRuntime(
+        cache_dir=Path(to_absolute_path(cfg.cache_dir)),
+        models_dir=Path(to_absolute_path(cfg.models_dir)),
+        records_dir=None if cfg.records_dir is None else Path(to_absolute_path(cfg.records_dir)),
+        n_jobs=int(cfg.n_jobs),
+        threads=int(cfg.threads),
+        progress=bool(cfg.progress),
+    )
+
+
 def run_job(cfg: DictConfig, spec: TrialSpec) -> TrialOutcome:
     """Run ``spec`` on ``cfg.threads`` threads; any failure (a trial's, or the store's)
     becomes the outcome."""
+    runtime = runtime_from_config(cfg)
     try:
-        with limited_threads(int(cfg.threads)):
-            return run_trial(
-                spec,
-                Tracker(tracking_from_config(cfg)),
-                to_absolute_path(cfg.cache_dir),
-                to_absolute_path(cfg.models_dir),
-                n_jobs=int(cfg.n_jobs),
-                progress=bool(cfg.progress),
-                records_dir=None if cfg.records_dir is None else to_absolute_path(cfg.records_dir),
-                tags=_sweep_tags(),
-            )
+        with limited_threads(runtime.threads):
+            return run_trial(spec, Tracker(tracking_from_config(cfg)), runtime, _sweep_tags())
     except Exception as exc:
         log.exception("%s failed", spec.name)
         error = f"{type(exc).__name__}: {exc}"

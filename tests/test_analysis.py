@@ -25,7 +25,7 @@ from src.analysis import (
 from src.analysis.closed_loop import example_source, keep_model, least_stable_run, replay
 from src.tracking import Tracker, TrackingSettings, results_table
 from src.tracking.records import export_records
-from src.trial import run_trial
+from src.trial import TrialRuntime, run_trial
 
 ARCHS, SIZES, SEEDS = ("v_nn", "u_qrnet"), (8, 16), (0, 1, 2, 3)
 
@@ -216,7 +216,9 @@ def test_the_closed_loop_figure_draws_the_state_over_space_and_time():
 def test_replaying_a_run_reproduces_its_worst_monte_carlo_trajectory(tmp_path):
     tracker = Tracker(TrackingSettings(f"sqlite:///{tmp_path}/mlflow.db"))
     spec = small_trial_spec("u_nn", seed=0, max_iter=20, test_ntraj=4, mc_count=5)
-    outcome = run_trial(spec, tracker, tmp_path / "cache", tmp_path / "models", progress=False)
+    outcome = run_trial(
+        spec, tracker, TrialRuntime(tmp_path / "cache", tmp_path / "models", progress=False)
+    )
     table = results_table(tracker)
     row = least_stable_run(table)
     assert row["run_id"] == outcome.run_id

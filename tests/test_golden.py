@@ -25,7 +25,7 @@ from src.evaluation import EvaluationSpec
 from src.evaluation.simulate import SimulationSettings
 from src.tracking import Tracker, TrackingSettings
 from src.training import TrainSettings
-from src.trial import TRIAL_VERSION, TrialSpec, run_trial
+from src.trial import TRIAL_VERSION, TrialRuntime, TrialSpec, run_trial
 
 GOLDEN = Path(__file__).resolve().parent / "data" / "golden_trial.json"
 #: Agreement asked of a rerun on another machine of the same kind (BLAS rounding aside).
@@ -88,7 +88,9 @@ def golden_run(tmp_path_factory):
     tracker = Tracker(TrackingSettings(f"sqlite:///{root}/mlflow.db", "golden"))
     trials = {}
     for arch in ARCHS:
-        outcome = run_trial(_spec(arch), tracker, root / "cache", root / "models", progress=False)
+        outcome = run_trial(
+            _spec(arch), tracker, TrialRuntime(root / "cache", root / "models", progress=False)
+        )
         assert outcome.status == "finished", outcome.error
         trials[arch] = {
             "key": outcome.key,

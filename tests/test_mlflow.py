@@ -21,7 +21,7 @@ from src.run import sweep_id
 from src.tracking import Tracker, TrackingSettings
 from src.tracking.controller_model import save_controller_model
 from src.tracking.store import EXPERIMENT_KIND, EXPERIMENT_KIND_TAG, KIND_TAG
-from src.trial import run_trial
+from src.trial import TrialRuntime, run_trial
 
 ARCHS = ("v_nn", "qrnet", "sqrnet", "lambda_nn", "lambda_qrnet", "u_nn", "u_qrnet", "lqr")
 
@@ -49,7 +49,9 @@ def trial(tmp_path_factory):
     root = tmp_path_factory.mktemp("mlflow-trial")
     tracker = Tracker(TrackingSettings(f"sqlite:///{root}/mlflow.db", "t", (root / "a").as_uri()))
     spec = small_trial_spec("qrnet", seed=0, max_iter=30)
-    outcome = run_trial(spec, tracker, root / "cache", root / "models", progress=False)
+    outcome = run_trial(
+        spec, tracker, TrialRuntime(root / "cache", root / "models", progress=False)
+    )
     assert outcome.status == "finished", outcome.error
     return tracker, outcome, root
 

@@ -16,7 +16,7 @@ from src.tracking.records import (
 )
 from src.tracking.results import records_table, trials_table
 from src.training import TrainSettings
-from src.trial import TrialSpec, run_trial
+from src.trial import TrialRuntime, TrialSpec, run_trial
 
 
 def _spec(seed=0):
@@ -25,7 +25,7 @@ def _spec(seed=0):
         arch={"name": "u_qrnet", "hidden_layers": 2, "neurons": 8},
         ntraj=3,
         seed=seed,
-        train=TrainSettings(max_iter=20, progress=False),
+        train=TrainSettings(max_iter=20),
         evaluation=EvaluationSpec(test_ntraj=4, mc_count=5),
     )
 
@@ -43,10 +43,9 @@ def recorded(tmp_path_factory):
         run_trial(
             _spec(seed),
             tracker,
-            root / "cache",
-            root / "models",
-            progress=False,
-            records_dir=root / "trials",
+            TrialRuntime(
+                root / "cache", root / "models", progress=False, records_dir=root / "trials"
+            ),
         )
         for seed in (0, 1)
     ]
@@ -108,10 +107,12 @@ def test_a_recorded_trial_is_skipped_whatever_the_store(recorded, tmp_path):
     again = run_trial(
         _spec(0),
         fresh,
-        tmp_path / "no-cache",
-        tmp_path / "no-models",
-        progress=False,
-        records_dir=root / "trials",
+        TrialRuntime(
+            tmp_path / "no-cache",
+            tmp_path / "no-models",
+            progress=False,
+            records_dir=root / "trials",
+        ),
     )
     assert (again.status, again.run_id) == ("skipped", outcomes[0].run_id)
     assert fresh.runs() == [] and not (tmp_path / "no-cache").exists()
@@ -125,7 +126,9 @@ def test_a_damaged_record_runs_the_trial_again(recorded, tmp_path):
     damaged.write_text(damaged.read_text().replace('"mc_stable"', '"mc_stable "', 1))
     tracker = _tracker(tmp_path / "mlflow.db")
     again = run_trial(
-        _spec(0), tracker, root / "cache", root / "models", progress=False, records_dir=records
+        _spec(0),
+        tracker,
+        TrialRuntime(root / "cache", root / "models", progress=False, records_dir=records),
     )
     assert again.status == "finished"
 

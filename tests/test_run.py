@@ -18,11 +18,10 @@ from omegaconf import OmegaConf
 
 from src.control import solve_lqr
 from src.problems import make_problem
-from src.run import spec_from_config
+from src.run import runtime_from_config, spec_from_config
 from src.tracking import Tracker, TrackingSettings, tracking_from_config
 from src.tracking.store import ERROR_TAG, PROCESS_TAG, TRIAL_KEY_TAG, this_process
-from src.training import TrainSettings
-from src.trial import TrialSpec, run_trial
+from src.trial import TrialRuntime, TrialSpec, run_trial
 
 CONF = str(Path(__file__).resolve().parents[1] / "conf")
 #: A small Van der Pol trial: 3 training trajectories, 6 test, 6 Monte Carlo ICs, 40 iterations.
@@ -78,12 +77,16 @@ def test_the_default_config_is_the_paper_trial():
     spec = spec_from_config(_compose())
     assert spec.problem["name"] == "burgers" and spec.problem["n_states"] == 64
     assert spec.arch == {"name": "u_qrnet", "hidden_layers": 5, "neurons": 32}
-    assert (spec.ntraj, spec.seed, spec.train.threads, spec.train.max_iter) == (32, 0, 1, 2000)
+    assert (spec.ntraj, spec.seed, spec.train.max_iter) == (32, 0, 2000)
     ev = spec.evaluation
     assert (ev.test_ntraj, ev.mc_count, ev.mc_radius, ev.simulation.t_final) == (400, 100, 1.2, 150)
-    qrnet = spec_from_config(_compose("arch=qrnet", "ntraj=8", "seed=3", "threads=2"))
+    cfg = _compose("arch=qrnet", "ntraj=8", "seed=3", "threads=2", "progress=false")
+    qrnet = spec_from_config(cfg)
     assert qrnet.arch["gamma"] == 1.0 and qrnet.arch["value_weight"] == 0.2
-    assert (qrnet.ntraj, qrnet.seed, qrnet.train.threads) == (8, 3, 2)
+    assert (qrnet.ntraj, qrnet.seed) == (8, 3)
+    runtime = runtime_from_config(cfg)
+    assert (runtime.threads, runtime.progress, runtime.n_jobs) == (2, False, -1)
+    assert runtime.cache_dir.is_absolute() and runtime.cache_dir.name == "cache"
 
 
 def test_bad_trial_settings_are_clear_errors():
@@ -109,10 +112,8 @@ def test_relative_store_paths_resolve_against_the_working_directory(tmp_path, mo
 def test_keys_follow_what_the_results_depend_on():
     spec = _small_spec()
     assert spec.key() == _small_spec().key()
-    quiet = TrialSpec(
-        **{**vars(spec), "train": TrainSettings(max_iter=40, threads=2, progress=True)}
-    )
-    assert quiet.key() == spec.key()  # threads and progress bars change no result
+    busy = spec_from_config(_compose("arch=qrnet", "threads=2", "progress=false", "n_jobs=1"))
+    assert busy.key() == spec_from_config(_compose("arch=qrnet")).key()  # the runtime is no result
     other_seed = TrialSpec(**{**vars(spec), "seed": 2})
     assert other_seed.key() != spec.key() and other_seed.model_key() != spec.model_key()
     other_eval = _small_spec(mc_count=7)
@@ -121,7 +122,9 @@ def test_keys_follow_what_the_results_depend_on():
 
 def test_a_trial_logs_params_metrics_and_artifacts(tmp_path, cache_dir):
     tracker = _tracker(tmp_path)
-    outcome = run_trial(_small_spec("lqr"), tracker, cache_dir, tmp_path / "models", progress=False)
+    outcome = run_trial(
+        _small_spec("lqr"), tracker, TrialRuntime(cache_dir, tmp_path / "models", progress=False)
+    )
     assert outcome.status == "finished"
     run = tracker.client.get_run(outcome.run_id)
     assert run.info.status == FINISHED and run.info.run_name == "lqr-van_der_pol-n3-s1"
@@ -155,10 +158,14 @@ def test_a_trial_logs_params_metrics_and_artifacts(tmp_path, cache_dir):
 
 def test_same_seed_same_metrics_and_a_changed_evaluation_retrains_nothing(tmp_path, cache_dir):
     first = run_trial(
-        _small_spec(), _tracker(tmp_path / "a"), cache_dir, tmp_path / "ma", progress=False
+        _small_spec(),
+        _tracker(tmp_path / "a"),
+        TrialRuntime(cache_dir, tmp_path / "ma", progress=False),
     )
     again = run_trial(
-        _small_spec(), _tracker(tmp_path / "b"), cache_dir, tmp_path / "mb", progress=False
+        _small_spec(),
+        _tracker(tmp_path / "b"),
+        TrialRuntime(cache_dir, tmp_path / "mb", progress=False),
     )
     timing = {k for k in first.metrics if "seconds" in k}
     assert first.metrics["train_iterations"] > 0
@@ -167,7 +174,7 @@ def test_same_seed_same_metrics_and_a_changed_evaluation_retrains_nothing(tmp_pa
     )
     tracker = _tracker(tmp_path / "a")
     changed = run_trial(
-        _small_spec(mc_count=5), tracker, cache_dir, tmp_path / "ma", progress=False
+        _small_spec(mc_count=5), tracker, TrialRuntime(cache_dir, tmp_path / "ma", progress=False)
     )
     assert changed.status == "finished" and changed.run_id != first.run_id
     assert tracker.client.get_run(changed.run_id).data.tags["model_reused"] == "True"
@@ -181,7 +188,7 @@ def test_a_corrupt_model_file_is_trained_again(tmp_path, cache_dir, caplog):
     models.mkdir()
     path = models / f"{spec.name}-{spec.model_key()}.pt"
     path.write_bytes(b"not a model")
-    outcome = run_trial(spec, _tracker(tmp_path), cache_dir, models, progress=False)
+    outcome = run_trial(spec, _tracker(tmp_path), TrialRuntime(cache_dir, models, progress=False))
     assert outcome.status == "finished" and outcome.metrics["train_iterations"] > 0
     assert "training again" in caplog.text
     assert path.stat().st_size > 1000
@@ -197,7 +204,7 @@ def test_a_run_left_running_by_a_dead_process_is_marked_killed(tmp_path, cache_d
     stale = tracker.client.create_run(
         tracker.experiment_id, tags={TRIAL_KEY_TAG: spec.key(), PROCESS_TAG: dead}
     )
-    outcome = run_trial(spec, tracker, cache_dir, tmp_path / "models", progress=False)
+    outcome = run_trial(spec, tracker, TrialRuntime(cache_dir, tmp_path / "models", progress=False))
     assert outcome.status == "finished"
     assert tracker.client.get_run(stale.info.run_id).info.status == KILLED
 
@@ -208,7 +215,7 @@ def test_a_trial_running_in_a_live_process_is_left_to_it(tmp_path, cache_dir):
     live = tracker.client.create_run(
         tracker.experiment_id, tags={TRIAL_KEY_TAG: spec.key(), PROCESS_TAG: this_process()}
     )
-    outcome = run_trial(spec, tracker, cache_dir, tmp_path / "models", progress=False)
+    outcome = run_trial(spec, tracker, TrialRuntime(cache_dir, tmp_path / "models", progress=False))
     assert outcome.status == "running" and outcome.run_id == live.info.run_id
     assert [r.info.status for r in tracker.runs(spec.key())] == ["RUNNING"]
 

@@ -185,6 +185,6 @@ def test_training_runs_on_the_threads_it_was_given(van_der_pol_data):
 
     model.loss = recording_loss
     before = [p["num_threads"] for p in threadpool_info()]
-    train(model, train_set, TrainSettings(max_iter=3, threads=1))
+    train(model, train_set, TrainSettings(max_iter=3), threads=1)
     assert seen and max(seen) == 1  # BLAS and OpenMP pools, not only torch's
     assert [p["num_threads"] for p in threadpool_info()] == before  # restored afterwards

@@ -4,5 +4,3 @@ dtype: float64             # training precision (float32 | float64); models are 
 ftol: 2.220446049250313e-09   # scipy's default: relative loss change
 gtol: 1.0e-12                # keeps the projected-gradient test out of the way
 history: 10
-threads: 1
-progress: true

@@ -36,8 +36,8 @@ DTYPES = {"float32": torch.float32, "float64": torch.float64}
 
 @dataclass(frozen=True)
 class TrainSettings:
-    """L-BFGS options; ``dtype``: the training precision (``float32`` or ``float64``);
-    ``threads``: torch and BLAS threads while training (sweeps run one process per core)."""
+    """L-BFGS options; ``dtype``: the training precision (``float32`` or ``float64``). Only
+    what changes the result: the threads and the progress bar are arguments of :func:`train`."""
 
     config_path: ClassVar[str] = "train"
 
@@ -46,8 +46,6 @@ class TrainSettings:
     ftol: float = 2.220446049250313e-09
     gtol: float = 1e-12
     history: int = 10
-    threads: int = 1
-    progress: bool = False
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -55,7 +53,6 @@ class TrainSettings:
         require(self.ftol > 0, self, "ftol", "must be positive")
         require(self.gtol >= 0, self, "gtol", "must be non-negative")
         require(self.history >= 1, self, "history", "must be at least 1")
-        require(self.threads >= 1, self, "threads", "must be at least 1")
         require(self.dtype in DTYPES, self, "dtype", f"must be one of {', '.join(DTYPES)}")
 
     @classmethod
@@ -123,22 +120,35 @@ def loss_and_gradient(
     return loss
 
 
-def train(model: Controller, data: Any, settings: TrainSettings | None = None) -> TrainResult:
+def train(
+    model: Controller,
+    data: Any,
+    settings: TrainSettings | None = None,
+    threads: int = 1,
+    progress: bool = False,
+) -> TrainResult:
     """Fit ``model`` to ``data`` (``x, u`` and, for the optional losses, ``lam, V``) in the
-    precision ``settings.dtype``; ``model`` keeps its own precision (see the module)."""
+    precision ``settings.dtype``; ``model`` keeps its own precision (see the module).
+
+    ``threads``: torch and BLAS threads while training (a sweep runs one process per core);
+    ``progress``: a progress bar."""
     settings = settings or TrainSettings()
+    if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
+        raise ValueError(f"threads: must be a positive integer, got {threads!r}")
     dtype = DTYPES[settings.dtype]
     if dtype == model.x_f.dtype:
-        return _train(model, data, settings)
+        return _train(model, data, settings, threads, progress)
     working = copy.deepcopy(model).to(dtype)
-    result = _train(working, data, settings)
+    result = _train(working, data, settings, threads, progress)
     with torch.no_grad():
         for target, trained in zip(model.parameters(), working.parameters(), strict=True):
             target.copy_(trained)
     return result
 
 
-def _train(model: Controller, data: Any, settings: TrainSettings) -> TrainResult:
+def _train(
+    model: Controller, data: Any, settings: TrainSettings, threads: int, progress: bool
+) -> TrainResult:
     tensors = training_tensors(model, data)
     params = [p for p in model.parameters() if p.requires_grad]
     if not params:
@@ -159,7 +169,7 @@ def _train(model: Controller, data: Any, settings: TrainSettings) -> TrainResult
         return float(loss.detach()), grad.cpu().numpy().astype(np.float64, copy=False)
 
     dtype = params[0].dtype
-    bar = tqdm(total=settings.max_iter, desc=f"train {model.name}", disable=not settings.progress)
+    bar = tqdm(total=settings.max_iter, desc=f"train {model.name}", disable=not progress)
 
     def callback(intermediate_result: scipy.optimize.OptimizeResult) -> None:
         history.append(float(intermediate_result.fun))
@@ -169,7 +179,7 @@ def _train(model: Controller, data: Any, settings: TrainSettings) -> TrainResult
     model.train()
     start = time.perf_counter()
     try:
-        with limited_threads(settings.threads):
+        with limited_threads(threads):
             theta0 = parameters_to_vector(params).detach().cpu().numpy().astype(np.float64)
             initial = loss_and_grad(theta0)[0]
             result = scipy.optimize.minimize(

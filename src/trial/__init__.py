@@ -13,7 +13,14 @@ conditions (and weight initialisations)", protocol §2).
 """
 
 from src.trial.model_store import trained_model
-from src.trial.pipeline import TrialOutcome, run_trial
+from src.trial.pipeline import TrialOutcome, TrialRuntime, run_trial
 from src.trial.spec import TRIAL_VERSION, TrialSpec
 
-__all__ = ["TRIAL_VERSION", "TrialOutcome", "TrialSpec", "run_trial", "trained_model"]
+__all__ = [
+    "TRIAL_VERSION",
+    "TrialOutcome",
+    "TrialRuntime",
+    "TrialSpec",
+    "run_trial",
+    "trained_model",
+]

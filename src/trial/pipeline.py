@@ -37,6 +37,30 @@ from src.trial.spec import TrialSpec
 log = logging.getLogger(__name__)
 
 
+@dataclass(frozen=True)
+class TrialRuntime:
+    """Where a trial reads and writes and how it runs; nothing of it changes a result, so none
+    of it is in a key.
+
+    ``cache_dir``: the dataset cache; ``models_dir``: trained models by model key;
+    ``records_dir``: trial records (a trial recorded there counts as finished, and a finished
+    one writes its record there); ``n_jobs``: BVP workers when a set must be solved first;
+    ``threads``: torch and BLAS threads while training; ``progress``: progress bars.
+    """
+
+    cache_dir: Path
+    models_dir: Path
+    records_dir: Path | None = None
+    n_jobs: int = 1
+    threads: int = 1
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("cache_dir", "models_dir", "records_dir"):
+            value = getattr(self, name)
+            object.__setattr__(self, name, None if value is None else Path(value))
+
+
 @dataclass
 class TrialOutcome:
     """``status``: ``finished`` (run now), ``skipped`` (a finished run of the key exists),
@@ -54,18 +78,15 @@ class TrialOutcome:
 def run_trial(
     spec: TrialSpec,
     tracker: Tracker,
-    cache_dir: str | Path,
-    models_dir: str | Path,
-    n_jobs: int = 1,
-    progress: bool = True,
-    records_dir: str | Path | None = None,
+    runtime: TrialRuntime,
     tags: dict[str, str] | None = None,
 ) -> TrialOutcome:
-    """Run ``spec`` unless a finished run of its key exists, as a run in ``tracker``.
+    """Run ``spec`` unless a finished run of its key exists, as a run in ``tracker``, with the
+    folders and resources of ``runtime``.
 
-    With ``records_dir``, a trial with a record there (:mod:`src.tracking.records`) counts
-    as finished too, and a trial that finishes writes its record there. ``tags``: more tags
-    of a new run (a sweep's parent run and id).
+    With ``runtime.records_dir``, a trial with a record there (:mod:`src.tracking.records`)
+    counts as finished too, and a trial that finishes writes its record there. ``tags``: more
+    tags of a new run (a sweep's parent run and id).
 
     A trial that raises is recorded as a failed run (the error as its tag and ``error.txt``)
     and returned as a ``failed`` outcome; an interrupt propagates (the run is marked killed).
@@ -75,22 +96,13 @@ def run_trial(
     outcome, nothing done.
     """
     with tracker.trial_lock(spec.key()):
-        return _run_unless_done(
-            spec, tracker, cache_dir, models_dir, n_jobs, progress, records_dir, tags or {}
-        )
+        return _run_unless_done(spec, tracker, runtime, tags or {})
 
 
 def _run_unless_done(
-    spec: TrialSpec,
-    tracker: Tracker,
-    cache_dir: str | Path,
-    models_dir: str | Path,
-    n_jobs: int,
-    progress: bool,
-    records_dir: str | Path | None,
-    extra_tags: dict[str, str],
+    spec: TrialSpec, tracker: Tracker, runtime: TrialRuntime, extra_tags: dict[str, str]
 ) -> TrialOutcome:
-    key = spec.key()
+    key, records_dir = spec.key(), runtime.records_dir
     record = None if records_dir is None else find_record(records_dir, spec.name, key)
     if record is not None:
         log.info("%s: recorded before (%s), skipped", spec.name, records_dir)
@@ -116,7 +128,7 @@ def _run_unless_done(
     run = None
     try:
         with tracker.start(key, spec.name, tags) as run:
-            result = _execute(spec, run, Path(cache_dir), Path(models_dir), n_jobs, progress)
+            result = _execute(spec, run, runtime)
             if records_dir is not None:
                 write_record(records_dir, make_record(result, run.run_id, code_version()))
     except Exception as exc:
@@ -137,14 +149,7 @@ def _fetch(
     return fetch(cache_dir, spec, ntraj, n_jobs, progress)
 
 
-def _execute(
-    spec: TrialSpec,
-    run: TrackedRun,
-    cache_dir: Path,
-    models_dir: Path,
-    n_jobs: int,
-    progress: bool,
-) -> dict[str, Any]:
+def _execute(spec: TrialSpec, run: TrackedRun, runtime: TrialRuntime) -> dict[str, Any]:
     """Data, training, the closed-loop tests and what ``run`` logs of them; the trial's
     result (``result.json``: params, metrics, training summary, eigenvalues, Monte Carlo)."""
     run.log_params(spec.params())
@@ -163,7 +168,7 @@ def _execute(
     }
     start = time.perf_counter()
     sets = {
-        context: _fetch(cache_dir.resolve(), data, ntraj, n_jobs, progress)
+        context: _fetch(runtime.cache_dir.resolve(), data, ntraj, runtime.n_jobs, runtime.progress)
         for context, (data, ntraj) in requests.items()
     }
     seconds_data = time.perf_counter() - start
@@ -171,7 +176,9 @@ def _execute(
         _log_dataset(run, context, dataset, path)
     train_set, test_set = sets["training"][0], sets["test"][0]
     mc_set = MonteCarloSet.from_dataset(sets["monte_carlo"][0])
-    model, training, model_path, reused = trained_model(spec, problem, lqr, train_set, models_dir)
+    model, training, model_path, reused = trained_model(
+        spec, problem, lqr, train_set, runtime.models_dir, runtime.threads, runtime.progress
+    )
     run.log_tags({"model_reused": reused})
     report = evaluate(problem, model, test_set, mc_set, ev.simulation)
     history = training.pop("loss_history")

@@ -24,8 +24,6 @@ from src.training import TrainSettings
 #: old runs and models then miss. ``tests/test_golden.py`` fails when a small fixed trial's
 #: metrics change while this does not.
 TRIAL_VERSION = 2
-#: Training settings that do not change the result (left out of the keys).
-_NOT_IN_KEY = ("threads", "progress")
 
 
 @dataclass(frozen=True)
@@ -62,7 +60,7 @@ class TrialSpec:
 
     def model_identity(self) -> dict[str, Any]:
         """Everything the trained model depends on."""
-        train = {k: v for k, v in dataclasses.asdict(self.train).items() if k not in _NOT_IN_KEY}
+        train = dataclasses.asdict(self.train)
         return {
             "version": TRIAL_VERSION,
             "problem": self.problem,
