@@ -3,10 +3,10 @@
 A rule is a small event value: a function of the time and the state (and of the closed-loop
 vector field there, where the caller has it) that becomes negative when the rule is met, and
 the :class:`Status` a trajectory stopped by it ends with. Both simulators consume the same
-rules — the batched driver checks them at every accepted step and locates the crossing inside
-the step where the rule asks for it; the ``solve_ivp`` reference hands them to scipy as
-terminal events (:func:`ivp_event`) — so the rules are stated once. The time limit is not an
-event: it is the end of the integration.
+rules, so they are stated once: the batched driver checks them at every accepted step and
+locates a steady state's time inside its step (a divergence keeps the step's end); the
+``solve_ivp`` reference hands them to scipy as terminal events (:func:`ivp_event`). The time
+limit is not an event: it is the end of the integration.
 """
 
 from __future__ import annotations
@@ -40,8 +40,6 @@ class SteadyState:
 
     f_tol: float
     status: ClassVar[Status] = Status.CONVERGED
-    #: Whether the crossing is located inside the step (else the step's end is taken).
-    located: ClassVar[bool] = True
 
     def value(
         self, closed_loop: ClosedLoop, t: np.ndarray, x: np.ndarray, f: np.ndarray | None = None
@@ -65,7 +63,6 @@ class LeavesBall:
 
     radius: float
     status: ClassVar[Status] = Status.DIVERGED
-    located: ClassVar[bool] = False
 
     def value(
         self, closed_loop: ClosedLoop, t: np.ndarray, x: np.ndarray, f: np.ndarray | None = None
