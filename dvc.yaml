@@ -1,19 +1,21 @@
 # dvc repro: per problem of params.yaml, datasets → sweep (trial records, and runs in the
 # MLflow store) → tables, figures and the claims report (experiments/<problem>/).
 # `dvc repro aggregate@burgers` runs one problem's stages only.
-# The data stages' outputs are DVC-cached directories of the dataset cache, kept between runs
-# (persist) so that a rerun solves only what is missing; the sweep's trial records are kept
-# and committed, so a rerun (or a fresh clone) skips every trial already recorded. The MLflow
-# store (mlflow.db, mlartifacts/) is shared by the problems and is not a DVC output: it is
-# for browsing (mlflow ui); the records are the results.
+# A problem's protocol is its experiment config, conf/experiment/paper_<problem>.yaml (the
+# sweep's lists, training and evaluation settings, where the records go), tracked here as the
+# stages' parameters: `dvc params diff` shows a change, `dvc exp run -S` sets one.
+# The datasets stage's output is the problem's DVC-cached folder of the dataset cache, kept
+# between runs (persist) so that a rerun solves only what is missing; the sweep's trial
+# records are kept and committed, so a rerun (or a fresh clone) skips every trial already
+# recorded. The MLflow store (mlflow.db, mlartifacts/) is shared by the problems and is not a
+# DVC output: it is for browsing (mlflow ui); the records are the results.
 stages:
-  test_set:
+  datasets:
+    # the test and Monte Carlo sets, and every training set of every seed of the sweep
     foreach: ${problems}
     do:
-      cmd: >-
-        python -m src.data problem=${key} split=test seed=${item.eval.test_seed}
-        ntraj=${item.eval.test_ntraj} n_jobs=${item.n_jobs} progress=false
-      deps: &data_code
+      cmd: python -m src.data experiment=paper_${item} progress=false
+      deps:
         - src/data
         - src/problems
         - src/control
@@ -24,62 +26,30 @@ stages:
         - src/provenance.py
         - src/runtime.py
         - conf/data.yaml
+        - conf/paths
         - conf/problem
         - conf/solver
         - conf/solver_defaults
       params:
-        - problems.${key}.eval.test_seed
-        - problems.${key}.eval.test_ntraj
+        - conf/experiment/paper_${item}.yaml:
+            - eval.test_seed
+            - eval.test_ntraj
+            - eval.mc_seed
+            - eval.mc_count
+            - eval.mc_radius
+            - hydra.sweeper.params.seed
+            - hydra.sweeper.params.ntraj
       outs:
-        - data/cache/${key}/test:
-            persist: true
-  montecarlo_set:
-    foreach: ${problems}
-    do:
-      cmd: >-
-        python -m src.data problem=${key} split=montecarlo seed=${item.eval.mc_seed}
-        ntraj=${item.eval.mc_count} radius=${item.eval.mc_radius} n_jobs=${item.n_jobs}
-        progress=false
-      deps: *data_code
-      params:
-        - problems.${key}.eval.mc_seed
-        - problems.${key}.eval.mc_count
-        - problems.${key}.eval.mc_radius
-      outs:
-        - data/cache/${key}/montecarlo:
-            persist: true
-  train_sets:
-    # every size of every seed, so that the sweep only reads this folder (a set of N is the
-    # first N trajectories: the largest size solves them all, the others are assembled)
-    foreach: ${problems}
-    do:
-      cmd: >-
-        python -m src.data -m problem=${key} split=train seed=${item.sweep.seeds}
-        ntraj=${item.sweep.sizes} n_jobs=${item.n_jobs} progress=false
-      deps: *data_code
-      params:
-        - problems.${key}.sweep.seeds
-        - problems.${key}.sweep.sizes
-      outs:
-        - data/cache/${key}/train:
+        - data/cache/${item}:
             persist: true
   sweep:
-    # jobs start in the order of the product, sizes outermost: with the sizes and the value
-    # models first in params.yaml, the longest trials start first and both cores stay busy
+    # every trial of the experiment, then LQR once per size; jobs start in the order of the
+    # experiment's lists (sizes outermost, the value models first: the longest trials first)
     foreach: ${problems}
     do:
       cmd: >-
-        python -m src.run -m problem=${key} ntraj=${item.sweep.sizes} arch=${item.sweep.archs}
-        seed=${item.sweep.seeds} train.max_iter=${item.sweep.max_iter}
-        train.dtype=${item.sweep.dtype} eval.test_seed=${item.eval.test_seed}
-        eval.test_ntraj=${item.eval.test_ntraj} eval.mc_seed=${item.eval.mc_seed}
-        eval.mc_count=${item.eval.mc_count} eval.mc_radius=${item.eval.mc_radius}
-        records_dir=experiments/${key}/trials progress=false
-        && python -m src.run -m problem=${key} arch=lqr ntraj=${item.sweep.sizes} seed=0
-        eval.test_seed=${item.eval.test_seed} eval.test_ntraj=${item.eval.test_ntraj}
-        eval.mc_seed=${item.eval.mc_seed} eval.mc_count=${item.eval.mc_count}
-        eval.mc_radius=${item.eval.mc_radius} records_dir=experiments/${key}/trials
-        progress=false
+        python -m src.run -m experiment=paper_${item}
+        && python -m src.run -m experiment=paper_${item} arch=lqr seed=0
       deps:
         - src/problems
         - src/control
@@ -96,26 +66,31 @@ stages:
         - src/config.py
         - src/provenance.py
         - src/files.py
-        - conf
-        - data/cache/${key}/test
-        - data/cache/${key}/montecarlo
-        - data/cache/${key}/train
+        - conf/config.yaml
+        - conf/arch
+        - conf/eval
+        - conf/paths
+        - conf/problem
+        - conf/solver
+        - conf/solver_defaults
+        - conf/train
+        - conf/tracking
+        - data/cache/${item}
       params:
-        - problems.${key}.sweep
-        - problems.${key}.eval
+        - conf/experiment/paper_${item}.yaml:
       outs:
         # a record per finished trial, committed: a trial recorded here is never run again,
         # so a protocol can be finished in parts and aggregated from a fresh clone
-        - experiments/${key}/trials:
+        - experiments/${item}/trials:
             cache: false
             persist: true
   aggregate:
     foreach: ${problems}
     do:
-      cmd: python -m src.analysis problem=${key} out_dir=experiments/${key}
+      cmd: python -m src.analysis problem=${item}
       # Fig. 1 replays a model: the code that simulates it is a dependency too
       deps:
-        - experiments/${key}/trials
+        - experiments/${item}/trials
         - src/analysis
         - src/tracking
         - src/evaluation
@@ -125,27 +100,27 @@ stages:
         - src/config.py
         - conf/analysis.yaml
       outs:
-        - experiments/${key}/training_time.csv: {cache: false}
-        - experiments/${key}/summary.csv: {cache: false}
-        - experiments/${key}/claims.md: {cache: false}
-        - experiments/${key}/claims.json: {cache: false}
-        - experiments/${key}/fig1:   # Fig. 1's model, kept to redraw it from a clone
+        - experiments/${item}/training_time.csv: {cache: false}
+        - experiments/${item}/summary.csv: {cache: false}
+        - experiments/${item}/claims.md: {cache: false}
+        - experiments/${item}/claims.json: {cache: false}
+        - experiments/${item}/fig1:   # Fig. 1's model, kept to redraw it from a clone
             cache: false
             persist: true
       # dvc metrics show / diff: the headline numbers per architecture and size
       metrics:
-        - experiments/${key}/metrics.json: {cache: false}
+        - experiments/${item}/metrics.json: {cache: false}
       # dvc plots show / diff: the paper's figures as images, and each model's extra cost
       # against its test error drawn by DVC from the results table (Fig. 5's data)
       plots:
-        - experiments/${key}/results.csv:
+        - experiments/${item}/results.csv:
             cache: false
             template: scatter
             x: u_relative_mean_l2
             y: mean_percent_extra_cost
             title: extra cost (%) against relative test error, one point per model
-        - experiments/${key}/fig1_closed_loop.png: {cache: false}
-        - experiments/${key}/fig2_training_time.png: {cache: false}
-        - experiments/${key}/fig3_eigenvalues.png: {cache: false}
-        - experiments/${key}/fig4_final_state.png: {cache: false}
-        - experiments/${key}/fig5_suboptimality.png: {cache: false}
+        - experiments/${item}/fig1_closed_loop.png: {cache: false}
+        - experiments/${item}/fig2_training_time.png: {cache: false}
+        - experiments/${item}/fig3_eigenvalues.png: {cache: false}
+        - experiments/${item}/fig4_final_state.png: {cache: false}
+        - experiments/${item}/fig5_suboptimality.png: {cache: false}

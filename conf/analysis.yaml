@@ -3,11 +3,14 @@
 defaults:
   - problem: burgers    # the problem whose trials are aggregated (only its name is read)
   - tracking: local
+  - paths: default
+  - hydra: default
   - _self_
 
 out_dir: experiments/${problem.name}
-records_dir: ${out_dir}/trials   # trial records (a sweep's records_dir); null: the store only
+paths:
+  records_dir: ${out_dir}/trials   # the trial records to read (null: the store only)
 
 hydra:
-  run:
-    dir: outputs/analysis/${now:%Y-%m-%d}/${now:%H-%M-%S}-${process_id:}
+  job:
+    name: analysis

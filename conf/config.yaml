@@ -9,27 +9,23 @@ defaults:
   - train: lbfgs
   - eval: paper
   - tracking: local
-  - override hydra/launcher: joblib   # sweep jobs in parallel processes, one per core
+  - paths: default
+  - hydra: default
   - _self_
+  - experiment: null   # a named protocol: experiment=paper_burgers (conf/experiment/)
+  - override hydra/launcher: joblib   # sweep jobs in parallel processes, one per core
 
 ntraj: 32               # training trajectories (protocol §2: 8, 16, 32, 64, 128)
 seed: 0                 # the trial: training-set initial conditions and weight initialisation
 threads: 1              # torch and BLAS threads of the job (a sweep runs one job per core)
 n_jobs: -1              # BVP workers when a data set has to be solved first (-1: every core)
-cache_dir: data/cache   # datasets (relative to where the command is run)
-models_dir: data/models # trained models, so that a rerun retrains nothing
-records_dir: null       # a trial record per finished trial (src/tracking/records.py); a trial
-                        # with a record here counts as finished, whatever the store holds
 progress: true
 
 hydra:
   # the joblib launcher's n_jobs defaults to -1: a worker process per core (jobs run on
   # `threads` threads each); hydra/launcher=submitit_slurm sends the jobs to a SLURM cluster
-  run:
-    dir: outputs/run/${now:%Y-%m-%d}/${now:%H-%M-%S}-${process_id:}
-  sweep:
-    dir: multirun/run/${now:%Y-%m-%d}/${now:%H-%M-%S}-${process_id:}
-    subdir: ${hydra.job.num}
+  job:
+    name: run
   callbacks:
     sweep:
       _target_: src.run.SweepCallback

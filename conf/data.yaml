@@ -4,7 +4,10 @@ defaults:
   - solver: indirect
   # a problem's own solver values: conf/solver_defaults/<method>/<problem>.yaml (if any)
   - optional solver_defaults@solver: ${solver}/${problem}
+  - paths: default
+  - hydra: default
   - _self_
+  - experiment: null   # every set an experiment's sweep reads (see src/data/__main__.py)
 
 split: train            # train | test | any name: each split has its own random streams
 seed: 0
@@ -12,15 +15,11 @@ ntraj: 8
 radius: null            # draw ICs at ‖x0 - x_f‖ = radius: the Monte Carlo set is
                         # split=montecarlo radius=1.2 ntraj=100 (what src.evaluation reads)
 n_jobs: 2               # worker processes (one BLAS thread each); -1: every core
-cache_dir: data/cache   # relative to where the command is run
 progress: true
 
 hydra:
-  run:
-    dir: outputs/data/${now:%Y-%m-%d}/${now:%H-%M-%S}-${process_id:}
-  sweep:
-    dir: multirun/data/${now:%Y-%m-%d}/${now:%H-%M-%S}-${process_id:}
-    subdir: ${hydra.job.num}
+  job:
+    name: data
   callbacks:
     check:  # every job of a multirun checked before any starts
       _target_: src.config.CheckJobs

@@ -76,6 +76,26 @@ def check_folder(setting: str, value: Any, writable: bool = True) -> Path:
     return path
 
 
+#: The ``paths`` group (``conf/paths/default.yaml``): the folders the commands share.
+PATHS = ("cache_dir", "models_dir", "records_dir", "log_dir", "sweep_dir")
+
+
+def check_paths(params: Mapping[str, Any], used: Mapping[str, bool]) -> dict[str, Path | None]:
+    """The folders of the ``paths`` group a command uses (``used``: name → whether it writes
+    there), each checked by :func:`check_folder` under its full name (``paths.cache_dir``);
+    ``records_dir`` may be ``None`` (no records)."""
+    from src.settings import check_known
+
+    paths = params["paths"]
+    check_known(paths, PATHS, "paths")
+    folders: dict[str, Path | None] = {}
+    for name, writable in used.items():
+        value = paths[name]
+        optional = name == "records_dir" and value is None
+        folders[name] = None if optional else check_folder(f"paths.{name}", value, writable)
+    return folders
+
+
 def check_buildable(problem: Mapping[str, Any], arch: Mapping[str, Any]) -> None:
     """Build the problem and an untrained controller of the architecture from their settings
     (``{"name": …, **parameters}``), so that a bad parameter is refused before any work."""
@@ -168,14 +188,18 @@ class CheckJobs(Callback):
 
 
 def _sweep_jobs(config: DictConfig) -> list[list[str]]:
-    """The override lists of a multirun's jobs, as Hydra's basic sweeper expands them; an
-    empty list for another sweeper."""
+    """The override lists of a multirun's jobs, as Hydra's basic sweeper expands them (its
+    ``hydra.sweeper.params`` and the command line); an empty list for another sweeper."""
     from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
     from hydra.core.override_parser.overrides_parser import OverridesParser
 
     if not str(config.hydra.sweeper.get("_target_", "")).endswith("BasicSweeper"):
         return []
-    overrides = OmegaConf.to_container(config.hydra.overrides.task, resolve=False)
+    # the sweep of the config (an experiment's hydra.sweeper.params) first, then the command
+    # line's, which replaces a list of the same key: the basic sweeper's own order
+    params = OmegaConf.to_container(config.hydra.sweeper.get("params") or {}, resolve=False)
+    overrides = [f"{key}={value}" for key, value in params.items()]
+    overrides += OmegaConf.to_container(config.hydra.overrides.task, resolve=False)
     parsed = OverridesParser.create().parse_overrides(overrides)
     return [job for batch in BasicSweeper.split_arguments(parsed, None) for job in batch]
 

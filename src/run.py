@@ -32,8 +32,8 @@ from omegaconf import DictConfig
 from src.config import (
     CheckJobs,
     check_buildable,
-    check_folder,
     check_jobs,
+    check_paths,
     check_scalar,
     config_dict,
     exit_invalid,
@@ -59,17 +59,11 @@ SWEEP_FILE = "sweep.json"
 #: The entry point, as MLflow's ``mlflow.source.name`` of every run it makes.
 SOURCE = "python -m src.run"
 #: The settings of ``conf/config.yaml``: its groups and its own keys.
-GROUPS = ("problem", "arch", "solver", "train", "eval", "tracking")
-RUN_SETTINGS = (
-    "ntraj",
-    "seed",
-    "threads",
-    "n_jobs",
-    "cache_dir",
-    "models_dir",
-    "records_dir",
-    "progress",
-)
+GROUPS = ("problem", "arch", "solver", "train", "eval", "tracking", "paths")
+RUN_SETTINGS = ("ntraj", "seed", "threads", "n_jobs", "progress")
+#: The folders of the ``paths`` group a trial uses, and whether it writes there (a read-only
+#: cache serves a trial whose sets are all in it).
+TRIAL_PATHS = {"cache_dir": False, "models_dir": True, "records_dir": True}
 #: What a sweep's summary counts.
 STATUSES = ("finished", "skipped", "running", "failed")
 
@@ -103,10 +97,7 @@ def check_config(cfg: DictConfig) -> TrialSpec:
         raise SettingsError(f"threads: must be at least 1, got {params['threads']}")
     check_jobs(params)
     check_scalar(params, "progress", bool)
-    check_folder("cache_dir", params["cache_dir"], writable=False)  # a read-only cache serves
-    check_folder("models_dir", params["models_dir"])
-    if params["records_dir"] is not None:
-        check_folder("records_dir", params["records_dir"])
+    check_paths(params, TRIAL_PATHS)
     check_buildable(spec.problem, spec.arch)
     check_store(tracking_from_config(cfg))
     return spec
@@ -114,10 +105,13 @@ def check_config(cfg: DictConfig) -> TrialSpec:
 
 def runtime_from_config(cfg: DictConfig) -> TrialRuntime:
     """The job's folders (absolute: Hydra runs a job in its own folder) and resources."""
+    paths = cfg.paths
     return TrialRuntime(
-        cache_dir=Path(to_absolute_path(cfg.cache_dir)),
-        models_dir=Path(to_absolute_path(cfg.models_dir)),
-        records_dir=None if cfg.records_dir is None else Path(to_absolute_path(cfg.records_dir)),
+        cache_dir=Path(to_absolute_path(paths.cache_dir)),
+        models_dir=Path(to_absolute_path(paths.models_dir)),
+        records_dir=None
+        if paths.records_dir is None
+        else Path(to_absolute_path(paths.records_dir)),
         n_jobs=int(cfg.n_jobs),
         threads=int(cfg.threads),
         progress=bool(cfg.progress),

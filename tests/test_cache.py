@@ -117,14 +117,19 @@ def _cli(*args, cwd):
 @pytest.mark.slow
 def test_cli_generates_a_named_set_and_multiruns(tmp_path):
     out = _cli(
-        "problem=van_der_pol", "split=test", "seed=3", "ntraj=2", "cache_dir=cache", cwd=tmp_path
+        "problem=van_der_pol",
+        "split=test",
+        "seed=3",
+        "ntraj=2",
+        "paths.cache_dir=cache",
+        cwd=tmp_path,
     )
     assert out.returncode == 0, out.stderr
     path = Path(out.stdout.splitlines()[0])
     assert path.exists() and path.with_suffix(".json").exists()
     assert "2 trajectories" in out.stdout and "rejected" in out.stdout
     multi = _cli(
-        "-m", "problem=van_der_pol", "ntraj=1", "seed=0,1", "cache_dir=cache", cwd=tmp_path
+        "-m", "problem=van_der_pol", "ntraj=1", "seed=0,1", "paths.cache_dir=cache", cwd=tmp_path
     )
     assert multi.returncode == 0, multi.stderr
     sets = sorted((tmp_path / "cache" / "van_der_pol" / "train").glob("seed*/ntraj1.npz"))
@@ -132,12 +137,34 @@ def test_cli_generates_a_named_set_and_multiruns(tmp_path):
 
 
 @pytest.mark.slow
+def test_cli_generates_every_set_of_an_experiment(tmp_path):
+    out = _cli(
+        "experiment=paper_van_der_pol",
+        "eval.test_ntraj=2",
+        "eval.mc_count=2",
+        "hydra.sweeper.params.seed='0,1'",
+        "hydra.sweeper.params.ntraj='1,2'",
+        "paths.cache_dir=cache",
+        cwd=tmp_path,
+    )
+    assert out.returncode == 0, out.stderr
+    paths = [Path(line) for line in out.stdout.splitlines() if not line.startswith(" ")]
+    root = tmp_path / "cache" / "van_der_pol"
+    assert [p.relative_to(root).parts[0] for p in paths] == ["test", "montecarlo", *["train"] * 4]
+    assert [p.name for p in paths[2:]] == ["ntraj2.npz", "ntraj1.npz"] * 2  # largest first
+    spec = DatasetSpec.monte_carlo(
+        make_problem("van_der_pol"), 0, solver_settings("van_der_pol"), 1.2
+    )
+    assert paths[1] == DatasetCache(tmp_path / "cache", spec).dataset_path(2)  # what a trial reads
+
+
+@pytest.mark.slow
 def test_cli_bad_input_is_a_clear_error(tmp_path):
-    out = _cli("problem=van_der_pol", "ntraj=0", "cache_dir=cache", cwd=tmp_path)
+    out = _cli("problem=van_der_pol", "ntraj=0", "paths.cache_dir=cache", cwd=tmp_path)
     assert out.returncode == 2 and "ntraj: must be a positive integer" in out.stderr
     out = _cli("problem=pendulum", cwd=tmp_path)
     assert out.returncode == 2 and "pendulum" in out.stderr
-    out = _cli("problem=van_der_pol", "solver.tol=1e-15", "cache_dir=cache", cwd=tmp_path)
+    out = _cli("problem=van_der_pol", "solver.tol=1e-15", "paths.cache_dir=cache", cwd=tmp_path)
     assert out.returncode == 2 and "solver.tol: must lie in" in out.stderr
     assert not (tmp_path / "cache").exists()
 
@@ -149,7 +176,7 @@ def test_cli_generates_the_monte_carlo_set_that_evaluation_reads(tmp_path):
         "split=montecarlo",
         "radius=1.2",
         "ntraj=2",
-        "cache_dir=cache",
+        "paths.cache_dir=cache",
         cwd=tmp_path,
     )
     assert out.returncode == 0, out.stderr
@@ -346,5 +373,7 @@ def test_a_read_only_cache_serves_what_it_holds(tmp_path):
         _same(again, full)
         small, _ = reader.get(2, progress=False)
         np.testing.assert_array_equal(small.x0, full.x0[:2])
-        with pytest.raises(ValueError, match=r"cache_dir: .* is read-only and lacks 1 of the 4"):
+        with pytest.raises(
+            ValueError, match=r"paths.cache_dir: .* is read-only and lacks 1 of the 4"
+        ):
             reader.get(4, progress=False)

@@ -48,9 +48,9 @@ CASES = [
     ("src.run", ["threads=0"], "threads", None),
     ("src.run", ["n_jobs=0"], "n_jobs", None),
     ("src.run", ["progress=maybe"], "progress", None),
-    ("src.run", ["cache_dir=a_file"], "cache_dir", None),
-    ("src.run", ["models_dir=a_file/models"], "models_dir", None),
-    ("src.run", ["records_dir=a_file"], "records_dir", None),
+    ("src.run", ["paths.cache_dir=a_file"], "paths.cache_dir", None),
+    ("src.run", ["paths.models_dir=a_file/models"], "paths.models_dir", None),
+    ("src.run", ["paths.records_dir=a_file"], "paths.records_dir", None),
     ("src.run", ["tracking.uri=foo://bar"], "tracking.uri", None),
     ("src.run", [], "tracking.uri", "empty"),
     ("src.run", [], "tracking.uri", "truncated"),
@@ -65,16 +65,20 @@ CASES = [
     ("src.data", ["+foo=1"], "foo", None),
     ("src.data", ["solver.steady_tol=-1"], "solver.steady_tol", None),
     ("src.data", ["solver.method=shooting"], "solver.method", None),
-    ("src.data", ["cache_dir=a_file"], "cache_dir", None),
+    ("src.data", ["paths.cache_dir=a_file"], "paths.cache_dir", None),
     ("src.data", ["n_jobs=1.5"], "n_jobs", None),
     ("src.data", ["-m", "seed=0,1.5"], "seed", None),
+    ("src.data", ["experiment=paper_van_der_pol", "seed=3"], "seed", None),
+    ("src.data", ["experiment=paper_van_der_pol", "eval.mc_count=1.5"], "eval.mc_count", None),
+    ("src.data", ["experiment=paper_van_der_pol", "paths.log_dir=a", "+paths.foo=1"], "foo", None),
+    ("src.run", ["-m", "experiment=paper_van_der_pol", "train.max_iter=0"], "max_iter", None),
     ("src.analysis", [], "tracking.uri", None),
     ("src.analysis", ["tracking.experiment=qrlabb"], "tracking.experiment", "valid"),
     ("src.analysis", ["tracking.uri=foo://bar"], "tracking.uri", None),
     ("src.analysis", ["out_dir=a_file"], "out_dir", "valid"),
     ("src.analysis", ["+foo=1"], "foo", "valid"),
     ("src.analysis", ["problem=pendulum"], "problem", "valid"),
-    ("src.analysis", ["records_dir=a_file"], "records_dir", "valid"),
+    ("src.analysis", ["paths.records_dir=a_file"], "paths.records_dir", "valid"),
     ("src.tracking.export", ["--store", "sqlite:///mlflow.db"], "tracking.uri", None),
     ("src.tracking.export", ["--store", "sqlite:///mlflow.db"], "tracking.uri", "empty"),
     (
@@ -104,9 +108,9 @@ def _run(cli: str, overrides: list[str], cwd: Path) -> subprocess.CompletedProce
     env = {**os.environ, "MLFLOW_DISABLE_TELEMETRY": "true", "PYTHONPATH": str(ROOT)}
     flags = [o for o in overrides if o == "-m"]
     rest = [o for o in overrides if o != "-m"]
-    command = [sys.executable, "-m", cli, *flags, *BASE[cli], "cache_dir=cache", *rest]
+    command = [sys.executable, "-m", cli, *flags, *BASE[cli], "paths.cache_dir=cache", *rest]
     if cli not in ("src.run", "src.data"):
-        command.remove("cache_dir=cache")
+        command.remove("paths.cache_dir=cache")
     return subprocess.run(
         command, cwd=cwd, env=env, capture_output=True, text=True, timeout=TIMEOUT
     )

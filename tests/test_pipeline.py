@@ -15,14 +15,24 @@ import yaml
 from src.tracking import Tracker, TrackingSettings, results_table
 
 ROOT = Path(__file__).resolve().parents[1]
-SWEEP = {"archs": "u_qrnet", "sizes": "3", "seeds": "0", "max_iter": 30, "dtype": "float64"}
+EXPERIMENTS = ROOT / "conf" / "experiment"
 EVAL = {"test_seed": 0, "test_ntraj": 6, "mc_seed": 0, "mc_count": 6, "mc_radius": 1.2}
+#: dvc exp show's column of the small protocol's seeds
+SEEDS = "conf/experiment/paper_van_der_pol.yaml:hydra.sweeper.params.seed"
 
 
-def _params(**sweep):
-    """A small Van der Pol protocol as the only problem of params.yaml."""
-    problem = {"n_jobs": 1, "sweep": {**SWEEP, **sweep}, "eval": EVAL}
-    return {"problems": {"van_der_pol": problem}}
+def _experiment() -> str:
+    """A small Van der Pol protocol, as ``conf/experiment/paper_van_der_pol.yaml``."""
+    experiment = {
+        "defaults": [{"override /problem": "van_der_pol"}],
+        "n_jobs": 1,
+        "train": {"max_iter": 30, "dtype": "float64"},
+        "eval": EVAL,
+        "paths": {"records_dir": "experiments/van_der_pol/trials"},
+        "progress": False,
+        "hydra": {"sweeper": {"params": {"ntraj": 3, "arch": "u_qrnet", "seed": "0"}}},
+    }
+    return "# @package _global_\n" + yaml.safe_dump(experiment, sort_keys=False)
 
 
 def _run(cwd, *command):
@@ -38,12 +48,14 @@ def _dvc(cwd, *args):
 
 @pytest.fixture
 def repo(tmp_path):
-    """A git + DVC repository holding the pipeline, the code it depends on and small params."""
+    """A git + DVC repository holding the pipeline, the code it depends on and a small
+    protocol."""
     for name in ("dvc.yaml", ".dvcignore", ".gitignore"):
         shutil.copy(ROOT / name, tmp_path / name)
     for name in ("src", "conf"):
         shutil.copytree(ROOT / name, tmp_path / name, ignore=shutil.ignore_patterns("__pycache__"))
-    (tmp_path / "params.yaml").write_text(yaml.safe_dump(_params()))
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump({"problems": ["van_der_pol"]}))
+    (tmp_path / "conf" / "experiment" / "paper_van_der_pol.yaml").write_text(_experiment())
     _run(tmp_path, "git", "init", "-q")
     _run(tmp_path, "git", "config", "user.email", "test@example.org")
     _run(tmp_path, "git", "config", "user.name", "test")
@@ -52,26 +64,42 @@ def repo(tmp_path):
     return tmp_path
 
 
-def test_the_paper_params_are_those_of_the_spec():
-    params = yaml.safe_load((ROOT / "params.yaml").read_text())["problems"]["burgers"]
-    sizes = [int(n) for n in params["sweep"]["sizes"].split(",")]
+def test_the_paper_experiment_is_the_protocol_of_the_spec():
+    burgers = yaml.safe_load((EXPERIMENTS / "paper_burgers.yaml").read_text())
+    sweep = burgers["hydra"]["sweeper"]["params"]
+    sizes = [int(n) for n in sweep["ntraj"].split(",")]
     assert sorted(sizes) == [8, 16, 32, 64, 128]
     assert sizes == sorted(sizes, reverse=True)  # the longest trials start first
-    assert params["sweep"]["seeds"] == ",".join(str(s) for s in range(10))
-    assert set(params["sweep"]["archs"].split(",")) >= {"v_nn", "qrnet", "lambda_qrnet", "u_qrnet"}
-    assert params["eval"] == {
+    assert sweep["seed"] == ",".join(str(s) for s in range(10))
+    assert set(sweep["arch"].split(",")) == {
+        "v_nn",
+        "qrnet",
+        "sqrnet",
+        "lambda_nn",
+        "lambda_qrnet",
+        "u_nn",
+        "u_qrnet",
+    }
+    assert burgers["eval"] == {
         "test_seed": 0,
         "test_ntraj": 400,
         "mc_seed": 0,
         "mc_count": 100,
         "mc_radius": 1.2,
     }
+    assert burgers["train"] == {"max_iter": 2000, "dtype": "float32"}
+    jac = yaml.safe_load((EXPERIMENTS / "jac_burgers.yaml").read_text())
+    assert jac["defaults"] == ["paper_burgers"]
+    assert jac["hydra"]["sweeper"]["params"] == {"arch": "lambda_jac_qrnet,u_jac_qrnet"}
+    assert yaml.safe_load((ROOT / "params.yaml").read_text()) == {
+        "problems": ["burgers", "van_der_pol"]
+    }
 
 
 @pytest.mark.slow
 def test_dvc_repro_runs_the_protocol_and_a_rerun_resumes(repo):
     out = _dvc(repo, "repro")
-    for stage in ("test_set", "montecarlo_set", "train_sets", "sweep", "aggregate"):
+    for stage in ("datasets", "sweep", "aggregate"):
         assert f"Running stage '{stage}@van_der_pol'" in out
     figures = repo / "experiments" / "van_der_pol"
     assert {p.name for p in figures.glob("fig*.png")} == {
@@ -85,9 +113,9 @@ def test_dvc_repro_runs_the_protocol_and_a_rerun_resumes(repo):
     assert sorted(results["name"]) == ["lqr-van_der_pol-n3-s0", "u_qrnet-van_der_pol-n3-s0"]
     # the datasets are DVC-cached outputs, recorded in dvc.lock
     lock = yaml.safe_load((repo / "dvc.lock").read_text())
-    assert lock["stages"]["train_sets@van_der_pol"]["outs"][0]["path"] == (
-        "data/cache/van_der_pol/train"
-    )
+    datasets = lock["stages"]["datasets@van_der_pol"]
+    assert datasets["outs"][0]["path"] == "data/cache/van_der_pol"
+    assert datasets["params"]["conf/experiment/paper_van_der_pol.yaml"]["eval.mc_count"] == 6
     assert any((repo / ".dvc" / "cache").rglob("*"))
 
     again = _dvc(repo, "repro")
@@ -114,16 +142,18 @@ def test_dvc_repro_runs_the_protocol_and_a_rerun_resumes(repo):
     # a variant of the protocol as a DVC experiment: params set on the command line
     _run(repo, "git", "add", "-A")
     _run(repo, "git", "commit", "-q", "-m", "the small protocol")
-    resumed = _dvc(
-        repo, "exp", "run", "-S", "problems.van_der_pol.sweep.seeds='0,1'", "aggregate@van_der_pol"
-    )
+    resumed = _dvc(repo, "exp", "run", "-S", f"{SEEDS}='0,1'", "aggregate@van_der_pol")
     experiments = _dvc(repo, "exp", "show", "--csv").splitlines()
-    column = experiments[0].split(",").index("problems.van_der_pol.sweep.seeds")
+    column = experiments[0].split(",").index(SEEDS)
     assert column > 0 and '"0,1"' in experiments[1]  # the workspace: the experiment's params
     assert "metrics.json" in _dvc(repo, "metrics", "diff", "HEAD")
-    assert "Running stage 'train_sets@van_der_pol'" in resumed
+    assert "Running stage 'datasets@van_der_pol'" in resumed
     assert "Running stage 'sweep@van_der_pol'" in resumed
-    assert "Running stage 'test_set@van_der_pol'" not in resumed  # its params did not change
+    # only seed 1's training set is solved: test, Monte Carlo and seed 0's come from the cache
+    assert "van_der_pol test seed 0: 6 trajectories, " in resumed
+    assert resumed.count(" 0 newly solved") == 3
+    first_line = (repo / "conf" / "experiment" / "paper_van_der_pol.yaml").read_text()
+    assert first_line.startswith("# @package _global_")  # dvc kept Hydra's package header
     assert "1 finished, 1 skipped" in resumed  # seed 0's trial was not run again
     table = results_table(tracker)
     assert len(table) == 3

@@ -16,6 +16,7 @@ from hydra import compose, initialize_config_dir
 from mlflow.entities import RunStatus
 from omegaconf import OmegaConf
 
+from src.config import _sweep_jobs
 from src.control import solve_lqr
 from src.problems import make_problem
 from src.run import runtime_from_config, spec_from_config
@@ -46,7 +47,15 @@ def _compose(*overrides):
 def _sweep(cwd, *overrides, cache_dir):
     """``python -m src.run -m …`` in ``cwd``, data from the shared ``cache_dir``."""
     env = {**os.environ, "MLFLOW_DISABLE_TELEMETRY": "true"}
-    command = [sys.executable, "-m", "src.run", "-m", *SMALL, f"cache_dir={cache_dir}", *overrides]
+    command = [
+        sys.executable,
+        "-m",
+        "src.run",
+        "-m",
+        *SMALL,
+        f"paths.cache_dir={cache_dir}",
+        *overrides,
+    ]
     return subprocess.run(command, cwd=cwd, env=env, capture_output=True, text=True, timeout=600)
 
 
@@ -87,6 +96,35 @@ def test_the_default_config_is_the_paper_trial():
     runtime = runtime_from_config(cfg)
     assert (runtime.threads, runtime.progress, runtime.n_jobs) == (2, False, -1)
     assert runtime.cache_dir.is_absolute() and runtime.cache_dir.name == "cache"
+
+
+def test_an_experiment_sets_the_protocol_and_its_whole_sweep_is_checked():
+    cfg = _compose("experiment=paper_burgers", "arch=v_nn")
+    spec = spec_from_config(cfg)
+    assert (spec.train.max_iter, spec.train.dtype, spec.evaluation.mc_count) == (
+        2000,
+        "float32",
+        100,
+    )
+    assert str(runtime_from_config(cfg).records_dir).endswith("experiments/burgers/trials")
+    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
+        lqr = compose(
+            "config", ["experiment=paper_burgers", "arch=lqr", "seed=0"], return_hydra_config=True
+        )
+        jac = compose("config", ["experiment=jac_burgers", "ntraj=8"], return_hydra_config=True)
+    # the experiment's lists are the sweep; one on the command line replaces its own
+    assert _sweep_jobs(lqr) == [
+        [f"ntraj={n}", "arch=lqr", "seed=0", "experiment=paper_burgers"]
+        for n in (128, 64, 32, 16, 8)
+    ]
+    jobs = _sweep_jobs(jac)
+    assert len(jobs) == 20 and jobs[0] == [
+        "ntraj=8",
+        "arch=lambda_jac_qrnet",
+        "seed=0",
+        "experiment=jac_burgers",
+    ]
+    assert spec_from_config(jac).train == spec.train  # jac_burgers is paper_burgers' grid
 
 
 def test_bad_trial_settings_are_clear_errors():
@@ -343,7 +381,7 @@ def test_sweeps_started_at_once_on_a_new_store_run_each_trial_once(tmp_path, cac
         "src.run",
         "-m",
         *SMALL,
-        f"cache_dir={cache_dir}",
+        f"paths.cache_dir={cache_dir}",
         "arch=u_qrnet,lqr",
         "ntraj=3",
         "hydra.launcher.n_jobs=1",
@@ -378,7 +416,7 @@ def test_the_pre_launch_check_composes_each_job_as_hydra_does(monkeypatch):
     import src.config as config
 
     jobs = [
-        [f"arch={arch}", f"ntraj={n}", f"seed={s}", "eval.mc_radius=1.5", "records_dir=null"]
+        [f"arch={arch}", f"ntraj={n}", f"seed={s}", "eval.mc_radius=1.5", "paths.records_dir=null"]
         for arch in ("lqr", "u_qrnet")
         for n in (3, 4)
         for s in (0, 1)

@@ -1,7 +1,7 @@
 """``python -m src.analysis problem=burgers [out_dir=experiments/burgers]``: tables and figures.
 
 Reads the finished trials of the ``problem`` group's problem from the trial records under
-``records_dir`` (default ``<out_dir>/trials``) and the MLflow store of the ``tracking`` group
+``paths.records_dir`` (default ``<out_dir>/trials``) and the MLflow store of the ``tracking`` group
 (a store that does not exist is skipped where there are records) and writes, under
 ``out_dir``: ``results.csv`` (one row per trial), ``training_time.csv`` (the ten-trial
 statistics of Fig. 2), ``summary.csv`` (per architecture and size), ``metrics.json`` (its
@@ -40,7 +40,7 @@ from src.analysis import (
 )
 from src.analysis.claims import check_claims, claims_json, claims_markdown, protocol_notes
 from src.analysis.closed_loop import example_source, keep_model, least_stable_run, replay
-from src.config import check_folder, config_dict, exit_invalid, hydra_cli
+from src.config import check_folder, check_paths, config_dict, exit_invalid, hydra_cli
 from src.evaluation.events import Status
 from src.files import atomic_write
 from src.problems import PROBLEMS
@@ -59,7 +59,7 @@ def _write_text(text: str, path: Path) -> None:
 
 
 #: The settings of ``conf/analysis.yaml``.
-SETTINGS = ("problem", "tracking", "out_dir", "records_dir")
+SETTINGS = ("problem", "tracking", "paths", "out_dir")
 
 
 def _store(tracking: TrackingSettings, records_dir: Path | None) -> Tracker | None:
@@ -86,9 +86,7 @@ def analyse(cfg: DictConfig) -> Path:
     if problem not in PROBLEMS:
         raise setting_error("problem.name", f"unknown problem {problem!r}")
     out = check_folder("out_dir", params["out_dir"])
-    records_dir = None
-    if params["records_dir"] is not None:
-        records_dir = check_folder("records_dir", params["records_dir"], writable=False)
+    records_dir = check_paths(params, {"records_dir": False})["records_dir"]
     tracking = tracking_from_config(cfg)
     tracker = _store(tracking, records_dir)
     table = trials_table(tracker, records_dir)

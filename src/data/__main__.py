@@ -5,30 +5,40 @@ that :func:`src.data.cache.monte_carlo_set` reads.
 
 A Hydra app (config ``conf/data.yaml``), so ``-m seed=0,1,2`` generates many sets in one
 multirun, which Hydra's launchers can spread over processes or a cluster.
+
+``python -m src.data experiment=paper_burgers`` generates every set the experiment's sweep
+reads (``conf/experiment/``): its test and Monte Carlo sets (``eval``) and, for every seed of
+its sweep, the training set of every size, largest first (a smaller one is the first
+trajectories of a larger one, so only the largest is solved). ``split``, ``seed``, ``ntraj``
+and ``radius`` are then the experiment's, and giving them too is refused.
 """
 
 from __future__ import annotations
 
 import logging
+from collections.abc import Mapping
+from typing import Any
 
 import hydra
+from hydra.core.hydra_config import HydraConfig
+from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.utils import to_absolute_path
 from omegaconf import DictConfig
 
 from src.config import (
-    check_folder,
     check_jobs,
+    check_paths,
     check_scalar,
     config_dict,
     exit_invalid,
     hydra_cli,
 )
 from src.data.cache import DatasetCache
-from src.data.dataset import DatasetSpec
+from src.data.dataset import MONTE_CARLO_SPLIT, DatasetSpec
 from src.data.solver import solver_settings_from_dict
 from src.problems import make_problem
 from src.runtime import reuse_freed_memory
-from src.settings import SettingsError, check_known
+from src.settings import SettingsError, check_known, check_value
 
 log = logging.getLogger("src.data")
 
@@ -41,33 +51,95 @@ SETTINGS = (
     "ntraj",
     "radius",
     "n_jobs",
-    "cache_dir",
+    "paths",
     "progress",
 )
+#: What an experiment adds (``eval`` names its test and Monte Carlo sets; ``train`` is its
+#: sweep's, not read here).
+EXPERIMENT_SETTINGS = ("eval", "train")
+#: The settings an experiment decides for itself.
+SET_SETTINGS = ("split", "seed", "ntraj", "radius")
+#: The integer settings of ``eval`` that name the test and Monte Carlo sets.
+SET_EVAL = ("test_seed", "test_ntraj", "mc_seed", "mc_count")
 
 
-def check_config(cfg: DictConfig) -> tuple[DatasetCache, dict]:
-    """The cache entry ``cfg`` names and its plain settings, every setting checked."""
+def check_config(cfg: DictConfig) -> list[tuple[DatasetCache, int]]:
+    """The cache entries ``cfg`` names and the number of trajectories of each, every setting
+    checked."""
     params = config_dict(cfg)
-    check_known(params, SETTINGS, "top-level")
+    experiment = _experiment()
+    check_known(params, (*SETTINGS, *(EXPERIMENT_SETTINGS if experiment else ())), "top-level")
     problem_params = dict(params["problem"])
     problem = make_problem(problem_params.pop("name"), **problem_params)
     settings = solver_settings_from_dict(params["solver"])
-    check_scalar(params, "ntraj", int)
-    if params["ntraj"] < 1:
-        raise SettingsError(f"ntraj: must be a positive integer, got {params['ntraj']}")
-    check_scalar(params, "radius", float | None)
     check_scalar(params, "progress", bool)
     check_jobs(params)
-    check_folder("cache_dir", params["cache_dir"], writable=False)
-    spec = DatasetSpec(problem, params["split"], params["seed"], settings, params["radius"])
-    cache = DatasetCache(to_absolute_path(params["cache_dir"]), spec)
-    return cache, params
+    root = to_absolute_path(check_paths(params, {"cache_dir": False})["cache_dir"])
+    if experiment is None:
+        requests = [_set_request(params)]
+    else:
+        requests = _experiment_requests(experiment, params)
+    return [
+        (DatasetCache(root, DatasetSpec(problem, split, seed, settings, radius)), ntraj)
+        for split, seed, ntraj, radius in requests
+    ]
 
 
-def generate(cache: DatasetCache, params: dict) -> str:
-    """Generate (or load from the cache) the set ``check_config`` gave; return its path."""
-    dataset, path = cache.get(params["ntraj"], n_jobs=params["n_jobs"], progress=params["progress"])
+def _set_request(params: Mapping[str, Any]) -> tuple[Any, Any, int, float | None]:
+    """The one set of ``split``, ``seed``, ``ntraj`` and ``radius``."""
+    if check_scalar(params, "ntraj", int) < 1:
+        raise SettingsError(f"ntraj: must be a positive integer, got {params['ntraj']}")
+    check_scalar(params, "radius", float | None)
+    return params["split"], params["seed"], params["ntraj"], params["radius"]
+
+
+def _experiment() -> str | None:
+    """The experiment chosen on the command line (``experiment=…``), if any."""
+    return HydraConfig.get().runtime.choices.get("experiment")
+
+
+def _experiment_requests(experiment: str, params: Mapping[str, Any]) -> list[tuple]:
+    """The sets the sweep of ``experiment`` reads: test, Monte Carlo, then every training set
+    (seeds and sizes from its ``hydra.sweeper.params``)."""
+    given = [o.split("=", 1)[0].lstrip("+~") for o in HydraConfig.get().overrides.task]
+    for name in SET_SETTINGS:
+        if name in given:
+            raise SettingsError(
+                f"{name}: experiment={experiment} names its own sets; leave out "
+                + ", ".join(SET_SETTINGS)
+            )
+    evaluation = params.get("eval")
+    if not isinstance(evaluation, Mapping):
+        raise SettingsError(f"eval: experiment={experiment} names no evaluation sets")
+    e = {name: check_value(evaluation.get(name), int, f"eval.{name}") for name in SET_EVAL}
+    e["mc_radius"] = check_value(evaluation.get("mc_radius"), float, "eval.mc_radius")
+    sweep = HydraConfig.get().sweeper.params or {}
+    seeds, sizes = (_sweep_values(sweep, name, experiment) for name in ("seed", "ntraj"))
+    requests = [
+        ("test", e["test_seed"], e["test_ntraj"], None),
+        (MONTE_CARLO_SPLIT, e["mc_seed"], e["mc_count"], e["mc_radius"]),
+    ]
+    for seed in seeds:
+        requests += [("train", seed, n, None) for n in sorted(sizes, reverse=True)]
+    return requests
+
+
+def _sweep_values(sweep: Mapping[str, Any], name: str, experiment: str) -> list[int]:
+    """The integers an experiment's sweep gives ``name`` (a list, a range or one value)."""
+    if name not in sweep:
+        raise SettingsError(f"hydra.sweeper.params.{name}: experiment={experiment} has none")
+    override = OverridesParser.create().parse_override(f"{name}={sweep[name]}")
+    values = list(override.sweep_iterator()) if override.is_sweep_override() else [override.value()]
+    for value in values:
+        check_value(value, int, f"hydra.sweeper.params.{name}")
+        if value < (1 if name == "ntraj" else 0):
+            raise SettingsError(f"hydra.sweeper.params.{name}: {value} is out of range")
+    return values
+
+
+def generate(cache: DatasetCache, ntraj: int, params: Mapping[str, Any]) -> str:
+    """Generate (or load from the cache) one set ``check_config`` gave; return its path."""
+    dataset, path = cache.get(ntraj, n_jobs=params["n_jobs"], progress=params["progress"])
     meta = dataset.metadata
     summary = (
         f"{path}\n"
@@ -84,14 +156,16 @@ def generate(cache: DatasetCache, params: dict) -> str:
 @hydra.main(config_path="../../conf", config_name="data", version_base="1.3")
 def main(cfg: DictConfig) -> str | None:
     try:
-        cache, params = check_config(cfg)
+        requests = check_config(cfg)
     except (ValueError, TypeError) as exc:  # nothing solved, nothing written
         exit_invalid(exc)
     reuse_freed_memory()
+    params = config_dict(cfg)
     try:
-        return generate(cache, params)
+        paths = [generate(cache, ntraj, params) for cache, ntraj in requests]
     except SettingsError as exc:  # e.g. a read-only cache that lacks trajectories
         exit_invalid(exc)
+    return paths[0] if len(paths) == 1 else None
 
 
 if __name__ == "__main__":

@@ -87,7 +87,7 @@ class DatasetCache:
         missing = [i for i, s in enumerate(solved) if s is None]
         if missing:
             raise setting_error(
-                "cache_dir",
+                "paths.cache_dir",
                 f"{self.directory} is read-only and lacks {len(missing)} of the {ntraj} "
                 "trajectories asked for",
             )
