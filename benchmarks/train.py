@@ -27,6 +27,7 @@ from src.control import solve_lqr
 from src.data.cache import DatasetCache
 from src.data.dataset import DatasetSpec
 from src.models import ARCHITECTURES, Scaling, make_controller
+from src.models.value import InputGradient
 from src.problems import make_problem
 from src.runtime import reuse_freed_memory
 from src.training import TrainSettings, loss_and_gradient, train, training_tensors
@@ -51,7 +52,7 @@ def variants(model) -> dict[str, object]:
     autograd), in float64 through the written-out chain rule, and in float32."""
     chain_rule = copy.deepcopy(model)
     if hasattr(chain_rule, "training_input_gradient"):
-        chain_rule.training_input_gradient = "chain_rule"
+        chain_rule.training_input_gradient = InputGradient.CHAIN_RULE
     return {
         "ms64": model,
         "ms64 cr": chain_rule,

@@ -44,7 +44,7 @@ from src.evaluation import EvaluationSpec
 from src.evaluation.simulate import SimulationSettings
 from src.files import atomic_write
 from src.progress import SweepProgress
-from src.runtime import limited_threads, reuse_freed_memory
+from src.runtime import reuse_freed_memory
 from src.settings import SettingsError, check_known, settings_from_dict
 from src.tracking import Tracker, check_store, tracking_from_config
 from src.tracking.store import COMMAND_TAG, PARENT_TAG, SOURCE_ENV, SWEEP_TAG
@@ -119,12 +119,11 @@ def runtime_from_config(cfg: DictConfig) -> TrialRuntime:
 
 
 def run_job(cfg: DictConfig, spec: TrialSpec) -> TrialOutcome:
-    """Run ``spec`` on ``cfg.threads`` threads; any failure (a trial's, or the store's)
-    becomes the outcome."""
+    """Run ``spec`` (on ``cfg.threads`` threads: the runtime's); any failure (a trial's, or
+    the store's) becomes the outcome."""
     runtime = runtime_from_config(cfg)
     try:
-        with limited_threads(runtime.threads):
-            return run_trial(spec, Tracker(tracking_from_config(cfg)), runtime, _sweep_tags())
+        return run_trial(spec, Tracker(tracking_from_config(cfg)), runtime, _sweep_tags())
     except Exception as exc:
         log.exception("%s failed", spec.name)
         error = f"{type(exc).__name__}: {exc}"

@@ -10,6 +10,7 @@ from src.control import saturate, solve_lqr
 from src.models import ARCHITECTURES, Scaling, make_controller
 from src.models.io import CorruptModelFile, load_controller, save_controller
 from src.models.mlp import MLP
+from src.models.value import InputGradient
 from src.problems import make_problem
 
 PROBLEMS = [("van_der_pol", {}), ("burgers", {"n_states": 8})]
@@ -137,7 +138,7 @@ def test_value_models_predict_the_same_by_either_input_gradient(arch, rng):
     model = _random_model(arch, problem)
     x = rng.normal(size=(6, 8)) * 0.5
     results = []
-    for method in ("autograd", "chain_rule"):
+    for method in InputGradient:
         model.evaluation_input_gradient = method
         results.append((model.predict_arrays(x), model.control_jacobian(x)))
     (pred_a, jac_a), (pred_c, jac_c) = results

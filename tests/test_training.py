@@ -4,6 +4,7 @@ import torch
 
 from src.control import solve_lqr
 from src.models import ARCHITECTURES, Scaling, make_controller
+from src.models.value import InputGradient
 from src.training import TrainSettings, loss_and_gradient, train, training_tensors
 
 NETWORKS = sorted(set(ARCHITECTURES) - {"lqr"})
@@ -73,7 +74,7 @@ def test_value_models_written_out_gradient_gives_autograds_loss(arch, costate_we
     out (the evaluation's): the same loss and parameter gradient in float64, to 1e-12."""
     problem, train_set, _ = burgers_data
     results = []
-    for mode in ("autograd", "chain_rule"):
+    for mode in InputGradient:
         model = _fit(arch, problem, train_set, costate_weight=costate_weight)
         model.training_input_gradient = mode
         params = [p for p in model.parameters() if p.requires_grad]

@@ -13,6 +13,7 @@ sha256 of both; :func:`load_dataset` verifies it.
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import json
 import re
@@ -74,6 +75,10 @@ class DatasetSpec:
             raise setting_error("radius", f"must be a positive number or null, got {radius!r}")
         object.__setattr__(self, "seed", int(seed))
         object.__setattr__(self, "radius", None if radius is None else float(radius))
+        # built once: equality, hashing and the digest all read it
+        key = self._build_key()
+        object.__setattr__(self, "_key", key)
+        object.__setattr__(self, "_key_json", json.dumps(key, sort_keys=True))
 
     @classmethod
     def monte_carlo(
@@ -84,7 +89,10 @@ class DatasetSpec:
 
     def key(self) -> dict[str, Any]:
         """The problem's parameters, the split, the seed, every setting of the solver's method,
-        the radius where there is one and the format version."""
+        the radius where there is one and the format version (a copy)."""
+        return copy.deepcopy(self._key)
+
+    def _build_key(self) -> dict[str, Any]:
         key = {
             "format_version": FORMAT_VERSION,
             "problem": self.problem.config(),
@@ -99,13 +107,13 @@ class DatasetSpec:
     @property
     def digest(self) -> str:
         """:func:`src.keys.digest` of :meth:`key`."""
-        return key_digest(self.key())
+        return key_digest(self._key)
 
     def __eq__(self, other: object) -> bool:
-        return isinstance(other, DatasetSpec) and self.key() == other.key()
+        return isinstance(other, DatasetSpec) and self._key_json == other._key_json
 
     def __hash__(self) -> int:
-        return hash(json.dumps(self.key(), sort_keys=True))
+        return hash(self._key_json)
 
     def initial_condition(self, rng: np.random.Generator) -> np.ndarray:
         """One draw of the set's distribution of initial conditions."""

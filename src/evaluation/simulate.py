@@ -189,10 +189,11 @@ def simulate(
     n_steps = np.zeros(B, dtype=np.int64)
     records = [[(0.0, z0[i])] for i in range(B)] if record else None
 
-    t0 = np.zeros(B)
-    v_steady = steady.value(closed_loop, t0, x0)
-    status[v_steady < 0] = steady.status
-    running = np.flatnonzero(v_steady >= 0)  # the ICs still integrated, numbered in the batch
+    # the steady-state event's value at each IC's last accepted point: at t = 0 it decides
+    # which ICs are integrated at all; then it is the left end of the bracket _locate searches
+    v_last = steady.value(closed_loop, np.zeros(B), x0)
+    status[v_last < 0] = steady.status
+    running = np.flatnonzero(v_last >= 0)  # the ICs still integrated, numbered in the batch
     for t_start, t_end, rtol, atol in s.segments():
         if running.size == 0:
             break
@@ -229,7 +230,7 @@ def simulate(
                 if met.any():
                     which = acc[met]
                     t_hit = _locate(
-                        integrator, closed_loop, steady, which, v_steady[idx[which]], v_new[met]
+                        integrator, closed_loop, steady, which, v_last[idx[which]], v_new[met]
                     )
                     z_hit = integrator.dense(which, t_hit)
                     z_final[idx[which]], t_final[idx[which]] = z_hit, t_hit
@@ -243,7 +244,7 @@ def simulate(
                     status[idx[which]] = label
                 if not last:
                     handed_over.append(idx[acc[at_end]])
-                v_steady[idx[acc]] = v_new
+                v_last[idx[acc]] = v_new
                 done[acc[blown | met | at_end]] = True
             for i in np.flatnonzero(failed):
                 z_final[idx[i]], t_final[idx[i]] = st.y[i], st.t[i]

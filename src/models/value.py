@@ -2,12 +2,22 @@
 
 from __future__ import annotations
 
+from enum import StrEnum
 from typing import Any, ClassVar
 
 import torch
 
 from src.models.base import LQRTerms, Prediction
 from src.models.network import NetworkController
+
+
+class InputGradient(StrEnum):
+    """How a value model forms ``∇N``, the input gradient of its network."""
+
+    #: ``torch.autograd.grad`` of :meth:`ValueModel.network`.
+    AUTOGRAD = "autograd"
+    #: The chain rule written out (:meth:`MLP.value_and_input_gradient`), no graph built.
+    CHAIN_RULE = "chain_rule"
 
 
 class ValueModel(NetworkController):
@@ -40,24 +50,23 @@ class ValueModel(NetworkController):
         ``directions``, ``net_grad`` and the returned gradient are directional derivatives."""
         return net, net_grad
 
-    #: How ``∇N`` is formed in training and in evaluation: ``"autograd"``
-    #: (``torch.autograd.grad`` of :meth:`network`) or ``"chain_rule"``
-    #: (:meth:`MLP.value_and_input_gradient`). The loss's parameter gradient is cheaper by
-    #: autograd's double backward than through the written-out chain rule, a prediction
-    #: cheaper without building a graph (README, "Controllers and training").
-    training_input_gradient: str = "autograd"
-    evaluation_input_gradient: str = "chain_rule"
+    #: How ``∇N`` is formed in training and in evaluation. The loss's parameter gradient is
+    #: cheaper by autograd's double backward than through the written-out chain rule, a
+    #: prediction cheaper without building a graph (README, "Controllers and training").
+    training_input_gradient: InputGradient = InputGradient.AUTOGRAD
+    evaluation_input_gradient: InputGradient = InputGradient.CHAIN_RULE
 
     def _network_and_gradient(
         self,
         x: torch.Tensor,
         create_graph: bool,
-        method: str,
+        method: InputGradient,
         directions: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """``(x, N(x), ∇N(x))``, or ``∇N(x) · directions``, by ``method`` (see
-        ``training_input_gradient``); by autograd ``x`` comes back requiring its gradient."""
-        if method == "chain_rule":
+        """``(x, N(x), ∇N(x))``, or ``∇N(x) · directions``, by ``method`` (an
+        :class:`InputGradient` or its value); by autograd ``x`` comes back requiring its
+        gradient."""
+        if InputGradient(method) is InputGradient.CHAIN_RULE:
             raw, grad = self.net.value_and_input_gradient(
                 x, self.scale_x_center, self.scale_x_half_range, directions
             )
@@ -65,8 +74,6 @@ class ValueModel(NetworkController):
                 return x, raw, grad
             half = 0.5 * self.scale_V_max
             return x, half * (raw + 1.0), half * grad
-        if method != "autograd":
-            raise ValueError(f"unknown input gradient method {method!r}")
         with torch.enable_grad():
             if not x.requires_grad:
                 x = x.detach().requires_grad_(True)
@@ -80,7 +87,7 @@ class ValueModel(NetworkController):
         return self._predict(x, create_graph, lqr, self.evaluation_input_gradient)
 
     def _predict(
-        self, x: torch.Tensor, create_graph: bool, lqr: LQRTerms | None, method: str
+        self, x: torch.Tensor, create_graph: bool, lqr: LQRTerms | None, method: InputGradient
     ) -> Prediction:
         x, net, net_grad = self._network_and_gradient(x, create_graph, method)
         # built from x as marked here, so that the LQR terms carry their input derivatives

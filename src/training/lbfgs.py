@@ -15,6 +15,7 @@ evaluate the trained weights in float64.
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import time
 from dataclasses import dataclass, field
@@ -124,17 +125,19 @@ def train(
     model: Controller,
     data: Any,
     settings: TrainSettings | None = None,
-    threads: int = 1,
+    threads: int | None = 1,
     progress: bool = False,
 ) -> TrainResult:
     """Fit ``model`` to ``data`` (``x, u`` and, for the optional losses, ``lam, V``) in the
     precision ``settings.dtype``; ``model`` keeps its own precision (see the module).
 
     ``threads``: torch and BLAS threads while training (a sweep runs one process per core);
+    ``None`` leaves the caller's limit as it is (a trial limits all its work at once);
     ``progress``: a progress bar."""
     settings = settings or TrainSettings()
-    if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
-        raise ValueError(f"threads: must be a positive integer, got {threads!r}")
+    bad = isinstance(threads, bool) or not isinstance(threads, int) or threads < 1
+    if threads is not None and bad:
+        raise ValueError(f"threads: must be a positive integer or None, got {threads!r}")
     dtype = DTYPES[settings.dtype]
     if dtype == model.x_f.dtype:
         return _train(model, data, settings, threads, progress)
@@ -147,7 +150,7 @@ def train(
 
 
 def _train(
-    model: Controller, data: Any, settings: TrainSettings, threads: int, progress: bool
+    model: Controller, data: Any, settings: TrainSettings, threads: int | None, progress: bool
 ) -> TrainResult:
     tensors = training_tensors(model, data)
     params = [p for p in model.parameters() if p.requires_grad]
@@ -179,7 +182,7 @@ def _train(
     model.train()
     start = time.perf_counter()
     try:
-        with limited_threads(threads):
+        with limited_threads(threads) if threads is not None else contextlib.nullcontext():
             theta0 = parameters_to_vector(params).detach().cpu().numpy().astype(np.float64)
             initial = loss_and_grad(theta0)[0]
             result = scipy.optimize.minimize(

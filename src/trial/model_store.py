@@ -24,12 +24,11 @@ def trained_model(
     lqr: LQR,
     train_set: Dataset,
     models_dir: str | Path,
-    threads: int = 1,
     progress: bool = False,
 ) -> tuple[Controller, dict[str, Any], Path, bool]:
     """The trial's trained controller, its training record, the model file and whether it
     was reused: from ``models_dir`` if a previous run trained it (an unreadable file is
-    reported and trained again); a new one is trained on ``threads`` threads."""
+    reported and trained again); a new one is trained on the caller's threads."""
     path = Path(models_dir) / f"{spec.name}-{spec.model_key()}.pt"
     arch = dict(spec.arch)
     name = arch.pop("name")
@@ -42,7 +41,7 @@ def trained_model(
             path.unlink(missing_ok=True)
     scaling = Scaling.from_data(train_set.x, train_set.lam, train_set.u, train_set.V)
     model = make_controller(name, problem, lqr, scaling, seed=spec.seed, **arch)
-    result = dataclasses.asdict(train(model, train_set, spec.train, threads, progress))
+    result = dataclasses.asdict(train(model, train_set, spec.train, None, progress))
     result["n_points"] = train_set.n_points
     save_controller(model, path, extra={"training": result, "spec": spec.model_identity()})
     return model, result, path, False

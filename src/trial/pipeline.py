@@ -27,6 +27,7 @@ from src.models import Controller
 from src.problems import make_problem
 from src.problems.base import OptimalControlProblem
 from src.provenance import code_version
+from src.runtime import limited_threads
 from src.tracking import TrackedRun, Tracker, run_metrics
 from src.tracking.controller_model import save_controller_model
 from src.tracking.records import find_record, make_record, write_record
@@ -45,7 +46,7 @@ class TrialRuntime:
     ``cache_dir``: the dataset cache; ``models_dir``: trained models by model key;
     ``records_dir``: trial records (a trial recorded there counts as finished, and a finished
     one writes its record there); ``n_jobs``: BVP workers when a set must be solved first;
-    ``threads``: torch and BLAS threads while training; ``progress``: progress bars.
+    ``threads``: torch and BLAS threads of the whole trial; ``progress``: progress bars.
     """
 
     cache_dir: Path
@@ -95,7 +96,7 @@ def run_trial(
     the key still ``running`` in a live process elsewhere makes this one a ``running``
     outcome, nothing done.
     """
-    with tracker.trial_lock(spec.key()):
+    with tracker.trial_lock(spec.key()), limited_threads(runtime.threads):
         return _run_unless_done(spec, tracker, runtime, tags or {})
 
 
@@ -177,7 +178,7 @@ def _execute(spec: TrialSpec, run: TrackedRun, runtime: TrialRuntime) -> dict[st
     train_set, test_set = sets["training"][0], sets["test"][0]
     mc_set = MonteCarloSet.from_dataset(sets["monte_carlo"][0])
     model, training, model_path, reused = trained_model(
-        spec, problem, lqr, train_set, runtime.models_dir, runtime.threads, runtime.progress
+        spec, problem, lqr, train_set, runtime.models_dir, runtime.progress
     )
     run.log_tags({"model_reused": reused})
     report = evaluate(problem, model, test_set, mc_set, ev.simulation)
