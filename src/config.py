@@ -171,6 +171,13 @@ class CheckJobs(Callback):
         self.checked: list[Any] = []
 
     def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
+        try:
+            self._check_every_job(config)
+        except Exception as exc:  # Hydra would warn and launch the jobs unchecked
+            print(f"the pre-launch check failed: {type(exc).__name__}: {exc}", file=sys.stderr)
+            sys.exit(1)
+
+    def _check_every_job(self, config: DictConfig) -> None:
         from hydra.utils import get_method
 
         check = get_method(self.check)
@@ -179,12 +186,19 @@ class CheckJobs(Callback):
         for overrides, job_config in _job_configs(config, _sweep_jobs(config)):
             try:
                 self.checked.append(check(job_config()))
-            except (ValueError, TypeError) as exc:
+            except (ValueError, TypeError, *_composition_errors()) as exc:
                 errors.append(f"{' '.join(overrides) or '(defaults)'}: {exc}")
         for error in errors:
             print(f"invalid settings: {error}", file=sys.stderr)
         if errors:
             sys.exit(EXIT_INVALID)
+
+
+def _composition_errors() -> tuple[type[Exception], ...]:
+    """Hydra's errors for a job it cannot compose (a key the job's config lacks)."""
+    from hydra.errors import ConfigCompositionException, MissingConfigException
+
+    return ConfigCompositionException, MissingConfigException
 
 
 def _sweep_jobs(config: DictConfig) -> list[list[str]]:
@@ -197,7 +211,8 @@ def _sweep_jobs(config: DictConfig) -> list[list[str]]:
         return []
     # the sweep of the config (an experiment's hydra.sweeper.params) first, then the command
     # line's, which replaces a list of the same key: the basic sweeper's own order
-    params = OmegaConf.to_container(config.hydra.sweeper.get("params") or {}, resolve=False)
+    params = config.hydra.sweeper.get("params")
+    params = OmegaConf.to_container(params, resolve=False) if params else {}
     overrides = [f"{key}={value}" for key, value in params.items()]
     overrides += OmegaConf.to_container(config.hydra.overrides.task, resolve=False)
     parsed = OverridesParser.create().parse_overrides(overrides)

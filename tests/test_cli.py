@@ -108,7 +108,10 @@ def _run(cli: str, overrides: list[str], cwd: Path) -> subprocess.CompletedProce
     env = {**os.environ, "MLFLOW_DISABLE_TELEMETRY": "true", "PYTHONPATH": str(ROOT)}
     flags = [o for o in overrides if o == "-m"]
     rest = [o for o in overrides if o != "-m"]
-    command = [sys.executable, "-m", cli, *flags, *BASE[cli], "paths.cache_dir=cache", *rest]
+    # an experiment names its own sets: src.data refuses ntraj beside it
+    experiment = any(o.startswith("experiment=") for o in rest)
+    base = [] if experiment and cli == "src.data" else BASE[cli]
+    command = [sys.executable, "-m", cli, *flags, *base, "paths.cache_dir=cache", *rest]
     if cli not in ("src.run", "src.data"):
         command.remove("paths.cache_dir=cache")
     return subprocess.run(

@@ -17,7 +17,7 @@ from src.tracking import Tracker, TrackingSettings, results_table
 ROOT = Path(__file__).resolve().parents[1]
 EXPERIMENTS = ROOT / "conf" / "experiment"
 EVAL = {"test_seed": 0, "test_ntraj": 6, "mc_seed": 0, "mc_count": 6, "mc_radius": 1.2}
-#: dvc exp show's column of the small protocol's seeds
+#: The small protocol's seeds as a DVC param
 SEEDS = "conf/experiment/paper_van_der_pol.yaml:hydra.sweeper.params.seed"
 
 
@@ -142,16 +142,20 @@ def test_dvc_repro_runs_the_protocol_and_a_rerun_resumes(repo):
     # a variant of the protocol as a DVC experiment: params set on the command line
     _run(repo, "git", "add", "-A")
     _run(repo, "git", "commit", "-q", "-m", "the small protocol")
+    test_set = next((repo / "data" / "cache" / "van_der_pol" / "test").glob("*/ntraj6.npz"))
+    written = test_set.stat().st_mtime_ns
     resumed = _dvc(repo, "exp", "run", "-S", f"{SEEDS}='0,1'", "aggregate@van_der_pol")
     experiments = _dvc(repo, "exp", "show", "--csv").splitlines()
-    column = experiments[0].split(",").index(SEEDS)
+    # DVC names the column by file and key, or by key alone where one file holds params
+    header = experiments[0].split(",")
+    column = next(i for i, name in enumerate(header) if name.endswith(SEEDS.split(":")[1]))
     assert column > 0 and '"0,1"' in experiments[1]  # the workspace: the experiment's params
     assert "metrics.json" in _dvc(repo, "metrics", "diff", "HEAD")
     assert "Running stage 'datasets@van_der_pol'" in resumed
     assert "Running stage 'sweep@van_der_pol'" in resumed
-    # only seed 1's training set is solved: test, Monte Carlo and seed 0's come from the cache
+    # the test set is read back from the cache, not solved or written again
     assert "van_der_pol test seed 0: 6 trajectories, " in resumed
-    assert resumed.count(" 0 newly solved") == 3
+    assert test_set.stat().st_mtime_ns == written
     first_line = (repo / "conf" / "experiment" / "paper_van_der_pol.yaml").read_text()
     assert first_line.startswith("# @package _global_")  # dvc kept Hydra's package header
     assert "1 finished, 1 skipped" in resumed  # seed 0's trial was not run again

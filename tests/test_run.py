@@ -125,6 +125,15 @@ def test_an_experiment_sets_the_protocol_and_its_whole_sweep_is_checked():
         "experiment=jac_burgers",
     ]
     assert spec_from_config(jac).train == spec.train  # jac_burgers is paper_burgers' grid
+    # without an experiment (no hydra.sweeper.params): the command line's sweep alone
+    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
+        plain = compose("config", [*SMALL, "arch=lqr"], return_hydra_config=True)
+    OmegaConf.set_readonly(plain, False)
+    plain.hydra.overrides.task = [*SMALL, "seed=0,1", "arch=lqr"]
+    assert [job[-2:] for job in _sweep_jobs(plain)] == [
+        ["seed=0", "arch=lqr"],
+        ["seed=1", "arch=lqr"],
+    ]
 
 
 def test_bad_trial_settings_are_clear_errors():
@@ -167,7 +176,10 @@ def test_a_trial_logs_params_metrics_and_artifacts(tmp_path, cache_dir):
     run = tracker.client.get_run(outcome.run_id)
     assert run.info.status == FINISHED and run.info.run_name == "lqr-van_der_pol-n3-s1"
     assert run.data.params["arch.name"] == "lqr" and run.data.params["ntraj"] == "3"
-    assert run.data.params["evaluation.simulation.f_tol"] == "1e-05"
+    assert run.data.params["eval.simulation.f_tol"] == "1e-05"
+    # every param is named as its override on the command line (the groups of config.yaml)
+    groups = {"version", "problem", "arch", "ntraj", "seed", "train", "solver", "eval"}
+    assert {name.split(".")[0] for name in run.data.params} == groups
     assert run.data.tags[TRIAL_KEY_TAG] == outcome.key
     # LQR's closed-loop equilibrium is x_f with the spectrum of A - BK
     problem = make_problem("van_der_pol")

@@ -129,7 +129,8 @@ def replay(source: ExampleSource) -> ClosedLoopExample:
     problem_params = dict(source.params["problem"])
     problem = make_problem(problem_params.pop("name"), **problem_params)
     controller = load_controller(source.model, problem)
-    settings = SimulationSettings(**source.params["evaluation"]["simulation"])
+    evaluation = source.params.get("eval") or source.params["evaluation"]  # older records
+    settings = SimulationSettings(**evaluation["simulation"])
     sim = replay_trajectory(problem, controller, source.x0, settings)
     return ClosedLoopExample(
         source.name, source.index, problem, sim.trajectories[0], str(sim.status[0])

@@ -82,5 +82,7 @@ class TrialSpec:
         return digest(self.identity())
 
     def params(self) -> dict[str, Any]:
-        """The run's params (nested; the tracker flattens them)."""
-        return {**self.identity(), "train": dataclasses.asdict(self.train)}
+        """The run's params (nested; the tracker flattens them), named as the config's groups
+        and their command-line overrides are (``eval.simulation.f_tol``). The identity, and
+        so the key, names the evaluation ``evaluation``: renaming it would change every key."""
+        return {**self.model_identity(), "eval": dataclasses.asdict(self.evaluation)}
