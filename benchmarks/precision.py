@@ -1,13 +1,19 @@
 """Float32- against float64-trained controllers on a panel of trials.
 
-Reads an MLflow store holding the same sweep trained in each precision (every other setting
-equal), for example::
+Reads the panel from trial sources (an MLflow store, ``sqlite:///…``, or a folder of trial
+records), each optionally limited to some sizes (``SOURCE@8,32``), holding the same trials
+trained in each precision (every other setting equal), for example::
 
     python -m src.run -m ntraj=128,32,8 \\
         arch=v_nn,qrnet,sqrnet,lambda_nn,lambda_qrnet,u_nn,u_qrnet seed=0,1,2 \\
         train.dtype=float64,float32 tracking.uri=sqlite:///panel.db \\
         tracking.artifact_location=panel-artifacts progress=false
     python benchmarks/precision.py sqlite:///panel.db
+
+or the committed panel (README, "Training precision: the panel")::
+
+    python benchmarks/precision.py experiments/burgers/precision/trials \\
+        experiments/burgers/trials@128 --seeds 0,1,2
 
 and prints, per architecture and size, each precision's median relative test error (with its
 seed-to-seed range), the fractions locally and Monte Carlo stable, the median extra cost of
@@ -28,14 +34,22 @@ import numpy as np
 import pandas as pd
 
 from src.tracking import Tracker, TrackingSettings
-from src.tracking.results import results_table
+from src.tracking.records import read_records
+from src.tracking.results import records_table, results_table
 
 ERROR = "u_relative_mean_l2"
 
 
-def load(uri: str) -> pd.DataFrame:
-    """The store's results table."""
-    return results_table(Tracker(TrackingSettings(uri=uri), create=False))
+def load(source: str) -> pd.DataFrame:
+    """The results table of one source: ``STORE_OR_FOLDER[@SIZE,SIZE…]``."""
+    where, _, sizes = source.partition("@")
+    if "://" in where:
+        table = results_table(Tracker(TrackingSettings(uri=where), create=False))
+    else:
+        table = records_table(read_records(where))
+    if sizes:
+        table = table[table["ntraj"].isin([int(n) for n in sizes.split(",")])]
+    return table
 
 
 def fractions_agree(a: pd.Series, b: pd.Series) -> tuple[bool, float]:
@@ -48,10 +62,18 @@ def fractions_agree(a: pd.Series, b: pd.Series) -> tuple[bool, float]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("store", help="tracking URI, e.g. sqlite:///panel.db")
+    parser.add_argument(
+        "sources",
+        nargs="+",
+        help="tracking URIs (sqlite:///panel.db) or record folders, each [@size,size…]",
+    )
+    parser.add_argument("--seeds", help="only these seeds, e.g. 0,1,2")
     args = parser.parse_args()
     os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
-    table = load(args.store)
+    table = pd.concat([load(source) for source in args.sources], ignore_index=True)
+    table = table.drop_duplicates("key")  # a trial found in two sources counts once
+    if args.seeds:
+        table = table[table["seed"].isin([int(s) for s in args.seeds.split(",")])]
     table = table[table["arch"] != "lqr"]
     tables = {dtype: table[table["dtype"] == dtype] for dtype in ("float64", "float32")}
     print(

@@ -56,7 +56,8 @@ def test_training_precision_and_tolerances_are_in_the_keys():
         return spec.key(), spec.model_key()
 
     base = keys()
-    precision = keys("train.dtype=float32")
+    other = {"float32": "float64", "float64": "float32"}[compose_config("config").train.dtype]
+    precision = keys(f"train.dtype={other}")
     assert precision[0] != base[0] and precision[1] != base[1]
     for override in ("eval.simulation.rtol=1e-6", "eval.simulation.loose_after=150"):
         changed = keys(override)

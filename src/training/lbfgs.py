@@ -38,7 +38,11 @@ DTYPES = {"float32": torch.float32, "float64": torch.float64}
 @dataclass(frozen=True)
 class TrainSettings:
     """L-BFGS options; ``dtype``: the training precision (``float32`` or ``float64``). Only
-    what changes the result: the threads and the progress bar are arguments of :func:`train`."""
+    what changes the result: the threads and the progress bar are arguments of :func:`train`.
+
+    From Python the default precision is float64, the exact arithmetic; the platform's config
+    (``conf/train/lbfgs.yaml``, what ``src.run``, the sweeps and the experiments use) trains in
+    float32, the default the precision panel decided (README, "Training precision")."""
 
     config_path: ClassVar[str] = "train"
 
