@@ -67,7 +67,8 @@ def check_config(cfg: DictConfig) -> list[tuple[DatasetCache, int]]:
     """The cache entries ``cfg`` names and the number of trajectories of each, every setting
     checked."""
     params = config_dict(cfg)
-    experiment = _experiment()
+    hydra_node = _hydra_node(cfg)
+    experiment = hydra_node.runtime.choices.get("experiment")
     check_known(params, (*SETTINGS, *(EXPERIMENT_SETTINGS if experiment else ())), "top-level")
     problem_params = dict(params["problem"])
     problem = make_problem(problem_params.pop("name"), **problem_params)
@@ -78,7 +79,7 @@ def check_config(cfg: DictConfig) -> list[tuple[DatasetCache, int]]:
     if experiment is None:
         requests = [_set_request(params)]
     else:
-        requests = _experiment_requests(experiment, params)
+        requests = _experiment_requests(experiment, params, hydra_node)
     return [
         (DatasetCache(root, DatasetSpec(problem, split, seed, settings, radius)), ntraj)
         for split, seed, ntraj, radius in requests
@@ -93,15 +94,18 @@ def _set_request(params: Mapping[str, Any]) -> tuple[Any, Any, int, float | None
     return params["split"], params["seed"], params["ntraj"], params["radius"]
 
 
-def _experiment() -> str | None:
-    """The experiment chosen on the command line (``experiment=…``), if any."""
-    return HydraConfig.get().runtime.choices.get("experiment")
+def _hydra_node(cfg: DictConfig) -> DictConfig:
+    """Hydra's own settings of ``cfg``'s job: in ``cfg`` where a multirun's pre-launch check
+    composed it (:class:`~src.config.CheckJobs`), else those of the running job."""
+    return cfg.hydra if "hydra" in cfg else HydraConfig.get()
 
 
-def _experiment_requests(experiment: str, params: Mapping[str, Any]) -> list[tuple]:
+def _experiment_requests(
+    experiment: str, params: Mapping[str, Any], hydra_node: DictConfig
+) -> list[tuple]:
     """The sets the sweep of ``experiment`` reads: test, Monte Carlo, then every training set
     (seeds and sizes from its ``hydra.sweeper.params``)."""
-    given = [o.split("=", 1)[0].lstrip("+~") for o in HydraConfig.get().overrides.task]
+    given = [o.split("=", 1)[0].lstrip("+~") for o in hydra_node.overrides.task]
     for name in SET_SETTINGS:
         if name in given:
             raise SettingsError(
@@ -113,7 +117,7 @@ def _experiment_requests(experiment: str, params: Mapping[str, Any]) -> list[tup
         raise SettingsError(f"eval: experiment={experiment} names no evaluation sets")
     e = {name: check_value(evaluation.get(name), int, f"eval.{name}") for name in SET_EVAL}
     e["mc_radius"] = check_value(evaluation.get("mc_radius"), float, "eval.mc_radius")
-    sweep = HydraConfig.get().sweeper.params or {}
+    sweep = hydra_node.sweeper.params or {}
     seeds, sizes = (_sweep_values(sweep, name, experiment) for name in ("seed", "ntraj"))
     requests = [
         ("test", e["test_seed"], e["test_ntraj"], None),
