@@ -25,7 +25,7 @@ from hydra.experimental.callback import Callback
 from omegaconf import DictConfig, ListConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
-from src.settings import SettingsError, check_value, setting_error
+from src.settings import SettingsError, check_known, check_value, setting_error
 
 #: The configs' folder (``conf/`` of the checkout).
 CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
@@ -84,8 +84,6 @@ def check_paths(params: Mapping[str, Any], used: Mapping[str, bool]) -> dict[str
     """The folders of the ``paths`` group a command uses (``used``: name → whether it writes
     there), each checked by :func:`check_folder` under its full name (``paths.cache_dir``);
     ``records_dir`` may be ``None`` (no records)."""
-    from src.settings import check_known
-
     paths = params["paths"]
     check_known(paths, PATHS, "paths")
     folders: dict[str, Path | None] = {}

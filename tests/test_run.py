@@ -44,10 +44,13 @@ def _compose(*overrides):
         return compose("config", overrides=list(overrides))
 
 
-def _sweep(cwd, *overrides, cache_dir):
-    """``python -m src.run -m …`` in ``cwd``, data from the shared ``cache_dir``."""
-    env = {**os.environ, "MLFLOW_DISABLE_TELEMETRY": "true"}
-    command = [
+#: The environment of the CLI subprocesses.
+ENV = {**os.environ, "MLFLOW_DISABLE_TELEMETRY": "true"}
+
+
+def _sweep_command(*overrides, cache_dir):
+    """``python -m src.run -m …`` on the small trials, data from the shared ``cache_dir``."""
+    return [
         sys.executable,
         "-m",
         "src.run",
@@ -56,7 +59,12 @@ def _sweep(cwd, *overrides, cache_dir):
         f"paths.cache_dir={cache_dir}",
         *overrides,
     ]
-    return subprocess.run(command, cwd=cwd, env=env, capture_output=True, text=True, timeout=600)
+
+
+def _sweep(cwd, *overrides, cache_dir):
+    """Run :func:`_sweep_command` in ``cwd``."""
+    command = _sweep_command(*overrides, cache_dir=cache_dir)
+    return subprocess.run(command, cwd=cwd, env=ENV, capture_output=True, text=True, timeout=600)
 
 
 def _summary(cwd):
@@ -386,23 +394,14 @@ def test_sweeps_started_at_once_on_a_new_store_run_each_trial_once(tmp_path, cac
     yet: the store is created once (no schema-migration race), every trial has exactly one
     FINISHED run and none is killed while alive (per-trial lock), and each sweep has its own
     folder and summary."""
-    env = {**os.environ, "MLFLOW_DISABLE_TELEMETRY": "true"}
-    command = [
-        sys.executable,
-        "-m",
-        "src.run",
-        "-m",
-        *SMALL,
-        f"paths.cache_dir={cache_dir}",
-        "arch=u_qrnet,lqr",
-        "ntraj=3",
-        "hydra.launcher.n_jobs=1",
-    ]
+    command = _sweep_command(
+        "arch=u_qrnet,lqr", "ntraj=3", "hydra.launcher.n_jobs=1", cache_dir=cache_dir
+    )
     sweeps = [
         subprocess.Popen(
             command,
             cwd=tmp_path,
-            env=env,
+            env=ENV,
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             text=True,
