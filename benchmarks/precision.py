@@ -33,23 +33,9 @@ import os
 import numpy as np
 import pandas as pd
 
-from src.tracking import Tracker, TrackingSettings
-from src.tracking.records import read_records
-from src.tracking.results import records_table, results_table
+from src.tracking.results import source_table
 
 ERROR = "u_relative_mean_l2"
-
-
-def load(source: str) -> pd.DataFrame:
-    """The results table of one source: ``STORE_OR_FOLDER[@SIZE,SIZE…]``."""
-    where, _, sizes = source.partition("@")
-    if "://" in where:
-        table = results_table(Tracker(TrackingSettings(uri=where), create=False))
-    else:
-        table = records_table(read_records(where))
-    if sizes:
-        table = table[table["ntraj"].isin([int(n) for n in sizes.split(",")])]
-    return table
 
 
 def fractions_agree(a: pd.Series, b: pd.Series) -> tuple[bool, float]:
@@ -70,7 +56,7 @@ def main() -> None:
     parser.add_argument("--seeds", help="only these seeds, e.g. 0,1,2")
     args = parser.parse_args()
     os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
-    table = pd.concat([load(source) for source in args.sources], ignore_index=True)
+    table = pd.concat([source_table(source) for source in args.sources], ignore_index=True)
     table = table.drop_duplicates("key")  # a trial found in two sources counts once
     if args.seeds:
         table = table[table["seed"].isin([int(s) for s in args.seeds.split(",")])]

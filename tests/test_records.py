@@ -14,7 +14,7 @@ from src.tracking.records import (
     read_record,
     read_records,
 )
-from src.tracking.results import records_table, trials_table
+from src.tracking.results import records_table, source_table, trials_table
 from src.training import TrainSettings
 from src.trial import TrialRuntime, TrialSpec, run_trial
 
@@ -150,3 +150,14 @@ def test_the_trials_table_joins_records_and_runs_once_per_key(recorded, tmp_path
     only_records = trials_table(None, records)
     assert len(only_records) == 1 and only_records["max_iter"].item() == 20
     assert trials_table(None, tmp_path / "none").empty
+
+
+def test_a_source_is_a_store_or_a_records_folder_limited_to_some_sizes(recorded):
+    root, tracker, _ = recorded
+    by_store = source_table(f"sqlite:///{root / 'mlflow.db'}")
+    by_folder = source_table(str(root / "trials"))
+    assert (
+        sorted(by_store["key"]) == sorted(by_folder["key"]) == sorted(results_table(tracker)["key"])
+    )
+    assert len(source_table(f"{root / 'trials'}@3,8")) == 2
+    assert source_table(f"{root / 'trials'}@8").empty

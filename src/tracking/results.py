@@ -11,7 +11,7 @@ import pandas as pd
 from mlflow.entities import RunStatus
 
 from src.tracking.records import read_records
-from src.tracking.store import TRIAL_KEY_TAG, Tracker, flatten, run_metrics
+from src.tracking.store import TRIAL_KEY_TAG, Tracker, TrackingSettings, flatten, run_metrics
 
 #: Params read into typed columns of a results table (the rest stay in the record or run).
 PARAM_COLUMNS = {
@@ -81,3 +81,17 @@ def trials_table(tracker: Tracker | None, records_dir: str | Path | None) -> pd.
         return pd.DataFrame()
     table = pd.concat(parts, ignore_index=True).drop_duplicates("key", keep="first")
     return table.sort_values(_ORDER, ignore_index=True)
+
+
+def source_table(source: str) -> pd.DataFrame:
+    """The trials of one source, ``STORE_OR_FOLDER[@SIZE,SIZE…]``: a tracking URI
+    (``sqlite:///panel.db``) or a folder of records, optionally only some training-set sizes
+    (``experiments/burgers/trials@128``); the comparisons of ``benchmarks/`` read these."""
+    where, _, sizes = source.partition("@")
+    if "://" in where:
+        table = results_table(Tracker(TrackingSettings(uri=where), create=False))
+    else:
+        table = records_table(read_records(where))
+    if sizes and not table.empty:
+        table = table[table["ntraj"].isin([int(n) for n in sizes.split(",")])]
+    return table
