@@ -151,7 +151,8 @@ def generate(cache: DatasetCache, ntraj: int, params: Mapping[str, Any]) -> str:
         f"{dataset.n_trajectories} "
         f"trajectories, {dataset.n_points} points, {meta['rejected']} rejected, "
         f"{meta['seconds_per_trajectory_median']:.3f} s per trajectory (median), "
-        f"{meta.get('newly_solved', 0)} newly solved in {meta.get('wall_seconds_new', 0.0):.1f} s"
+        f"assembled {meta.get('created', '?')} ({meta.get('newly_solved', 0)} solved for it, "
+        f"in {meta.get('wall_seconds_new', 0.0):.1f} s)"
     )
     print(summary)
     return str(path)

@@ -56,7 +56,8 @@ _SOLVERS: dict[tuple[str, SolverSettings], TrajectorySolver] = {}
 
 
 def _solver(problem: OptimalControlProblem, lqr: LQR, settings: SolverSettings) -> TrajectorySolver:
-    """One solver per process and configuration: the direct method's NLP is built once."""
+    """One solver per process and configuration: the direct method's NLP is built once.
+    A problem is named by its config, as in the dataset key."""
     key = (json.dumps(problem.config(), sort_keys=True), settings)
     if key not in _SOLVERS:
         _SOLVERS[key] = make_solver(problem, lqr, settings)
