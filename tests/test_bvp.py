@@ -1,6 +1,7 @@
 import numpy as np
 import pytest
 from conftest import reference_costs
+from linear_quadratic import LinearQuadratic
 
 from src.config import solver_settings
 from src.control import solve_lqr
@@ -10,50 +11,8 @@ from src.data.indirect import IndirectSettings
 from src.data.solver import make_solver, solver_settings_from_dict
 from src.data.trajectory import lqr_warm_start
 from src.problems import make_problem
-from src.problems.base import OptimalControlProblem
 
 REFERENCE = reference_costs()
-
-
-class LinearQuadratic(OptimalControlProblem):
-    """``ẋ = Ax + Bu``, ``L = x^T Q x + u^T R u``: the BVP's closed form is LQR."""
-
-    name = "linear_quadratic"
-    n_states, n_controls = 3, 1
-
-    def __init__(self):
-        self.A = np.array([[0.3, 1.0, 0.0], [0.0, -0.5, 1.0], [0.2, 0.0, -1.0]])
-        self.B = np.array([[0.0], [0.0], [1.0]])
-        self.Qm = np.diag([1.0, 0.5, 0.25])
-        self.R = np.array([[0.7]])
-        self.x_f, self.u_f = np.zeros(3), np.zeros(1)
-
-    def config(self):
-        return {"name": self.name}
-
-    def dynamics(self, x, u):
-        return x @ self.A.T + u @ self.B.T
-
-    def jac_x(self, x, u):
-        return np.broadcast_to(self.A, (x.shape[0], 3, 3)).copy()
-
-    def jac_u(self, x, u):
-        return np.broadcast_to(self.B, (x.shape[0], 3, 1)).copy()
-
-    def state_cost(self, x):
-        return np.einsum("ni,ij,nj->n", x, self.Qm, x)
-
-    def state_cost_grad(self, x):
-        return 2 * x @ self.Qm
-
-    def state_cost_hess(self, x):
-        return np.broadcast_to(2 * self.Qm, (x.shape[0], 3, 3)).copy()
-
-    def costate_curvature(self, x, u, lam):
-        return np.zeros((x.shape[0], 3, 3))
-
-    def sample_initial_conditions(self, rng, count):
-        return rng.uniform(-1, 1, size=(count, 3))
 
 
 @pytest.mark.parametrize("backend", ["riccati", "scipy"])

@@ -1,0 +1,52 @@
+"""A linear-quadratic problem, whose optimal feedback is LQR: closed forms for the tests."""
+
+import numpy as np
+
+from src.problems.base import OptimalControlProblem
+
+
+class LinearQuadratic(OptimalControlProblem):
+    """``ẋ = Ax + Bu``, ``L = x^T Q x + u^T R u``: the BVP's closed form is LQR."""
+
+    name = "linear_quadratic"
+    n_states, n_controls = 3, 1
+
+    def __init__(self, weights=None):
+        self.A = np.array([[0.3, 1.0, 0.0], [0.0, -0.5, 1.0], [0.2, 0.0, -1.0]])
+        self.B = np.array([[0.0], [0.0], [1.0]])
+        self.Qm = np.diag([1.0, 0.5, 0.25])
+        self.R = np.array([[0.7]])
+        self.x_f, self.u_f = np.zeros(3), np.zeros(1)
+        self.weights = np.ones(3) if weights is None else np.asarray(weights, dtype=float)
+
+    def config(self):
+        return {"name": self.name}
+
+    def dynamics(self, x, u):
+        return x @ self.A.T + u @ self.B.T
+
+    def jac_x(self, x, u):
+        return np.broadcast_to(self.A, (x.shape[0], 3, 3)).copy()
+
+    def jac_u(self, x, u):
+        return np.broadcast_to(self.B, (x.shape[0], 3, 1)).copy()
+
+    def state_cost(self, x):
+        return np.einsum("ni,ij,nj->n", x, self.Qm, x)
+
+    def state_cost_grad(self, x):
+        return 2 * x @ self.Qm
+
+    def state_cost_hess(self, x):
+        return np.broadcast_to(2 * self.Qm, (x.shape[0], 3, 3)).copy()
+
+    def costate_curvature(self, x, u, lam):
+        return np.zeros((x.shape[0], 3, 3))
+
+    def sample_initial_conditions(self, rng, count):
+        return rng.uniform(-1, 1, size=(count, 3))
+
+    def norm(self, x):
+        """A weighted Euclidean norm, ``sqrt(Σ w_i e_i²)`` (Euclidean by default)."""
+        e = np.atleast_2d(x) - self.x_f
+        return np.sqrt(np.sum(self.weights * e * e, axis=1))
