@@ -124,3 +124,26 @@ stages:
         - experiments/${item}/fig3_eigenvalues.png: {cache: false}
         - experiments/${item}/fig4_final_state.png: {cache: false}
         - experiments/${item}/fig5_suboptimality.png: {cache: false}
+  ultimate_bound:
+    # section 5 over the protocol's models (src/analysis/max_error.py): does δ_N < δ⁺ of
+    # lemma: ultimate boundedness predict the Monte Carlo verdict? The models are the sweep's
+    # (data/models, or the store's artifacts); a model found in neither keeps its row of the
+    # committed prediction.csv, so a clone re-runs the stage without retraining anything
+    foreach: ${problems}
+    do:
+      cmd: python -m src.analysis.max_error experiment=paper_${item}
+      deps:
+        - experiments/${item}/trials
+        - data/cache/${item}
+        - src/analysis/max_error.py
+        - src/analysis/ultimate_bound.py
+        - src/evaluation/max_error.py
+        - src/evaluation/ultimate_bound.py
+        - src/models
+        - src/problems
+        - src/control
+        - conf/max_error.yaml
+      outs:
+        - experiments/${item}/ultimate_bound:
+            cache: false
+            persist: true

@@ -99,7 +99,7 @@ def test_the_paper_experiment_is_the_protocol_of_the_spec():
 @pytest.mark.slow
 def test_dvc_repro_runs_the_protocol_and_a_rerun_resumes(repo):
     out = _dvc(repo, "repro")
-    for stage in ("datasets", "sweep", "aggregate"):
+    for stage in ("datasets", "sweep", "aggregate", "ultimate_bound"):
         assert f"Running stage '{stage}@van_der_pol'" in out
     figures = repo / "experiments" / "van_der_pol"
     assert {p.name for p in figures.glob("fig*.png")} == {
@@ -144,7 +144,7 @@ def test_dvc_repro_runs_the_protocol_and_a_rerun_resumes(repo):
     _run(repo, "git", "commit", "-q", "-m", "the small protocol")
     test_set = next((repo / "data" / "cache" / "van_der_pol" / "test").glob("*/ntraj6.npz"))
     written = test_set.stat().st_mtime_ns
-    resumed = _dvc(repo, "exp", "run", "-S", f"{SEEDS}='0,1'", "aggregate@van_der_pol")
+    resumed = _dvc(repo, "exp", "run", "-S", f"{SEEDS}='0,1'")
     experiments = _dvc(repo, "exp", "show", "--csv").splitlines()
     # DVC names the column by file and key, or by key alone where one file holds params
     header = experiments[0].split(",")
@@ -164,6 +164,8 @@ def test_dvc_repro_runs_the_protocol_and_a_rerun_resumes(repo):
     assert tracker.client.get_run(first["u_qrnet-van_der_pol-n3-s0"]).info.status == "FINISHED"
     assert {r.info.run_name: r.info.run_id for r in tracker.runs()}.items() >= first.items()
     before = pd.read_csv(figures / "results.csv")
+    prediction = pd.read_csv(figures / "ultimate_bound" / "prediction.csv")
+    assert sorted(prediction["seed"]) == [0, 1]  # section 5 for both trained models
     assert len(before) == 3 and len(list((figures / "trials").glob("*.json"))) == 3
     assert len(list((figures / "fig1").glob("*.pt"))) == 1  # Fig. 1's model, kept
 
@@ -178,5 +180,9 @@ def test_dvc_repro_runs_the_protocol_and_a_rerun_resumes(repo):
     assert "0 finished, 2 skipped" in fresh and "0 finished, 1 skipped" in fresh
     _dvc(repo, "repro", "--force", "--single-item", "aggregate@van_der_pol")
     pd.testing.assert_frame_equal(pd.read_csv(figures / "results.csv"), before)
+    # without the models, section 5 keeps the committed rows
+    _dvc(repo, "repro", "--force", "--single-item", "ultimate_bound@van_der_pol")
+    again = pd.read_csv(figures / "ultimate_bound" / "prediction.csv")
+    pd.testing.assert_frame_equal(again, prediction)
     assert (figures / "fig1_closed_loop.png").exists()
     assert "| equilibrium_networks_stable |" in (figures / "claims.md").read_text()

@@ -36,7 +36,7 @@ ERROR_AXIS = "u_relative_mean_l2"
 ERROR_LABEL = "relative mean ℓ² test error of u"
 
 
-def _styles(archs) -> dict[str, dict]:
+def arch_styles(archs) -> dict[str, dict]:
     """Colour, marker and label per architecture in the paper's order (others after, by
     name); an architecture keeps its style in every figure, whatever else is shown."""
     order = list(LABELS)
@@ -61,7 +61,7 @@ def training_time_figure(stats: pd.DataFrame) -> Figure:
     trials, error bar = 25th–75th percentiles, triangles = min and max (``stats`` from
     ``trial_statistics(table, "train_seconds")``)."""
     stats = stats[stats["arch"] != REFERENCE_ARCH]
-    styles = _styles(stats["arch"])
+    styles = arch_styles(stats["arch"])
     archs = list(styles)
     sizes = sorted(stats["ntraj"].unique())
     fig = Figure(figsize=(8, 4.5), layout="constrained")
@@ -102,7 +102,7 @@ def _scatter(
     models = _models(table)
     fig = Figure(figsize=(6.5, 4.5), layout="constrained")
     ax = fig.add_subplot()
-    styles = _styles(models["arch"])
+    styles = arch_styles(models["arch"])
     for arch, style in styles.items():
         rows = models[models["arch"] == arch]
         ax.scatter(

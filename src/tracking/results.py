@@ -25,6 +25,10 @@ PARAM_COLUMNS = {
 _ORDER = ["problem", "arch", "ntraj", "seed"]
 #: Metrics logged as a series (one value per L-BFGS iteration): not columns of the table.
 SERIES = ("train_loss",)
+#: What an analysis later logs into a trial's run is named ``<analysis>/<metric>``
+#: (``ultimate_bound/ratio``): not a column either, so that a table is the same whichever
+#: analyses have run.
+ANALYSIS_SEPARATOR = "/"
 
 
 def table_row(
@@ -59,7 +63,11 @@ def results_table(tracker: Tracker) -> pd.DataFrame:
         if key is None or key in seen:
             continue
         seen.add(key)
-        metrics = {k: v for k, v in run_metrics(run).items() if k not in SERIES}
+        metrics = {
+            k: v
+            for k, v in run_metrics(run).items()
+            if k not in SERIES and ANALYSIS_SEPARATOR not in k
+        }
         rows.append(table_row(run.info.run_id, run.info.run_name, key, run.data.params, metrics))
     table = pd.DataFrame(rows)
     if table.empty:

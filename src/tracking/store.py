@@ -430,6 +430,11 @@ class Tracker:
             raise
         self.client.set_terminated(run.info.run_id, RunStatus.to_string(RunStatus.FINISHED))
 
+    def attach(self, run_id: str) -> TrackedRun:
+        """An existing run (finished or not), to log more to it: an analysis of the run's
+        model logs its figures there."""
+        return TrackedRun(self.client, self.client.get_run(run_id), self._lock)
+
     def open_sweep(self, sweep_id: str, run_name: str, tags: Mapping[str, Any]) -> TrackedRun:
         """The parent run of sweep ``sweep_id``, marked running: the one a previous launch
         of the same sweep made (a resumed sweep reattaches to it), else a new one. Close it

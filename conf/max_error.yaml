@@ -1,0 +1,22 @@
+# python -m src.analysis.max_error problem=van_der_pol: section 5 over a problem's recorded
+# models, whether δ_N < δ⁺ (lemma: ultimate boundedness) predicts the Monte Carlo verdict
+# (src/analysis/max_error.py). The records name the problem's parameters, the solver and the
+# test set; the models come from paths.models_dir or the store.
+defaults:
+  - problem: burgers    # whose records are read (only its name)
+  - tracking: local
+  - paths: default
+  - hydra: default
+  - _self_
+  - experiment: null    # experiment=paper_<problem>: its problem and records folder
+
+radii: [0.2, 0.4, 0.6, 0.8, 1.0, 1.2]   # the balls B_r of the lemma (the problem's norm)
+theta: 0.5                              # θ of eq: ultimate bound error condition, in (0, 1)
+curve_seed: 0                           # δ_N-against-N figures for this seed's models (null: none)
+out_dir: experiments/${problem.name}/ultimate_bound
+paths:
+  records_dir: experiments/${problem.name}/trials
+
+hydra:
+  job:
+    name: max_error

@@ -1,0 +1,296 @@
+"""``python -m src.analysis.max_error experiment=paper_van_der_pol``: section 5 over an
+experiment's models (:mod:`src.analysis.ultimate_bound`).
+
+Reads the experiment's trial records (``paths.records_dir``), its test set and the training
+sets of its records from the dataset cache, and each trained model from ``paths.models_dir``
+(by its model key) or else from its run's ``model`` artifact in the MLflow store. Writes
+under ``out_dir`` (default ``experiments/<problem>/ultimate_bound``):
+
+- ``delta_plus.csv``: per radius the lemma's constants ``k1 … k4``, ``L_u``, ``δ⁺`` and the
+  radius it covers; ``k3_convergence.csv`` and ``fig_k3.png``: the estimate of ``k3`` against
+  the number of optimal samples;
+- ``prediction.csv``: per model ``δ_N(r)`` and ``δ_N(r) / δ⁺(r)`` per radius, at its best
+  radius ``ε_N``, ``F``, ``P`` and the ultimate bound, beside its Monte Carlo verdict;
+  ``prediction.json``: the four cells (conclusive or not × stable or not), per architecture;
+  ``fig_prediction.png``: ``δ_N / δ⁺`` against the worst final norm;
+- ``convergence/<trial>.png`` for the models of seed ``curve_seed``: ``δ_N`` against ``N``
+  (points, and whole trajectories, resampled), at the radius of their best ratio.
+
+A model found neither on disk nor in the store keeps its row of an earlier
+``prediction.csv`` made with the same settings (a fresh clone re-aggregates from the committed
+table); one with neither is reported as missing. Where the store has the model's run, its
+figures are logged there too: the metrics ``ultimate_bound/*`` (not columns of a results
+table, :data:`src.tracking.results.ANALYSIS_SEPARATOR`) and the convergence figure.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import tempfile
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import hydra
+import numpy as np
+import pandas as pd
+from omegaconf import DictConfig
+
+from src.analysis.figures import save_figure
+from src.analysis.ultimate_bound import (
+    bound_table,
+    bounds_at,
+    control_errors,
+    convergence_figure,
+    k3_convergence,
+    k3_figure,
+    model_row,
+    prediction_figure,
+    prediction_summary,
+)
+from src.config import check_folder, check_paths, config_dict, exit_invalid, hydra_cli
+from src.control import solve_lqr
+from src.data.cache import DatasetCache
+from src.data.dataset import DatasetSpec
+from src.data.solver import solver_settings_from_dict
+from src.evaluation.max_error import max_error_curve
+from src.files import atomic_write
+from src.keys import digest
+from src.models.io import load_controller
+from src.problems import make_problem
+from src.runtime import reuse_freed_memory
+from src.settings import SettingsError, check_known, check_value, setting_error
+from src.tracking import Tracker, tracking_from_config
+from src.tracking.records import read_records
+
+log = logging.getLogger("src.analysis.max_error")
+
+#: The settings of ``conf/max_error.yaml``.
+SETTINGS = ("problem", "tracking", "paths", "radii", "theta", "curve_seed", "out_dir")
+#: The sweep's settings an experiment brings beside its problem and records folder, not read
+#: here: the records name the problem's parameters, the solver and the test set.
+EXPERIMENT_SETTINGS = ("eval", "train", "progress", "n_jobs", "threads")
+#: The Monte Carlo columns of a record copied into the prediction table.
+VERDICT = ("mc_stable", "worst_final_norm", "locally_stable", "u_relative_mean_l2")
+
+
+def _settings(params: Mapping[str, Any]) -> dict[str, Any]:
+    radii = check_value(params["radii"], list[float], "radii")
+    if not radii or any(r <= 0 for r in radii):
+        raise setting_error("radii", f"must be a non-empty list of positive radii, got {radii}")
+    theta = check_value(params["theta"], float, "theta")
+    if not 0.0 < theta < 1.0:
+        raise setting_error("theta", f"must lie in (0, 1), got {theta}")
+    seed = check_value(params["curve_seed"], int | None, "curve_seed")
+    if seed is not None and seed < 0:
+        raise setting_error("curve_seed", f"must be a non-negative integer or null, got {seed}")
+    return {"radii": sorted(set(radii)), "theta": theta, "curve_seed": seed}
+
+
+def _trained_records(records_dir: Path, problem: str) -> list[dict[str, Any]]:
+    """The records of ``problem``'s trained models; they must share one test set (one
+    experiment), whose solver and evaluation settings the analysis then reads from them."""
+    records = [
+        r
+        for r in read_records(records_dir)
+        if r["params"]["problem"]["name"] == problem and r["params"]["arch"]["name"] != "lqr"
+    ]
+    if not records:
+        raise setting_error("paths.records_dir", f"no trained models of {problem!r} there")
+    test_sets = {json.dumps(_test_set_of(r), sort_keys=True) for r in records}
+    if len(test_sets) > 1:
+        raise setting_error(
+            "paths.records_dir",
+            f"its {problem} records use {len(test_sets)} different test sets (problem, solver "
+            "or eval.test_seed/test_ntraj): analyse one experiment's records at a time",
+        )
+    return records
+
+
+def _test_set_of(record: Mapping[str, Any]) -> dict[str, Any]:
+    p = record["params"]
+    return {
+        "problem": p["problem"],
+        "solver": p["solver"],
+        "seed": p["eval"]["test_seed"],
+        "ntraj": p["eval"]["test_ntraj"],
+    }
+
+
+def _model_file(
+    record: Mapping[str, Any], models_dir: Path, tracker: Tracker | None, work: Path
+) -> Path | None:
+    """The trained model of ``record``: ``<models_dir>/<name>-<model key>.pt`` (the model
+    key is the digest of the trial's params less its evaluation), else its run's artifact."""
+    identity = {k: v for k, v in record["params"].items() if k != "eval"}
+    path = models_dir / f"{record['name']}-{digest(identity)}.pt"
+    if path.exists():
+        return path
+    run_id = record.get("run_id")
+    if tracker is None or not run_id:
+        return None
+    try:
+        folder = tracker.client.download_artifacts(run_id, "model", str(work / record["key"]))
+    except Exception:  # the store's errors vary by backend; all mean "not there"
+        return None
+    files = list(Path(folder).glob("*.pt"))
+    return files[0] if len(files) == 1 else None
+
+
+def _earlier_rows(path: Path, settings_key: str) -> dict[str, dict[str, Any]]:
+    """The rows of an earlier ``prediction.csv`` made with the same settings, by trial key."""
+    if not path.exists():
+        return {}
+    table = pd.read_csv(path)
+    if "settings" not in table:
+        return {}
+    rows = table[table["settings"] == settings_key]
+    return {row["key"]: row.to_dict() for _, row in rows.iterrows()}
+
+
+def analyse(cfg: DictConfig) -> Path:
+    """Write the tables and figures of section 5 for the experiment's models; return
+    ``out_dir``."""
+    params = config_dict(cfg)
+    check_known(params, (*SETTINGS, *EXPERIMENT_SETTINGS), "top-level")
+    settings = _settings(params)
+    paths = check_paths(params, {"cache_dir": False, "models_dir": False, "records_dir": False})
+    if paths["records_dir"] is None:
+        raise setting_error("paths.records_dir", "the records to analyse are needed")
+    out = check_folder("out_dir", params["out_dir"])
+    records = _trained_records(paths["records_dir"], params["problem"]["name"])
+    tracking = tracking_from_config(cfg)
+    path = tracking.sqlite_path
+    tracker = None if path is not None and not path.exists() else Tracker(tracking, create=False)
+
+    named = _test_set_of(records[0])
+    problem_params = dict(named["problem"])
+    problem = make_problem(problem_params.pop("name"), **problem_params)
+    solver = solver_settings_from_dict(named["solver"])
+    lqr = solve_lqr(problem)
+
+    def data_set(split: str, seed: int, ntraj: int):
+        cache = DatasetCache(paths["cache_dir"], DatasetSpec(problem, split, seed, solver))
+        return cache.get(ntraj, progress=False)[0]
+
+    test_set = data_set("test", named["seed"], named["ntraj"])
+    largest: dict[int, int] = {}
+    for r in records:
+        seed, ntraj = r["params"]["seed"], r["params"]["ntraj"]
+        largest[seed] = max(largest.get(seed, 0), ntraj)
+    samples = [test_set] + [data_set("train", s, n) for s, n in sorted(largest.items())]
+    x = np.concatenate([d.x for d in samples])
+    u = np.concatenate([d.u for d in samples])
+    bounds = bounds_at(problem, lqr, x, u, settings["radii"])
+    theta = settings["theta"]
+    table_of_bounds = bound_table(bounds, theta)
+    convergence = k3_convergence(problem, lqr, x, u, settings["radii"], np.random.default_rng(0))
+    _write_csv(table_of_bounds, out / "delta_plus.csv")
+    _write_csv(convergence, out / "k3_convergence.csv")
+    title = f"{problem.name}: {len(x):,} optimal samples (test set and training sets)"
+    save_figure(k3_figure(convergence, title), out / "fig_k3.png")
+
+    named = {k: settings[k] for k in ("radii", "theta")}
+    settings_key = digest({**named, "test_set": test_set.metadata["key"], "samples": largest})
+    earlier = _earlier_rows(out / "prediction.csv", settings_key)
+    norms = problem.norm(test_set.x)
+    rows, missing = [], []
+    with tempfile.TemporaryDirectory() as work:
+        for i, record in enumerate(sorted(records, key=lambda r: r["name"])):
+            model_path = _model_file(record, paths["models_dir"], tracker, Path(work))
+            if model_path is None:
+                if record["key"] in earlier:
+                    rows.append(earlier[record["key"]])
+                else:
+                    missing.append(record["name"])
+                continue
+            controller = load_controller(model_path, problem, record["params"]["arch"]["name"])
+            errors = control_errors(controller, test_set)
+            row = _identity(record) | model_row(errors, norms, bounds, theta)
+            rows.append(row | {"settings": settings_key})
+            if settings["curve_seed"] == record["params"]["seed"]:
+                _curves(record, row, errors, norms, test_set.traj, bounds, theta, out, tracker)
+            if tracker is not None and record.get("run_id"):
+                _log_to_run(tracker, record["run_id"], row)
+            if (i + 1) % 20 == 0:
+                log.info("%d of %d models", i + 1, len(records))
+    if missing:
+        log.warning("%d models found neither on disk nor in the store: %s", len(missing), missing)
+    table = pd.DataFrame(rows)
+    summary = {**prediction_summary(table), "missing": missing, "theta": theta}
+    _write_csv(table, out / "prediction.csv")
+    atomic_write(out / "prediction.json", lambda f: f.write(json.dumps(summary, indent=2).encode()))
+    figure = prediction_figure(table, f"{problem.name}: {len(table)} models, θ = {theta:g}")
+    save_figure(figure, out / "fig_prediction.png")
+    with pd.option_context("display.width", 120):
+        print(table_of_bounds.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
+    cells = summary["all"]
+    print(
+        f"{cells['models']} models: {cells['conclusive']} conclusive "
+        f"({cells['conclusive_stable']} Monte Carlo stable, {cells['conclusive_unstable']} not); "
+        f"{cells['inconclusive_stable']} inconclusive and stable, "
+        f"{cells['inconclusive_unstable']} inconclusive and unstable → {out}"
+    )
+    return out
+
+
+def _identity(record: Mapping[str, Any]) -> dict[str, Any]:
+    p, m = record["params"], record["metrics"]
+    return {
+        "name": record["name"],
+        "key": record["key"],
+        "run_id": record.get("run_id"),
+        "arch": p["arch"]["name"],
+        "ntraj": p["ntraj"],
+        "seed": p["seed"],
+        **{k: m.get(k) for k in VERDICT},
+    }
+
+
+def _curves(record, row, errors, norms, traj, bounds, theta, out, tracker) -> None:
+    """The δ_N-against-N figure of one model at its best radius (the largest where none)."""
+    radius = row["radius"] if np.isfinite(row["radius"]) else max(bounds)
+    inside = norms <= radius
+    rng = np.random.default_rng(0)
+    n_points = int(inside.sum())
+    n_traj = int(np.unique(traj[inside]).size)
+    curves = [
+        max_error_curve(errors[inside], _log_grid(n_points), rng),
+        max_error_curve(errors[inside], _log_grid(n_traj), rng, groups=traj[inside]),
+    ]
+    figure = convergence_figure(
+        curves, bounds[radius].delta_plus(theta), radius, f"{record['name']}: δ_N by subsampling"
+    )
+    save_figure(figure, out / "convergence" / f"{record['name']}.png")
+    if tracker is not None and record.get("run_id"):
+        tracker.attach(record["run_id"]).log_figure(figure, "ultimate_bound/convergence.png")
+
+
+def _log_grid(n: int) -> np.ndarray:
+    return np.unique(np.geomspace(1, n, 30).astype(int))
+
+
+def _log_to_run(tracker: Tracker, run_id: str, row: Mapping[str, Any]) -> None:
+    names = ("delta_n", "delta_plus", "ratio", "epsilon_n", "probability", "radius")
+    metrics = {f"ultimate_bound/{k}": float(row[k]) for k in names if k in row}
+    metrics["ultimate_bound/conclusive"] = float(bool(row["conclusive"]))
+    tracker.attach(run_id).log_metrics(metrics)
+
+
+def _write_csv(table: pd.DataFrame, path: Path) -> None:
+    data = table.to_csv(index=False).encode()
+    atomic_write(path, lambda f: f.write(data))
+
+
+@hydra.main(config_path="../../conf", config_name="max_error", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    reuse_freed_memory()
+    try:
+        analyse(cfg)
+    except SettingsError as exc:
+        exit_invalid(exc)
+
+
+if __name__ == "__main__":
+    hydra_cli(main)

@@ -1,0 +1,150 @@
+"""Section 5 over a protocol's models (src/analysis/ultimate_bound.py, src/analysis/max_error.py):
+the per-model figures against direct computation, and the command on real trials."""
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pandas as pd
+import pytest
+from conftest import small_trial_spec
+
+from src.analysis.ultimate_bound import model_row, prediction_summary
+from src.data.cache import fetch
+from src.data.dataset import DatasetSpec
+from src.data.indirect import IndirectSettings
+from src.evaluation.ultimate_bound import UltimateBound
+from src.models.io import load_controller
+from src.problems import make_problem
+from src.tracking import Tracker, TrackingSettings
+from src.tracking.results import results_table
+from src.trial import TrialRuntime, run_trial
+
+
+def _bound(radius: float, k3: float) -> UltimateBound:
+    """Constants with δ⁺(θ = 0.5) = k3 r / 4 (k1 = k2 = 1, k4 = 2, L_u = 1)."""
+    return UltimateBound(radius, 1.0, 1.0, k3, 2.0, 1.0, 100, np.zeros(2))
+
+
+def test_a_model_is_judged_at_the_radius_of_its_smallest_ratio(rng):
+    norms = rng.uniform(0.0, 1.0, 5000)
+    errors = 0.01 * norms**2 + 0.001 * rng.uniform(size=norms.size)
+    bounds = {0.5: _bound(0.5, 1.0), 1.0: _bound(1.0, 0.02)}
+    row = model_row(errors, norms, bounds, theta=0.5)
+    for r, b in bounds.items():
+        delta_n = errors[norms <= r].max()
+        assert row[f"delta_n_r{r:g}"] == delta_n
+        assert row[f"ratio_r{r:g}"] == pytest.approx(delta_n / (b.k3 * r / 4), rel=1e-12)
+    # δ_N(0.5) ≈ 0.0035 < δ⁺(0.5) = 0.125; δ_N(1) ≈ 0.011 > δ⁺(1) = 0.005
+    assert row["radius"] == 0.5 and row["conclusive"]
+    inside = errors[norms <= 0.5]
+    epsilon = 0.125 - inside.max()
+    assert row["epsilon_n"] == pytest.approx(epsilon, rel=1e-12)
+    f = np.mean(inside.max() - inside > epsilon)
+    assert row["probability"] == pytest.approx(1.0 - f**inside.size, rel=1e-12)
+    assert row["n_points"] == inside.size
+    assert row["ultimate_bound"] == pytest.approx(2.0 / 0.5 * inside.max(), rel=1e-12)
+
+
+def test_without_a_lyapunov_decrease_no_model_is_conclusive(rng):
+    norms = rng.uniform(0.0, 1.0, 100)
+    row = model_row(np.zeros(100) + 1e-9, norms, {1.0: _bound(1.0, -0.2)}, theta=0.5)
+    assert not row["conclusive"] and row["ratio"] == np.inf and np.isnan(row["radius"])
+
+
+def test_the_summary_counts_the_four_cells():
+    table = pd.DataFrame(
+        {
+            "arch": ["a", "a", "b", "b", "b"],
+            "conclusive": [True, True, False, False, True],
+            "mc_stable": [1.0, 0.0, 1.0, 0.0, 1.0],
+        }
+    )
+    summary = prediction_summary(table)
+    assert summary["all"] == {
+        "models": 5,
+        "conclusive": 3,
+        "fraction_conclusive": 0.6,
+        "conclusive_stable": 2,
+        "conclusive_unstable": 1,
+        "inconclusive_stable": 1,
+        "inconclusive_unstable": 1,
+    }
+    assert summary["by_arch"]["a"]["conclusive_unstable"] == 1
+
+
+@pytest.mark.slow
+def test_the_command_judges_every_recorded_model(tmp_path):
+    """Two real Van der Pol trials, then the command: per model δ_N at each radius against
+    the model's own errors, its figures in its run; a rerun without models or store keeps
+    the rows; a bad setting exits 2 and writes nothing."""
+    tracker = Tracker(TrackingSettings(f"sqlite:///{tmp_path}/mlflow.db"))
+    runtime = TrialRuntime(
+        tmp_path / "cache", tmp_path / "models", tmp_path / "records", progress=False
+    )
+    outcomes = [
+        run_trial(small_trial_spec(arch, seed=0, max_iter=30, test_ntraj=4), tracker, runtime)
+        for arch in ("u_qrnet", "u_nn")
+    ]
+    trials = results_table(tracker)
+    env = {**os.environ, "MLFLOW_DISABLE_TELEMETRY": "true"}
+    out = tmp_path / "out"
+    command = [
+        sys.executable,
+        "-m",
+        "src.analysis.max_error",
+        "problem=van_der_pol",
+        f"paths.cache_dir={tmp_path / 'cache'}",
+        f"paths.models_dir={tmp_path / 'models'}",
+        f"paths.records_dir={tmp_path / 'records'}",
+        f"tracking.uri=sqlite:///{tmp_path}/mlflow.db",
+        "radii=[0.5,1.0]",
+        f"out_dir={out}",
+    ]
+    done = subprocess.run(command, cwd=tmp_path, env=env, capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert "2 models:" in done.stdout
+    table = pd.read_csv(out / "prediction.csv")
+    assert sorted(table["arch"]) == ["u_nn", "u_qrnet"]
+
+    problem = make_problem("van_der_pol")
+    test_set, _ = fetch(tmp_path / "cache", DatasetSpec(problem, "test", 0, IndirectSettings()), 4)
+    norms = problem.norm(test_set.x)
+    for _, row in table.iterrows():
+        (model,) = (tmp_path / "models").glob(f"{row['name']}-*.pt")
+        errors = np.linalg.norm(
+            load_controller(model, problem).control(test_set.x) - test_set.u, axis=1
+        )
+        for r in (0.5, 1.0):
+            assert row[f"delta_n_r{r:g}"] == pytest.approx(errors[norms <= r].max(), rel=1e-12)
+    bounds = pd.read_csv(out / "delta_plus.csv")
+    assert list(bounds["radius"]) == [0.5, 1.0] and (bounds["n_samples"] > 0).all()
+    assert (out / "fig_prediction.png").exists() and (out / "fig_k3.png").exists()
+    assert sorted(p.name for p in (out / "convergence").iterdir()) == sorted(
+        f"{n}.png" for n in table["name"]
+    )
+    summary = json.loads((out / "prediction.json").read_text())
+    assert summary["all"]["models"] == 2 and summary["missing"] == []
+    for outcome in outcomes:  # the figures, in the model's own run
+        run = tracker.client.get_run(outcome.run_id)
+        assert "ultimate_bound/ratio" in run.data.metrics
+        logged = [a.path for a in tracker.client.list_artifacts(outcome.run_id, "ultimate_bound")]
+        assert logged == ["ultimate_bound/convergence.png"]
+    pd.testing.assert_frame_equal(results_table(tracker), trials)  # not columns of the table
+
+    # without the models and the store, the committed table is what is left: rows kept
+    for model in (tmp_path / "models").iterdir():
+        model.unlink()
+    (tmp_path / "mlflow.db").unlink()
+    again = subprocess.run(command, cwd=tmp_path, env=env, capture_output=True, text=True)
+    assert again.returncode == 0, again.stderr[-3000:]
+    pd.testing.assert_frame_equal(pd.read_csv(out / "prediction.csv"), table)
+
+    before = {p: p.stat().st_mtime_ns for p in out.rglob("*")}
+    bad = subprocess.run(
+        [*command, "theta=1.5"], cwd=tmp_path, env=env, capture_output=True, text=True
+    )
+    assert bad.returncode == 2 and "theta: must lie in (0, 1)" in bad.stderr
+    assert {p: p.stat().st_mtime_ns for p in out.rglob("*")} == before
