@@ -28,8 +28,14 @@ from src.training import TrainSettings
 from src.trial import TRIAL_VERSION, TrialRuntime, TrialSpec, run_trial
 
 GOLDEN = Path(__file__).resolve().parent / "data" / "golden_trial.json"
-#: Agreement asked of a rerun on another machine of the same kind (BLAS rounding aside).
-RTOL = 1e-7
+#: Agreement asked of a rerun on another machine: BLAS kernels differ by CPU (OpenBLAS picks
+#: them at run time), and their rounding moves the solved data by about 1e-8 relative and,
+#: through 30 L-BFGS iterations and a closed loop integrated to t = 150, the metrics by up to
+#: 2e-5 (the worst final norm of an unstable model). A change of the code's results moves
+#: them by far more. Quantities at round-off level agree to ``ATOL``.
+RTOL_DATA = 1e-6
+RTOL_METRICS = 1e-4
+ATOL = 1e-12
 PROBLEM = {"name": "van_der_pol", "mu": 2.0, "b": 1.5, "u_max": 1.0, "x_bounds": [3.0, 4.0]}
 ARCHS = {
     "u_qrnet": {"name": "u_qrnet", "hidden_layers": 2, "neurons": 8},
@@ -59,26 +65,33 @@ def _spec(arch: str) -> TrialSpec:
 
 
 def _data_summary(cache_dir: Path) -> dict:
-    """Per assembled set: points and the sums of its arrays (what the trial read)."""
+    """Per assembled set: points, and the sum of each array (what the trial read) with the
+    sum of its absolute values (``|x|``), the scale a sum that cancels is compared at."""
     summary = {}
     for path in sorted(cache_dir.rglob("ntraj*.npz")):
         data = data_format.load_dataset(path)
         name = f"{path.parts[-3]}/{path.name}"
-        summary[name] = {k: float(np.sum(v)) for k, v in data.arrays().items()}
-        summary[name]["n_points"] = data.n_points
+        summary[name] = {"n_points": data.n_points}
+        for k, v in data.arrays().items():
+            summary[name][k] = float(np.sum(v))
+            summary[name][f"|{k}|"] = float(np.sum(np.abs(v)))
     return summary
 
 
-def _close(a, b) -> bool:
-    return a == b or (np.isnan(a) and np.isnan(b)) or abs(a - b) <= RTOL * max(abs(a), abs(b))
+def _close(a, b, rtol: float, scale: float = 0.0) -> bool:
+    """Equal to ``rtol`` of the larger or of ``scale`` (a sum's absolute sum), or to ATOL."""
+    tolerance = max(rtol * max(abs(a), abs(b), scale), ATOL)
+    return a == b or (np.isnan(a) and np.isnan(b)) or abs(a - b) <= tolerance
 
 
-def _changed(expected: dict, got: dict) -> list[str]:
+def _changed(expected: dict, got: dict, rtol: float) -> list[str]:
     keys = sorted(set(expected) | set(got))
     return [
         f"{k}: {expected.get(k)} -> {got.get(k)}"
         for k in keys
-        if k not in expected or k not in got or not _close(expected[k], got[k])
+        if k not in expected
+        or k not in got
+        or not _close(expected[k], got[k], rtol, expected.get(f"|{k}|", 0.0))
     ]
 
 
@@ -129,7 +142,7 @@ def _compare(golden: dict, run: dict) -> None:
     data = [
         f"{name} {change}"
         for name in sorted(set(golden["data"]) | set(run["data"]))
-        for change in _changed(golden["data"].get(name, {}), run["data"].get(name, {}))
+        for change in _changed(golden["data"].get(name, {}), run["data"].get(name, {}), RTOL_DATA)
     ]
     assert not data, (
         "the data changed while FORMAT_VERSION (src/data/dataset.py) did not; bump it:\n  "
@@ -138,7 +151,9 @@ def _compare(golden: dict, run: dict) -> None:
     metrics = [
         f"{arch} {change}"
         for arch in golden["trials"]
-        for change in _changed(golden["trials"][arch]["metrics"], run["trials"][arch]["metrics"])
+        for change in _changed(
+            golden["trials"][arch]["metrics"], run["trials"][arch]["metrics"], RTOL_METRICS
+        )
     ]
     assert not metrics, (
         "the golden trial's metrics changed while TRIAL_VERSION (src/trial/spec.py) did not; bump "
