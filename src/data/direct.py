@@ -177,8 +177,9 @@ class DirectSolver:
         self._bounds = lb, ub
         self._ng = n + n * K
 
-    def solve(self, x0: np.ndarray) -> Trajectory:
-        """Solve from ``x0``; raises :class:`BVPFailure` if IPOPT fails or a check fails."""
+    def solve(self, x0: np.ndarray, guess: Trajectory | None = None) -> Trajectory:
+        """Solve from ``x0``; raises :class:`BVPFailure` if IPOPT fails or a check fails.
+        The NLP starts from the LQR closed loop on its fixed mesh; ``guess`` is not used."""
         start = time.perf_counter()
         if self._nlp is None:
             self._build()

@@ -192,16 +192,24 @@ class IndirectSolver:
         )
         return sol.x, sol.y[: 2 * n].T, sol.y[2 * n], sol.status == 0, sol.message, sol.niter
 
-    def solve(self, x0: np.ndarray) -> Trajectory:
+    def solve(self, x0: np.ndarray, guess: Trajectory | None = None) -> Trajectory:
         """Solve from ``x0``; raises :class:`BVPFailure` on non-convergence or a failed check.
 
+        The collocation starts from the LQR closed loop, or from ``guess``, a solved
+        trajectory from a nearby initial condition (its mesh, states and costates; from
+        LQR's again if that fails). The LQR closed loop's cost bounds the optimum either way.
         Runs single-threaded (:func:`src.runtime.limited_threads`): parallelism is across
         trajectories.
         """
         with limited_threads(1):
-            return self._solve(x0)
+            if guess is not None:
+                try:
+                    return self._solve(x0, guess)
+                except BVPFailure:
+                    pass
+            return self._solve(x0, None)
 
-    def _solve(self, x0: np.ndarray) -> Trajectory:
+    def _solve(self, x0: np.ndarray, guess: Trajectory | None) -> Trajectory:
         start = time.perf_counter()
         p, s, n = self.problem, self.settings, self.n
         x0 = np.asarray(x0, dtype=np.float64)
@@ -216,6 +224,9 @@ class IndirectSolver:
         t, y = warm.t, np.hstack([warm.x, warm.lam])
         if s.initial_layer_step:
             t, y = initial_layer(t, y, s.initial_layer_step, s.initial_layer_growth)
+        if guess is not None:  # the neighbour on the warm start's coarse mesh, held at its end
+            known = np.hstack([guess.x, guess.lam])
+            y = np.stack([np.interp(t, guess.t, column) for column in known.T], axis=1)
         newton = 0
         while True:
             t, y, V, ok, message, its = self._solve_fixed_horizon(t, y, x0)

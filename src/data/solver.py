@@ -48,8 +48,9 @@ def solver_settings_from_dict(params: Mapping[str, Any]) -> SolverSettings:
 class TrajectorySolver(Protocol):
     """Solves the open-loop OCP from one initial condition."""
 
-    def solve(self, x0: np.ndarray) -> Trajectory:
-        """Return an accepted trajectory or raise ``BVPFailure``."""
+    def solve(self, x0: np.ndarray, guess: Trajectory | None = None) -> Trajectory:
+        """Return an accepted trajectory or raise ``BVPFailure``; ``guess``, a solved
+        trajectory from a nearby initial condition, may start the solve."""
 
 
 def make_solver(

@@ -87,6 +87,16 @@ class OptimalControlProblem(ABC):
         e = as_batch(x, self.n_states, "x") - self.x_f
         return np.sqrt(np.sum(e * e, axis=1))
 
+    def sampler_bounds(self) -> np.ndarray:
+        """The box ``(d, 2)`` of the coefficients the sampler draws uniformly; the initial
+        condition is :meth:`from_coefficients` of them. A problem without it cannot be
+        searched over (:mod:`src.evaluation.worst_case`)."""
+        raise NotImplementedError(f"{self.name} does not name its sampler's coefficients")
+
+    def from_coefficients(self, coefficients: np.ndarray) -> np.ndarray:
+        """The initial conditions ``(N, n)`` of sampler coefficients ``(N, d)``."""
+        raise NotImplementedError(f"{self.name} does not name its sampler's coefficients")
+
     def sample_at_norm(self, rng: np.random.Generator, count: int, radius: float) -> np.ndarray:
         """Initial conditions from the problem's distribution rescaled to ``‖x0 - x_f‖ = radius``.
 

@@ -145,7 +145,17 @@ class Burgers(OptimalControlProblem):
     def sample_initial_conditions(self, rng: np.random.Generator, count: int) -> np.ndarray:
         """``x0(ξ) = Σ_k a_k sin(kπξ)``, ``a_k ~ U(-1, 1)/k``, ``k = 1..n_modes``."""
         k = np.arange(1, self.n_modes + 1)
-        a = rng.uniform(-1.0, 1.0, size=(count, self.n_modes)) / k
+        return self.from_coefficients(rng.uniform(-1.0, 1.0, size=(count, self.n_modes)) / k)
+
+    def sampler_bounds(self) -> np.ndarray:
+        """``a_k ∈ [-1/k, 1/k]``."""
+        k = np.arange(1, self.n_modes + 1)
+        return np.stack([-1.0 / k, 1.0 / k], axis=1)
+
+    def from_coefficients(self, coefficients: np.ndarray) -> np.ndarray:
+        """``x0(ξ_j) = Σ_k a_k sin(kπξ_j)`` at the nodes."""
+        k = np.arange(1, self.n_modes + 1)
+        a = as_batch(coefficients, self.n_modes, "coefficients")
         return a @ np.sin(np.pi * k[:, None] * self.xi[None, :])
 
     # ------------------------------------------------------------ symbolic (direct method)

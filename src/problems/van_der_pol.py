@@ -91,6 +91,14 @@ class VanDerPol(OptimalControlProblem):
         hi = np.array(self.x_bounds)
         return rng.uniform(-hi, hi, size=(count, 2))
 
+    def sampler_bounds(self) -> np.ndarray:
+        """The box ``x_bounds`` itself: the coefficients are the state."""
+        hi = np.array(self.x_bounds, dtype=float)
+        return np.stack([-hi, hi], axis=1)
+
+    def from_coefficients(self, coefficients: np.ndarray) -> np.ndarray:
+        return as_batch(coefficients, 2, "coefficients").copy()
+
     # ------------------------------------------------------------ symbolic (direct method)
     def symbolic_dynamics(self, X, U):
         """``f`` on CasADi matrices whose columns are points (``X``: 2 × K, ``U``: 1 × K)."""
