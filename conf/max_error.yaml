@@ -13,6 +13,12 @@ defaults:
 radii: [0.2, 0.4, 0.6, 0.8, 1.0, 1.2]   # the balls B_r of the lemma (the problem's norm)
 theta: 0.5                              # θ of eq: ultimate bound error condition, in (0, 1)
 curve_seed: 0                           # δ_N-against-N figures for this seed's models (null: none)
+search:                                 # the worst-case error search (src/evaluation/worst_case.py)
+  budget: 0            # open-loop solves per search and per sampling (0: no search)
+  seeds: [0, 1, 2]     # the optimiser's and the sampler's seeds
+  sizes: [8, 128]      # the models searched: these training-set sizes ...
+  model_seed: 0        # ... of this seed, every architecture
+  radius: null         # the sphere ‖x0 - x_f‖ = r searched; null: the Monte Carlo radius
 out_dir: experiments/${problem.name}/ultimate_bound
 paths:
   records_dir: experiments/${problem.name}/trials

@@ -13,7 +13,7 @@ from conftest import small_trial_spec
 
 from src.analysis.ultimate_bound import model_row, prediction_summary
 from src.data.cache import fetch
-from src.data.dataset import DatasetSpec
+from src.data.dataset import DatasetSpec, load_dataset
 from src.data.indirect import IndirectSettings
 from src.evaluation.ultimate_bound import UltimateBound
 from src.models.io import load_controller
@@ -91,6 +91,7 @@ def test_the_command_judges_every_recorded_model(tmp_path):
     trials = results_table(tracker)
     env = {**os.environ, "MLFLOW_DISABLE_TELEMETRY": "true"}
     out = tmp_path / "out"
+    problem = make_problem("van_der_pol")
     command = [
         sys.executable,
         "-m",
@@ -103,13 +104,29 @@ def test_the_command_judges_every_recorded_model(tmp_path):
         "radii=[0.5,1.0]",
         f"out_dir={out}",
     ]
-    done = subprocess.run(command, cwd=tmp_path, env=env, capture_output=True, text=True)
+    search = ["search.budget=3", "search.seeds=[0]", "search.sizes=[3]"]
+    done = subprocess.run(
+        [*command, *search], cwd=tmp_path, env=env, capture_output=True, text=True
+    )
     assert done.returncode == 0, done.stderr[-3000:]
     assert "2 models:" in done.stdout
+    searched = pd.read_csv(out / "search.csv")  # both models, by search and by sampling
+    assert sorted(zip(searched["arch"], searched["method"], strict=True)) == [
+        ("u_nn", "sampling"),
+        ("u_nn", "search"),
+        ("u_qrnet", "sampling"),
+        ("u_qrnet", "search"),
+    ]
+    assert (searched["radius"] == 1.2).all() and (searched["budget"] == 3).all()
+    kept = sorted((tmp_path / "cache" / "van_der_pol" / "worst_case").rglob("*.npz"))
+    assert len(kept) == 4  # the trajectories solved, kept as sets of the cache
+    for path in kept:
+        data = load_dataset(path)  # read back through its checksum
+        starts = problem.norm(data.x0)
+        np.testing.assert_allclose(starts, 1.2, rtol=1e-12)
     table = pd.read_csv(out / "prediction.csv")
     assert sorted(table["arch"]) == ["u_nn", "u_qrnet"]
 
-    problem = make_problem("van_der_pol")
     test_set, _ = fetch(tmp_path / "cache", DatasetSpec(problem, "test", 0, IndirectSettings()), 4)
     norms = problem.norm(test_set.x)
     for _, row in table.iterrows():
@@ -132,6 +149,7 @@ def test_the_command_judges_every_recorded_model(tmp_path):
         assert "ultimate_bound/ratio" in run.data.metrics
         logged = [a.path for a in tracker.client.list_artifacts(outcome.run_id, "ultimate_bound")]
         assert logged == ["ultimate_bound/convergence.png"]
+        assert {"worst_case/search_largest", "worst_case/sampling_largest"} <= set(run.data.metrics)
     pd.testing.assert_frame_equal(results_table(tracker), trials)  # not columns of the table
 
     # without the models and the store, the committed table is what is left: rows kept

@@ -14,13 +14,20 @@ under ``out_dir`` (default ``experiments/<problem>/ultimate_bound``):
   ``prediction.json``: the four cells (conclusive or not × stable or not), per architecture;
   ``fig_prediction.png``: ``δ_N / δ⁺`` against the worst final norm;
 - ``convergence/<trial>.png`` for the models of seed ``curve_seed``: ``δ_N`` against ``N``
-  (points, and whole trajectories, resampled), at the radius of their best ratio.
+  (points, and whole trajectories, resampled), at the radius of their best ratio;
+- with ``search.budget`` solves (0: none), for the models of sizes ``search.sizes`` and seed
+  ``search.model_seed``: ``search.csv``, the largest error found along optimal trajectories
+  from the sphere by differential evolution and by sampling at the same budget, per seed,
+  beside ``δ_N`` and ``δ⁺`` there, and whether the closed loop from the worst point found
+  fails (:mod:`src.evaluation.worst_case`); ``search/<trial>.png``, the largest error against
+  the solves. The solved trajectories are kept in the cache (``<problem>/worst_case/``).
 
 A model found neither on disk nor in the store keeps its row of an earlier
 ``prediction.csv`` made with the same settings (a fresh clone re-aggregates from the committed
 table); one with neither is reported as missing. Where the store has the model's run, its
-figures are logged there too: the metrics ``ultimate_bound/*`` (not columns of a results
-table, :data:`src.tracking.results.ANALYSIS_SEPARATOR`) and the convergence figure.
+figures are logged there too: the metrics ``ultimate_bound/*`` and ``worst_case/*`` (not
+columns of a results table, :data:`src.tracking.results.ANALYSIS_SEPARATOR`), the
+convergence and search figures.
 """
 
 from __future__ import annotations
@@ -48,13 +55,20 @@ from src.analysis.ultimate_bound import (
     model_row,
     prediction_figure,
     prediction_summary,
+    search_figure,
 )
 from src.config import check_folder, check_paths, config_dict, exit_invalid, hydra_cli
 from src.control import solve_lqr
-from src.data.cache import DatasetCache
-from src.data.dataset import DatasetSpec
-from src.data.solver import solver_settings_from_dict
+from src.data.cache import DatasetCache, assemble
+from src.data.dataset import DatasetSpec, save_dataset
+from src.data.generate import SolvedTrajectory
+from src.data.solver import make_solver, solver_settings_from_dict
+from src.evaluation.closed_loop import ClosedLoop
 from src.evaluation.max_error import max_error_curve
+from src.evaluation.monte_carlo import STABILITY_THRESHOLD
+from src.evaluation.simulate import SimulationSettings, simulate
+from src.evaluation.worst_case import sample, solve_and_score
+from src.evaluation.worst_case import search as worst_case_search
 from src.files import atomic_write
 from src.keys import digest
 from src.models.io import load_controller
@@ -67,7 +81,8 @@ from src.tracking.records import read_records
 log = logging.getLogger("src.analysis.max_error")
 
 #: The settings of ``conf/max_error.yaml``.
-SETTINGS = ("problem", "tracking", "paths", "radii", "theta", "curve_seed", "out_dir")
+SETTINGS = ("problem", "tracking", "paths", "radii", "theta", "curve_seed", "search", "out_dir")
+SEARCH_SETTINGS = ("budget", "seeds", "sizes", "model_seed", "radius")
 #: The sweep's settings an experiment brings beside its problem and records folder, not read
 #: here: the records name the problem's parameters, the solver and the test set.
 EXPERIMENT_SETTINGS = ("eval", "train", "progress", "n_jobs", "threads")
@@ -85,7 +100,33 @@ def _settings(params: Mapping[str, Any]) -> dict[str, Any]:
     seed = check_value(params["curve_seed"], int | None, "curve_seed")
     if seed is not None and seed < 0:
         raise setting_error("curve_seed", f"must be a non-negative integer or null, got {seed}")
-    return {"radii": sorted(set(radii)), "theta": theta, "curve_seed": seed}
+    search = params["search"]
+    if not isinstance(search, Mapping):
+        raise setting_error("search", f"must be a mapping, got {search!r}")
+    check_known(search, SEARCH_SETTINGS, "search")
+    budget = check_value(search["budget"], int, "search.budget")
+    if budget < 0:
+        raise setting_error("search.budget", f"must be a non-negative integer, got {budget}")
+    seeds = check_value(search["seeds"], list[int], "search.seeds")
+    sizes = check_value(search["sizes"], list[int], "search.sizes")
+    model_seed = check_value(search["model_seed"], int, "search.model_seed")
+    search_radius = check_value(search["radius"], float | None, "search.radius")
+    if search_radius is not None and search_radius <= 0:
+        raise setting_error("search.radius", f"must be positive or null, got {search_radius}")
+    if budget and not seeds:
+        raise setting_error("search.seeds", "a search needs at least one seed")
+    return {
+        "radii": sorted(set(radii)),
+        "theta": theta,
+        "curve_seed": seed,
+        "search": {
+            "budget": budget,
+            "seeds": seeds,
+            "sizes": sizes,
+            "model_seed": model_seed,
+            "radius": search_radius,
+        },
+    }
 
 
 def _trained_records(records_dir: Path, problem: str) -> list[dict[str, Any]]:
@@ -195,7 +236,7 @@ def analyse(cfg: DictConfig) -> Path:
     settings_key = digest({**named, "test_set": test_set.metadata["key"], "samples": largest})
     earlier = _earlier_rows(out / "prediction.csv", settings_key)
     norms = problem.norm(test_set.x)
-    rows, missing = [], []
+    rows, missing, searches = [], [], []
     with tempfile.TemporaryDirectory() as work:
         for i, record in enumerate(sorted(records, key=lambda r: r["name"])):
             model_path = _model_file(record, paths["models_dir"], tracker, Path(work))
@@ -209,6 +250,9 @@ def analyse(cfg: DictConfig) -> Path:
             errors = control_errors(controller, test_set)
             row = _identity(record) | model_row(errors, norms, bounds, theta)
             rows.append(row | {"settings": settings_key})
+            if _searched(record, settings["search"]):
+                context = (problem, lqr, solver, bounds, theta, paths["cache_dir"], out, tracker)
+                searches += _worst_case(record, controller, errors, norms, context, settings)
             if settings["curve_seed"] == record["params"]["seed"]:
                 _curves(record, row, errors, norms, test_set.traj, bounds, theta, out, tracker)
             if tracker is not None and record.get("run_id"):
@@ -223,6 +267,10 @@ def analyse(cfg: DictConfig) -> Path:
     atomic_write(out / "prediction.json", lambda f: f.write(json.dumps(summary, indent=2).encode()))
     figure = prediction_figure(table, f"{problem.name}: {len(table)} models, θ = {theta:g}")
     save_figure(figure, out / "fig_prediction.png")
+    if searches:
+        table_of_searches = pd.DataFrame(searches)
+        _write_csv(table_of_searches, out / "search.csv")
+        print(_search_summary(table_of_searches))
     with pd.option_context("display.width", 120):
         print(table_of_bounds.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
     cells = summary["all"]
@@ -265,6 +313,105 @@ def _curves(record, row, errors, norms, traj, bounds, theta, out, tracker) -> No
     save_figure(figure, out / "convergence" / f"{record['name']}.png")
     if tracker is not None and record.get("run_id"):
         tracker.attach(record["run_id"]).log_figure(figure, "ultimate_bound/convergence.png")
+
+
+def _searched(record: Mapping[str, Any], search: Mapping[str, Any]) -> bool:
+    p = record["params"]
+    return (
+        bool(search["budget"])
+        and p["ntraj"] in search["sizes"]
+        and p["seed"] == search["model_seed"]
+    )
+
+
+def _worst_case(record, controller, errors, norms, context, settings) -> list[dict[str, Any]]:
+    """Search and sampling at equal budget, each seed, on the sphere of ``search.radius``
+    (the records' Monte Carlo radius where null): the largest error along the optimal
+    trajectories inside the ball, against ``δ_N`` there and ``δ⁺``; the closed loop from the
+    worst initial condition found; the solved trajectories kept as a set in the cache."""
+    problem, lqr, solver, bounds, theta, cache_dir, out, tracker = context
+    search = settings["search"]
+    p = record["params"]
+    radius = search["radius"] or float(p["eval"]["mc_radius"])
+
+    def inside_error(trajectory) -> float:
+        inside = problem.norm(trajectory.x) <= radius
+        u_hat = controller.control(trajectory.x[inside])
+        return float(np.linalg.norm(u_hat - trajectory.u[inside], axis=1).max())
+
+    objective = solve_and_score(make_solver(problem, lqr, solver), inside_error)
+    delta_plus = _delta_plus_at(bounds, radius, theta)
+    inside = norms <= radius
+    delta_n = float(errors[inside].max()) if inside.any() else float("nan")
+    simulation_settings = SimulationSettings(**p["eval"]["simulation"])
+    closed_loop = ClosedLoop.feedback(problem, controller)
+    runs, rows = [], []
+    for seed in search["seeds"]:
+        for method in (worst_case_search, sample):
+            run = method(problem, objective, radius, search["budget"], seed)
+            runs.append(run)
+            largest, x0 = run.evaluations.best
+            final = simulate(closed_loop, x0[None, :], simulation_settings)
+            _keep(run, problem, cache_dir, record, seed)
+            rows.append(
+                {
+                    "name": record["name"],
+                    "arch": p["arch"]["name"],
+                    "ntraj": p["ntraj"],
+                    "search_seed": seed,
+                    "method": run.method,
+                    "radius": radius,
+                    "budget": run.budget,
+                    "failures": run.evaluations.failures,
+                    "largest": largest,
+                    "delta_n": delta_n,
+                    "delta_plus": delta_plus,
+                    "final_norm": float(final.final_norm[0]),
+                    "destabilised": bool(final.final_norm[0] >= STABILITY_THRESHOLD),
+                    "x0": json.dumps([float(v) for v in x0]),
+                }
+            )
+    title = f"{record['name']}: search against sampling, {search['budget']} solves each"
+    figure = search_figure(runs, title)
+    save_figure(figure, out / "search" / f"{record['name']}.png")
+    if tracker is not None and record.get("run_id"):
+        run = tracker.attach(record["run_id"])
+        found = pd.DataFrame(rows).groupby("method")["largest"].median()
+        run.log_metrics({f"worst_case/{method}_largest": v for method, v in found.items()})
+        run.log_figure(figure, "worst_case/search.png")
+    return rows
+
+
+def _delta_plus_at(bounds, radius: float, theta: float) -> float:
+    """``δ⁺`` at ``radius`` where it is one of the radii (NaN otherwise)."""
+    b = bounds.get(float(radius))
+    return b.delta_plus(theta) if b is not None else float("nan")
+
+
+def _keep(run, problem, cache_dir: Path, record, seed: int) -> Path:
+    """The trajectories a search or sampling solved, as a set of the cache (new data)."""
+    solved = [
+        SolvedTrajectory(i, t.x[0], t, 0, float(t.info.get("seconds", 0.0)), [])
+        for i, t in enumerate(run.evaluations.trajectories)
+    ]
+    folder = Path(cache_dir) / problem.name / "worst_case" / f"{record['name']}-{record['key']}"
+    path = folder / f"{run.method}-seed{seed}-r{run.radius:g}-budget{run.budget}.npz"
+    if solved:
+        save_dataset(path, assemble(problem, solved))
+    return path
+
+
+def _search_summary(table: pd.DataFrame) -> str:
+    """Per model: the median over seeds of the largest error found by each method."""
+    medians = table.pivot_table(index="name", columns="method", values="largest", aggfunc="median")
+    destabilised = table.groupby("name")["destabilised"].any()
+    lines = ["largest error found (median over seeds): search | sampling | a destabilising x0"]
+    for name, row in medians.iterrows():
+        lines.append(
+            f"  {name}: {row.get('search', np.nan):.4g} | {row.get('sampling', np.nan):.4g}"
+            f" | {'yes' if destabilised[name] else 'no'}"
+        )
+    return "\n".join(lines)
 
 
 def _log_grid(n: int) -> np.ndarray:

@@ -33,6 +33,7 @@ from src.evaluation.ultimate_bound import (
     running_minimum,
     ultimate_bound,
 )
+from src.evaluation.worst_case import WorstCase
 from src.models.base import Controller
 from src.problems.base import OptimalControlProblem
 
@@ -227,6 +228,25 @@ def convergence_figure(
     ax.set_yscale("log")
     ax.set_xlabel(f"N (test points or trajectories inside ‖x - x_f‖ ≤ {radius:g})")
     ax.set_ylabel("δ_N")
+    ax.set_title(title, fontsize=9)
+    ax.legend(fontsize="small")
+    return fig
+
+
+def search_figure(runs: Sequence[WorstCase], title: str) -> Figure:
+    """The largest error found against the number of solves, by search (solid) and by
+    sampling (dashed), one line per seed."""
+    fig = Figure(figsize=(6.5, 4.5), layout="constrained")
+    ax = fig.add_subplot()
+    labelled = set()
+    for run in runs:
+        best = run.evaluations.running_best()
+        label = run.method if run.method not in labelled else None
+        labelled.add(run.method)
+        style = {"search": ("C0", "-"), "sampling": ("C1", "--")}[run.method]
+        ax.plot(np.arange(1, best.size + 1), best, color=style[0], linestyle=style[1], label=label)
+    ax.set_xlabel("open-loop solves")
+    ax.set_ylabel(f"largest error along optimal trajectories from ‖x0‖ = {runs[0].radius:g}")
     ax.set_title(title, fontsize=9)
     ax.legend(fontsize="small")
     return fig
