@@ -232,8 +232,8 @@ def analyse(cfg: DictConfig) -> Path:
     title = f"{problem.name}: {len(x):,} optimal samples (test set and training sets)"
     save_figure(k3_figure(convergence, title), out / "fig_k3.png")
 
-    named = {k: settings[k] for k in ("radii", "theta")}
-    settings_key = digest({**named, "test_set": test_set.metadata["key"], "samples": largest})
+    judged_by = {k: settings[k] for k in ("radii", "theta")}
+    settings_key = digest({**judged_by, "test_set": test_set.metadata["key"], "samples": largest})
     earlier = _earlier_rows(out / "prediction.csv", settings_key)
     norms = problem.norm(test_set.x)
     rows, missing, searches = [], [], []
