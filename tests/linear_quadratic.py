@@ -50,3 +50,55 @@ class LinearQuadratic(OptimalControlProblem):
         """A weighted Euclidean norm, ``sqrt(Σ w_i e_i²)`` (Euclidean by default)."""
         e = np.atleast_2d(x) - self.x_f
         return np.sqrt(np.sum(self.weights * e * e, axis=1))
+
+
+class ScalarPlant(OptimalControlProblem):
+    """``ẋ = a x + b u``, ``L = x² + u²``: delay and sampling margins in closed form."""
+
+    name = "scalar_plant"
+    n_states, n_controls = 1, 1
+
+    def __init__(self, a=1.0, b=1.0):
+        self.a, self.b = float(a), float(b)
+        self.R = np.eye(1)
+        self.x_f, self.u_f = np.zeros(1), np.zeros(1)
+
+    def config(self):
+        return {"name": self.name, "a": self.a, "b": self.b}
+
+    def dynamics(self, x, u):
+        return self.a * x + self.b * u
+
+    def jac_x(self, x, u):
+        return np.full((x.shape[0], 1, 1), self.a)
+
+    def jac_u(self, x, u):
+        return np.full((x.shape[0], 1, 1), self.b)
+
+    def state_cost(self, x):
+        return x[:, 0] ** 2
+
+    def state_cost_grad(self, x):
+        return 2 * x
+
+    def state_cost_hess(self, x):
+        return np.full((x.shape[0], 1, 1), 2.0)
+
+    def costate_curvature(self, x, u, lam):
+        return np.zeros((x.shape[0], 1, 1))
+
+    def sample_initial_conditions(self, rng, count):
+        return rng.uniform(-1, 1, size=(count, 1))
+
+
+class LinearFeedback:
+    """``û(x) = K x``."""
+
+    def __init__(self, K):
+        self.K = np.atleast_2d(np.asarray(K, dtype=float))
+
+    def control(self, x):
+        return x @ self.K.T
+
+    def control_jacobian(self, x):
+        return np.broadcast_to(self.K, (x.shape[0], *self.K.shape)).copy()

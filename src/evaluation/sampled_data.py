@@ -1,0 +1,280 @@
+"""The sampled-data closed loop: a feedback controller as it runs on a computer.
+
+The paper's tests close the loop in continuous time, ``ẋ = f(x, û(x))``. A digital controller
+measures the state every ``h`` (``t_k = k h``), with noise, ``y_k = x(t_k) + n_k``; computes the
+control from the measurement taken ``d`` samples earlier (a delay ``τ = d h``); adds an actuator
+disturbance ``w`` and holds the result over the interval (zero-order hold),
+
+    u_k = û(y_{k-d}) + w,   ẋ = f(x, g u_k) on [t_k, t_{k+1}),
+
+``g`` the actuator gain. Between samples the plant is integrated exactly, to the integrator's
+tolerance, by the batched Radau IIA of :mod:`src.evaluation.radau`, restarted at each sample,
+every initial condition at once; the held input is part of the integrated state
+(``z = [x, c, g u_k]``, ``ż = [f(x, v), L(x, v), 0]``), so the batch bookkeeping is the
+integrator's own. Before ``t = 0`` the plant rests at ``x0``: the first ``d`` controls come
+from measurements of ``x0``.
+
+The stopping rules are the continuous simulator's (:class:`~src.evaluation.simulate.
+SimulationSettings`), checked at the sampling instants: leaving the ball ``divergence_norm``,
+a steady state ``‖f(x_k, v_k)‖₂ < f_tol`` (for the input about to be applied; never with
+noise, which keeps the loop moving), ``t_final``. The plant may differ from the problem the
+controller was designed for (model error): it is any problem, typically the nominal one built
+with other parameters.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import ClassVar
+
+import numpy as np
+
+from src.evaluation.closed_loop import FeedbackController
+from src.evaluation.events import Status
+from src.evaluation.radau import BatchedRadau
+from src.evaluation.simulate import SimulationSettings
+from src.problems.base import OptimalControlProblem
+from src.settings import check_fields, require
+
+
+@dataclass(frozen=True)
+class SampledLoop:
+    """How the controller is run: period ``h``, delay ``d`` samples, noise, disturbance, gain.
+
+    ``noise`` is the scale ``σ`` of Gaussian measurement noise, ``E‖n_k‖² = σ²`` in the
+    problem's norm, drawn from ``noise_seed`` per sample (so a run is reproducible whatever
+    the batch); ``disturbance`` the additive actuator disturbance ``w`` (empty: none);
+    ``input_gain`` the actuator gain ``g``.
+    """
+
+    config_path: ClassVar[str] = "eval.robustness.loop"
+
+    period: float = 0.01
+    delay: int = 0
+    noise: float = 0.0
+    noise_seed: int = 0
+    disturbance: tuple[float, ...] = ()
+    input_gain: float = 1.0
+
+    def __post_init__(self) -> None:
+        check_fields(self)
+        require(self.period > 0, self, "period", "must be positive")
+        require(self.delay >= 0, self, "delay", "must be a non-negative number of samples")
+        require(self.noise >= 0, self, "noise", "must be non-negative")
+        require(self.noise_seed >= 0, self, "noise_seed", "must be non-negative")
+        require(np.isfinite(self.input_gain), self, "input_gain", "must be finite")
+        require(all(np.isfinite(self.disturbance)), self, "disturbance", "must be finite")
+
+    @property
+    def time_delay(self) -> float:
+        """``τ = d h``."""
+        return self.delay * self.period
+
+
+@dataclass
+class SampledSimulation:
+    """Per initial condition: where and when it stopped, why, what it cost, and how it settled.
+
+    ``tail_norm`` is the largest ``‖x_k - x_f‖`` at the sampling instants of the last
+    ``tail`` fraction of ``[0, t_final]`` (the ultimate bound of a noisy loop; the final norm
+    for a trajectory that stopped before it). ``settling_time`` is the last sampling instant
+    at which ``‖x_k - x_f‖ > settle_fraction ‖x0 - x_f‖`` (0 if none).
+    """
+
+    x0: np.ndarray
+    x_final: np.ndarray
+    t_final: np.ndarray
+    cost: np.ndarray
+    final_norm: np.ndarray
+    tail_norm: np.ndarray
+    settling_time: np.ndarray
+    status: np.ndarray
+    n_samples: np.ndarray
+    seconds: float
+    samples: list[tuple[float, np.ndarray]] | None = field(default=None, repr=False)
+
+
+class _HeldInputPlant:
+    """``ż = [f(x, v), L(x, v), 0]`` for ``z = [x, c, v]`` and its Jacobian."""
+
+    def __init__(self, plant: OptimalControlProblem) -> None:
+        self.plant = plant
+        self.n, self.m = plant.n_states, plant.n_controls
+
+    def split(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return z[:, : self.n], z[:, self.n + 1 :]
+
+    def rhs(self, _t: np.ndarray, z: np.ndarray) -> np.ndarray:
+        x, v = self.split(z)
+        out = np.zeros_like(z)
+        out[:, : self.n] = self.plant.dynamics(x, v)
+        out[:, self.n] = self.plant.running_cost(x, v)
+        return out
+
+    def jacobian(self, _t: np.ndarray, z: np.ndarray) -> np.ndarray:
+        n = self.n
+        x, v = self.split(z)
+        lx, lv = self.plant.running_cost_grad(x, v)
+        out = np.zeros((z.shape[0], z.shape[1], z.shape[1]))
+        out[:, :n, :n] = self.plant.jac_x(x, v)
+        out[:, :n, n + 1 :] = self.plant.jac_u(x, v)
+        out[:, n, :n] = lx
+        out[:, n, n + 1 :] = lv
+        return out
+
+
+def _hold(
+    held: _HeldInputPlant,
+    t0: float,
+    z0: np.ndarray,
+    t1: float,
+    rtol: float,
+    atol: float,
+    max_steps: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``z(t1)`` from ``z(t0) = z0`` for every row, and which rows the integrator finished."""
+    integrator = BatchedRadau(
+        held.rhs, held.jacobian, t0, z0, t1, rtol=rtol, atol=atol, max_steps=max_steps
+    )
+    z1, ok = z0.copy(), np.ones(z0.shape[0], dtype=bool)
+    while integrator.n_active:
+        accepted, failed = integrator.step()
+        st = integrator.state
+        arrived = accepted & (st.t >= t1)
+        z1[st.index[arrived | failed]] = st.y[arrived | failed]
+        ok[st.index[failed]] = False
+        integrator.remove(arrived | failed)
+    return z1, ok
+
+
+def _noise_scale(problem: OptimalControlProblem) -> float:
+    """``1/√(Σ_i ‖e_i‖²)``: standard normal components scaled by it have ``E‖n‖² = 1`` in
+    the problem's norm (``E nᵀWn = tr W`` for any quadratic norm)."""
+    basis = problem.x_f + np.eye(problem.n_states)
+    return float(1.0 / np.sqrt(np.sum(problem.norm(basis) ** 2)))
+
+
+def simulate_sampled(
+    plant: OptimalControlProblem,
+    controller: FeedbackController,
+    x0: np.ndarray,
+    loop: SampledLoop | None = None,
+    settings: SimulationSettings | None = None,
+    tail: float = 0.1,
+    settle_fraction: float = 0.01,
+    record: bool = False,
+) -> SampledSimulation:
+    """Run ``controller`` on ``plant`` as a sampled-data loop from every row of ``x0``.
+
+    The integrator works at ``settings.rtol``/``atol`` throughout (the continuous simulator's
+    looser tolerances after ``loose_after`` are not used: every interval is short).
+    ``record`` keeps the sampled states ``(t_k, x_k)`` (all initial conditions, NaN once
+    stopped).
+    """
+    loop = loop or SampledLoop()
+    s = settings or SimulationSettings()
+    if not 0 < tail <= 1:
+        raise ValueError(f"tail: must be in (0, 1], got {tail}")
+    if not 0 < settle_fraction < 1:
+        raise ValueError(f"settle_fraction: must be in (0, 1), got {settle_fraction}")
+    start = time.perf_counter()
+    n, m = plant.n_states, plant.n_controls
+    x0 = np.array(x0, dtype=np.float64, ndmin=2)
+    if x0.ndim != 2 or x0.shape[1] != n or x0.shape[0] == 0 or not np.isfinite(x0).all():
+        raise ValueError(f"initial conditions must be finite, shape (N, {n}); got {x0.shape}")
+    w = np.zeros(m) if not loop.disturbance else np.asarray(loop.disturbance, dtype=float)
+    if w.shape != (m,):
+        raise ValueError(f"disturbance: must have {m} components, got {len(loop.disturbance)}")
+    B = x0.shape[0]
+    held = _HeldInputPlant(plant)
+    h, d, g = loop.period, loop.delay, loop.input_gain
+    noise_scale = loop.noise * _noise_scale(plant)
+
+    def measure(k: int, x: np.ndarray) -> np.ndarray:
+        if loop.noise == 0:
+            return x
+        draw = np.random.default_rng([loop.noise_seed, k]).standard_normal((B, n))
+        return x + noise_scale * draw
+
+    def applied(y: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        with np.errstate(all="ignore"):
+            return g * (controller.control(y[rows]) + w)
+
+    n_intervals = int(np.ceil(s.t_final / h - 1e-9))
+    t_tail = s.t_final * (1.0 - tail)
+    norm0 = plant.norm(x0)
+    # measurement buffer: y[j] for j = k - d .. k, every IC (rows stopped are left stale)
+    y0 = measure(0, x0)
+    buffer = [y0] * (d + 1)  # the plant rests at x0 before t = 0: measurements of x0
+    z = np.hstack([x0, np.zeros((B, 1)), np.zeros((B, m))])
+    status = np.full(B, Status.TIME_LIMIT, dtype=object)
+    t_stop = np.full(B, np.nan)
+    tail_norm = np.where(t_tail <= 0, norm0, 0.0)
+    settling = np.zeros(B)
+    n_samples = np.zeros(B, dtype=np.int64)
+    running = np.arange(B)
+    z[running, n + 1 :] = applied(buffer[0], running)
+    samples = [(0.0, x0.copy())] if record else None
+    for k in range(n_intervals):
+        t0, t1 = k * h, min((k + 1) * h, s.t_final)
+        with np.errstate(all="ignore"):
+            z_next, ok = _hold(held, t0, z[running], t1, s.rtol, s.atol, s.max_steps)
+        z[running] = z_next
+        n_samples[running] += 1
+        x = z[running, :n]
+        with np.errstate(all="ignore"):
+            norm = plant.norm(x)
+        broken = ~ok | ~np.isfinite(z_next).all(axis=1)
+        diverged = ~broken & ~(norm <= s.divergence_norm)
+        status[running[broken]] = Status.FAILED
+        status[running[diverged]] = Status.DIVERGED
+        alive = ~(broken | diverged)
+        far = alive & (norm > settle_fraction * norm0[running])
+        settling[running[far]] = t1
+        if t1 >= t_tail:
+            tail_norm[running] = np.maximum(tail_norm[running], np.where(alive, norm, np.inf))
+        # the next interval's input, from the measurement d samples old
+        y = buffer[0].copy()
+        y[running] = measure(k + 1, z[:, :n])[running]
+        buffer = [*buffer[1:], y] if d else [y]
+        z[running, n + 1 :] = applied(buffer[0], running)
+        if loop.noise == 0:
+            with np.errstate(all="ignore"):
+                f = plant.dynamics(x, z[running, n + 1 :])
+            steady = alive & (np.linalg.norm(f, axis=1) < s.f_tol)
+            status[running[steady]] = Status.CONVERGED
+        else:
+            steady = np.zeros(running.size, dtype=bool)
+        stopped = ~alive | steady
+        t_stop[running[stopped]] = t1
+        stopped_rows = running[stopped]
+        tail_norm[stopped_rows] = np.maximum(
+            tail_norm[stopped_rows], np.where(alive[stopped], norm[stopped], np.inf)
+        )
+        running = running[~stopped]
+        if samples is not None:
+            snapshot = np.full((B, n), np.nan)
+            snapshot[running] = z[running, :n]
+            snapshot[stopped_rows] = z[stopped_rows, :n]
+            samples.append((t1, snapshot))
+        if running.size == 0:
+            break
+    t_stop[running] = s.t_final
+    x_final = z[:, :n]
+    with np.errstate(all="ignore"):
+        final_norm = plant.norm(x_final)
+    final_norm = np.where(np.isfinite(final_norm), final_norm, np.inf)
+    return SampledSimulation(
+        x0=x0,
+        x_final=x_final,
+        t_final=t_stop,
+        cost=z[:, n],
+        final_norm=final_norm,
+        tail_norm=tail_norm,
+        settling_time=settling,
+        status=status.astype(str),
+        n_samples=n_samples,
+        seconds=time.perf_counter() - start,
+        samples=samples,
+    )
