@@ -147,3 +147,32 @@ stages:
         - experiments/${item}/ultimate_bound:
             cache: false
             persist: true
+  robustness:
+    # beyond the paper's tests (src/evaluation/robustness.py): the margins to delay, sampling,
+    # noise and model error of a subset of the protocol's models (their trials reuse the
+    # sweep's trained models: the model key leaves the evaluation out), LQR's beside them,
+    # aggregated with a figure per margin
+    foreach: ${problems}
+    do:
+      cmd: >-
+        python -m src.run -m experiment=robustness_${item}
+        && python -m src.run -m experiment=robustness_${item} arch=lqr seed=0
+        && python -m src.analysis problem=${item} out_dir=experiments/${item}/robustness
+        tracking.experiment=qrlab-robustness
+      deps:
+        - experiments/${item}/trials
+        - data/cache/${item}
+        - src/evaluation
+        - src/analysis
+        - src/models
+        - src/problems
+        - src/control
+        - src/trial
+        - src/run.py
+        - conf/eval
+      params:
+        - conf/experiment/robustness_${item}.yaml:
+      outs:
+        - experiments/${item}/robustness:
+            cache: false
+            persist: true

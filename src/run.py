@@ -41,6 +41,7 @@ from src.config import (
 )
 from src.data.solver import solver_settings_from_dict
 from src.evaluation import EvaluationSpec
+from src.evaluation.robustness import RobustnessSettings
 from src.evaluation.simulate import SimulationSettings
 from src.files import atomic_write
 from src.progress import SweepProgress
@@ -74,6 +75,9 @@ def spec_from_config(cfg: DictConfig) -> TrialSpec:
     params = config_dict(cfg)
     evaluation = dict(params["eval"])
     simulation = settings_from_dict(SimulationSettings, evaluation.pop("simulation", {}))
+    robustness = evaluation.pop("robustness", None)
+    if robustness is not None:
+        robustness = settings_from_dict(RobustnessSettings, robustness)
     return TrialSpec(
         problem=params["problem"],
         arch=params["arch"],
@@ -81,7 +85,9 @@ def spec_from_config(cfg: DictConfig) -> TrialSpec:
         seed=params["seed"],
         train=settings_from_dict(TrainSettings, params["train"]),
         solver=solver_settings_from_dict(params["solver"]),
-        evaluation=settings_from_dict(EvaluationSpec, {**evaluation, "simulation": simulation}),
+        evaluation=settings_from_dict(
+            EvaluationSpec, {**evaluation, "simulation": simulation, "robustness": robustness}
+        ),
     )
 
 

@@ -17,6 +17,7 @@ from src.analysis import (
     closed_loop_figure,
     eigenvalue_figure,
     final_state_figure,
+    margin_figures,
     save_figure,
     suboptimality_figure,
     training_time_figure,
@@ -152,6 +153,25 @@ def test_figures_show_one_marker_per_model_and_the_reference_lines(store, tmp_pa
     path = save_figure(cost, tmp_path / "fig5.png")
     image = imread(path)
     assert image.ndim == 3 and image.shape[0] > 300 and image.shape[1] > 300
+
+
+def test_margin_figures_show_each_margin_with_lqrs_line(store):
+    _, tracker = store
+    table = results_table(tracker)
+    assert margin_figures(table) == {}  # the paper's trials have no margins
+    table = table.assign(
+        margin_delay=np.where(table["arch"] == "lqr", 0.4, 0.1 + table["seed"]),
+        margin_mu_down=np.nan,  # never measured: no figure
+        margin_b_up=0.25,
+    )
+    figures = margin_figures(table)
+    assert set(figures) == {"margin_delay", "margin_b_up"}
+    ax = figures["margin_delay"].axes[0]
+    assert sum(len(c.get_offsets()) for c in ax.collections) == len(ARCHS) * len(SIZES) * len(SEEDS)
+    assert [ln.get_ydata()[0] for ln in ax.lines if ln.get_linestyle() == "--"] == [0.4]
+    assert figures["margin_b_up"].axes[0].get_ylabel() == (
+        "largest stable relative deviation of b (+)"
+    )
 
 
 @pytest.mark.slow

@@ -35,6 +35,29 @@ def _experiment() -> str:
     return "# @package _global_\n" + yaml.safe_dump(experiment, sort_keys=False)
 
 
+def _robustness() -> str:
+    """A small robustness experiment on it, as ``conf/experiment/robustness_van_der_pol.yaml``."""
+    experiment = {
+        "defaults": ["paper_van_der_pol"],
+        "eval": {
+            "robustness": {
+                "count": 2,
+                "t_final": 20.0,
+                "tolerance": 0.25,
+                "max_delay": 0.5,
+                "max_period": 0.5,
+                "max_noise": 0.2,
+                "max_deviation": 0.5,
+                "parameters": ["mu"],
+            }
+        },
+        "tracking": {"experiment": "qrlab-robustness"},
+        "paths": {"records_dir": "experiments/van_der_pol/robustness/trials"},
+        "hydra": {"sweeper": {"params": {"ntraj": 3, "arch": "u_qrnet", "seed": "0"}}},
+    }
+    return "# @package _global_\n" + yaml.safe_dump(experiment, sort_keys=False)
+
+
 def _run(cwd, *command):
     env = {**os.environ, "MLFLOW_DISABLE_TELEMETRY": "true"}
     done = subprocess.run(command, cwd=cwd, env=env, capture_output=True, text=True, timeout=900)
@@ -56,6 +79,7 @@ def repo(tmp_path):
         shutil.copytree(ROOT / name, tmp_path / name, ignore=shutil.ignore_patterns("__pycache__"))
     (tmp_path / "params.yaml").write_text(yaml.safe_dump({"problems": ["van_der_pol"]}))
     (tmp_path / "conf" / "experiment" / "paper_van_der_pol.yaml").write_text(_experiment())
+    (tmp_path / "conf" / "experiment" / "robustness_van_der_pol.yaml").write_text(_robustness())
     _run(tmp_path, "git", "init", "-q")
     _run(tmp_path, "git", "config", "user.email", "test@example.org")
     _run(tmp_path, "git", "config", "user.name", "test")
@@ -99,7 +123,7 @@ def test_the_paper_experiment_is_the_protocol_of_the_spec():
 @pytest.mark.slow
 def test_dvc_repro_runs_the_protocol_and_a_rerun_resumes(repo):
     out = _dvc(repo, "repro")
-    for stage in ("datasets", "sweep", "aggregate", "ultimate_bound"):
+    for stage in ("datasets", "sweep", "aggregate", "ultimate_bound", "robustness"):
         assert f"Running stage '{stage}@van_der_pol'" in out
     figures = repo / "experiments" / "van_der_pol"
     assert {p.name for p in figures.glob("fig*.png")} == {
@@ -111,6 +135,14 @@ def test_dvc_repro_runs_the_protocol_and_a_rerun_resumes(repo):
     }
     results = pd.read_csv(figures / "results.csv")
     assert sorted(results["name"]) == ["lqr-van_der_pol-n3-s0", "u_qrnet-van_der_pol-n3-s0"]
+    assert not any(c.startswith("margin_") for c in results.columns)
+    # the robustness stage: the same models' margins, apart from the protocol's results
+    margins = pd.read_csv(figures / "robustness" / "results.csv")
+    assert sorted(margins["name"]) == sorted(results["name"])
+    assert set(margins["key"]).isdisjoint(results["key"])
+    assert {"margin_delay", "margin_mu_up", "linear_delay_margin"} <= set(margins.columns)
+    assert (margins["margin_delay"] >= 0).all()
+    assert (figures / "robustness" / "fig_margin_delay.png").exists()
     # the datasets are DVC-cached outputs, recorded in dvc.lock
     lock = yaml.safe_load((repo / "dvc.lock").read_text())
     datasets = lock["stages"]["datasets@van_der_pol"]

@@ -209,7 +209,8 @@ def test_margins_of_lqr_on_van_der_pol():
     Bm = problem.jac_u(problem.x_f[None], problem.u_f[None])[0]
     assert margins.linear_delay == pytest.approx(linear_delay_margin(A, Bm, -lqr.K), rel=1e-9)
     assert 0 < margins.delay <= margins.linear_delay + settings.period
-    assert set(margins.parameters) == {"mu", "b", "u_max", "input_gain"}
+    assert set(margins.parameters) == {"mu", "b", "input_gain"}  # u_max bounds the controller
+    assert margins.parameters["b"] == margins.parameters["input_gain"]  # both scale u alike
     assert all(0 <= v <= 0.5 for pair in margins.parameters.values() for v in pair)
     assert margins.stabilisation_median <= margins.stabilisation_worst < settings.t_final
     assert margins.metrics()["margin_mu_up"] == margins.parameters["mu"][1]

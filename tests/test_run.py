@@ -155,6 +155,57 @@ def test_bad_trial_settings_are_clear_errors():
         spec_from_config(_compose("eval.mc_radius=-1"))
 
 
+def test_the_robustness_experiment_reuses_the_protocols_models():
+    paper = spec_from_config(_compose("experiment=paper_van_der_pol", "arch=u_nn"))
+    spec = spec_from_config(_compose("experiment=robustness_van_der_pol", "arch=u_nn"))
+    assert (
+        paper.evaluation.robustness is None and "robustness" not in paper.identity()["evaluation"]
+    )
+    margins = spec.evaluation.robustness
+    assert (margins.count, margins.period, margins.parameters) == (20, 0.05, None)
+    assert spec.model_key() == paper.model_key() and spec.key() != paper.key()
+    cfg = _compose("experiment=robustness_van_der_pol")
+    assert str(runtime_from_config(cfg).records_dir).endswith("van_der_pol/robustness/trials")
+    bad = {
+        "eval.robustness.count=0": r"eval\.robustness\.count: must be at least 1",
+        "eval.robustness.max_period=0.01": r"eval\.robustness\.max_period: must exceed period",
+        "eval.robustness.parameters=[1]": r"eval\.robustness\.parameters\[0\]: must be a string",
+        "+eval.robustness.colour=1": r"unknown eval\.robustness settings: colour",
+    }
+    for override, message in bad.items():
+        with pytest.raises(ValueError, match=message):
+            spec_from_config(_compose("experiment=robustness_van_der_pol", override))
+
+
+@pytest.mark.slow
+def test_a_trial_with_robustness_logs_its_margins(tmp_path, cache_dir):
+    from src.evaluation.robustness import RobustnessSettings
+
+    margins = RobustnessSettings(
+        count=2, t_final=25.0, tolerance=0.25, parameters=("mu",), max_deviation=0.5
+    )
+    tracker = _tracker(tmp_path)
+    outcome = run_trial(
+        _small_spec("lqr", robustness=margins),
+        tracker,
+        TrialRuntime(cache_dir, tmp_path / "models", progress=False),
+    )
+    metrics = tracker.client.get_run(outcome.run_id).data.metrics
+    names = {
+        "margin_delay",
+        "margin_period",
+        "margin_noise",
+        "margin_mu_down",
+        "margin_mu_up",
+        "stabilisation_time_median",
+        "linear_delay_margin",
+        "seconds_robustness",
+    }
+    assert names <= set(metrics)
+    assert 0 < metrics["margin_delay"] <= metrics["linear_delay_margin"] + margins.period
+    assert metrics["margin_mu_up"] == 0.5  # LQR keeps the Van der Pol loop at μ = 3
+
+
 def test_relative_store_paths_resolve_against_the_working_directory(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     settings = tracking_from_config(_compose())

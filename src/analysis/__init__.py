@@ -5,6 +5,7 @@ from src.analysis.aggregate import architecture_summary, headline_metrics, trial
 from src.analysis.figures import (
     eigenvalue_figure,
     final_state_figure,
+    margin_figures,
     missing_figure,
     save_figure,
     suboptimality_figure,
@@ -18,6 +19,7 @@ __all__ = [
     "eigenvalue_figure",
     "final_state_figure",
     "headline_metrics",
+    "margin_figures",
     "missing_figure",
     "save_figure",
     "suboptimality_figure",

@@ -32,6 +32,7 @@ from src.analysis import (
     eigenvalue_figure,
     final_state_figure,
     headline_metrics,
+    margin_figures,
     missing_figure,
     save_figure,
     suboptimality_figure,
@@ -111,6 +112,8 @@ def analyse(cfg: DictConfig) -> Path:
     save_figure(eigenvalue_figure(table), out / "fig3_eigenvalues.png")
     save_figure(final_state_figure(table), out / "fig4_final_state.png")
     save_figure(suboptimality_figure(table), out / "fig5_suboptimality.png")
+    for column, figure in margin_figures(table).items():  # trials with robustness margins
+        save_figure(figure, out / f"fig_{column}.png")
     _closed_loop_figure(table, tracker, records_dir, out)
     if tracker is not None:
         _log_analysis_run(tracker, problem, out, headline)

@@ -162,6 +162,38 @@ def suboptimality_figure(table: pd.DataFrame) -> Figure:
     )
 
 
+#: The axis labels of the robustness margins (src/evaluation/robustness.py); a parameter's
+#: margins (``margin_<parameter>_down``/``_up``) are labelled from their names.
+MARGIN_LABELS = {
+    "margin_delay": "delay margin τ (sampled loop)",
+    "margin_period": "largest stable sampling period h",
+    "margin_noise": "largest noise scale σ still ultimately bounded",
+}
+
+
+def margin_label(column: str) -> str:
+    """The axis label of a margin column."""
+    if column in MARGIN_LABELS:
+        return MARGIN_LABELS[column]
+    name, direction = column.removeprefix("margin_").rsplit("_", 1)
+    sign = "-" if direction == "down" else "+"
+    return f"largest stable relative deviation of {name} ({sign})"
+
+
+def margin_figures(table: pd.DataFrame) -> dict[str, Figure]:
+    """One figure per robustness margin in ``table`` (``margin_*`` columns): the margin
+    against the relative test error, one marker per model, LQR's margin (the median over its
+    runs) dashed; ``{}`` when the trials have no margins."""
+    figures = {}
+    for column in sorted(c for c in table.columns if c.startswith("margin_")):
+        if not np.isfinite(table[column].to_numpy(dtype=float)).any():
+            continue
+        lqr = table.loc[table["arch"] == REFERENCE_ARCH, column]
+        line = float(lqr.median()) if len(lqr) else None
+        figures[column] = _scatter(table, column, margin_label(column), line, False, "LQR")
+    return figures
+
+
 def missing_figure(title: str, reason: str) -> Figure:
     """A figure that says why it could not be drawn (a pipeline's output exists either way)."""
     fig = Figure(figsize=(7.0, 2.0))

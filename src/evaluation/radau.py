@@ -129,6 +129,19 @@ class RadauState:
     y_old: np.ndarray
     Z: np.ndarray
 
+    @classmethod
+    def concatenate(cls, states: list[RadauState]) -> RadauState:
+        """The trajectories of ``states`` together, in that order."""
+        return cls(
+            **{
+                f.name: torch.cat(values)
+                if isinstance(values[0], torch.Tensor)
+                else np.concatenate(values)
+                for f in fields(cls)
+                for values in ([getattr(s, f.name) for s in states],)
+            }
+        )
+
     def take(self, keep: np.ndarray) -> RadauState:
         """The trajectories where ``keep`` is true, every field alike."""
         keep_t = torch.from_numpy(keep)
@@ -157,6 +170,10 @@ class BatchedRadau:
         Error tolerances per component (scipy's meaning: ``atol + rtol·|y|``, RMS norm).
     first_step
         Initial step; by default chosen from ``f(t0, y0)`` as scipy does.
+    even_steps
+        Cover what is left to ``t_bound`` in equal steps no longer than the step-size
+        control's proposal (a sampled-data loop: every interval then takes the same steps and
+        reuses their factorisations), instead of cutting the last step short.
 
     After each :meth:`step`, :attr:`state` (a :class:`RadauState`) holds the active
     trajectories: ``state.t``, ``state.y``, ``state.f`` their current points, ``state.index``
@@ -175,12 +192,14 @@ class BatchedRadau:
         atol: float = 1e-10,
         first_step: float | None = None,
         max_steps: int = 100_000,
+        even_steps: bool = False,
     ) -> None:
         if not 100 * np.finfo(float).eps <= rtol < 1 or atol <= 0:
             raise ValueError(f"bad tolerances rtol={rtol}, atol={atol}")
         self.fun, self.jac = fun, jac
         self.rtol, self.atol, self.t_bound = float(rtol), float(atol), float(t_bound)
         self.max_steps = int(max_steps)
+        self.even_steps = bool(even_steps)
         self.newton_tol = max(10 * np.finfo(float).eps / rtol, min(0.03, rtol**0.5))
         y0 = np.array(y0, dtype=np.float64, ndmin=2)
         B, d = y0.shape
@@ -221,6 +240,38 @@ class BatchedRadau:
         keep = ~np.asarray(drop, dtype=bool)
         if not keep.all():
             self.state = self.state.take(keep)
+
+    def take_out(self, rows: np.ndarray) -> RadauState:
+        """Remove the trajectories where ``rows`` is true and return their state, to be put
+        back (:meth:`put_back`) once the others have caught up with them."""
+        rows = np.asarray(rows, dtype=bool)
+        out = self.state.take(rows)
+        if rows.any():
+            self.state = self.state.take(~rows)
+        return out
+
+    def put_back(self, parked: list[RadauState]) -> None:
+        """Return trajectories taken out by :meth:`take_out` to the active ones."""
+        self.state = RadauState.concatenate([self.state, *parked])
+
+    def restart(self, t_bound: float, y: np.ndarray | None = None) -> None:
+        """Go on to a later ``t_bound`` from the current points, replaced by ``y`` (rows in
+        :attr:`state` order) where the solution jumps (a sampled-data input changing).
+
+        Step sizes, Jacobians and factorisations are kept: the simplified Newton iteration
+        only needs an approximate Jacobian (a slow one refreshes it), and an unchanged step
+        reuses its factorisations. A jump invalidates the Newton predictor and the dense
+        output of the last step, and ``f`` is evaluated afresh there.
+        """
+        if t_bound <= float(np.max(self.state.t, initial=-np.inf)):
+            raise ValueError(f"t_bound {t_bound} is not after the trajectories' times")
+        self.t_bound = float(t_bound)
+        if y is not None:
+            st = self.state
+            st.y = np.array(y, dtype=np.float64)
+            st.f = self.fun(st.t, st.y)
+            st.has_step[:] = False
+            st.jac_current[:] = False
 
     def _initial_step(self, t: np.ndarray, y: np.ndarray, f: np.ndarray) -> np.ndarray:
         """Hairer's first step: ``0.01·‖y‖/‖f‖`` refined by one Euler step (error order 3)."""
@@ -278,7 +329,14 @@ class BatchedRadau:
         tab = TABLEAU
         A, d = st.y.shape
         t, y = st.t, st.y
-        h = np.minimum(st.h, self.t_bound - t)
+        if self.even_steps:
+            # the rest of the way in equal steps no longer than the proposed one; a step equal
+            # to the factorised one up to round-off keeps its factorisations
+            remaining = self.t_bound - t
+            h = remaining / np.maximum(np.ceil(remaining / st.h * (1 - 1e-9)), 1.0)
+            h = np.where(np.abs(st.lu_h - h) <= 1e-9 * h, st.lu_h, h)
+        else:
+            h = np.minimum(st.h, self.t_bound - t)
         self._factorize(~(st.lu_h == h), h)
 
         # Newton predictor: the previous step's collocation polynomial extrapolated.
@@ -410,7 +468,8 @@ class BatchedRadau:
             fresh = good[recompute]
             st.J[fresh] = self.jac(st.t[fresh], st.y[fresh])
         st.jac_current[good] = recompute
-        st.lu_h[good[~keep]] = np.nan
+        # a fresh Jacobian needs fresh factorisations; a new step size is caught by lu_h
+        st.lu_h[good[recompute]] = np.nan
 
     def _failures(self, accepted: np.ndarray) -> np.ndarray:
         """Trajectories that cannot continue: step underflow, step limit, non-finite state."""

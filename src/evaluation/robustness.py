@@ -52,10 +52,11 @@ class RobustnessSettings:
 
     ``count``: the first ``count`` initial conditions of the Monte Carlo set; ``period``: the
     nominal sampling period ``h``; ``max_*``: the upper end of each search; ``parameters``:
-    the plant parameters perturbed (``None``: every float parameter of the problem's
-    ``config()``, plus the actuator gain ``input_gain``); ``tolerance``: a bisection stops
-    when its bracket is narrower than this fraction of its lower end (one sample for the
-    delay); ``t_final``: the horizon of every simulation.
+    the plant parameters perturbed (``None``: :func:`perturbable_parameters`);
+    ``tolerance``: a bisection stops when its bracket is narrower than this fraction of its
+    lower end (one sample for the delay); ``t_final``: the horizon of every simulation;
+    ``rtol``, ``atol``: the integrator's tolerances there (a verdict at ``threshold`` does
+    not need the Monte Carlo test's).
     """
 
     config_path: ClassVar[str] = "eval.robustness"
@@ -72,6 +73,8 @@ class RobustnessSettings:
     tolerance: float = 0.05
     t_final: float = 40.0
     threshold: float = STABILITY_THRESHOLD
+    rtol: float = 1e-4
+    atol: float = 1e-6
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -90,10 +93,17 @@ class RobustnessSettings:
         require(self.max_delay >= self.period, self, "max_delay", "must be at least one period")
         require(0 < self.tolerance < 1, self, "tolerance", "must be in (0, 1)")
         require(self.noise_seed >= 0, self, "noise_seed", "must be non-negative")
+        require(self.rtol < 1, self, "rtol", "must be below 1")
 
     def simulation(self, base: SimulationSettings) -> SimulationSettings:
-        """``base`` with this search's horizon (and no loose stretch inside it)."""
-        return replace(base, t_final=self.t_final, loose_after=max(base.loose_after, self.t_final))
+        """``base`` with this search's horizon and tolerances (and no loose stretch)."""
+        return replace(
+            base,
+            t_final=self.t_final,
+            rtol=self.rtol,
+            atol=self.atol,
+            loose_after=max(base.loose_after, self.t_final),
+        )
 
 
 @dataclass
@@ -113,7 +123,8 @@ class Margins:
     searched: dict[str, float] = field(default_factory=dict)
 
     def metrics(self) -> dict[str, float]:
-        """Flat metrics, ``margin_*``, ``stabilisation_time_*``, ``linear_delay_margin``."""
+        """Flat metrics: ``margin_*``, ``stabilisation_time_*``, ``linear_delay_margin`` and the
+        number of simulations the searches took (the seconds are the report's)."""
         out = {
             "margin_delay": self.delay,
             "margin_period": self.period,
@@ -125,7 +136,7 @@ class Margins:
             stabilisation_time_median=self.stabilisation_median,
             stabilisation_time_worst=self.stabilisation_worst,
             linear_delay_margin=self.linear_delay,
-            seconds_robustness=self.seconds,
+            robustness_simulations=float(self.n_simulations),
         )
         return out
 
@@ -167,8 +178,21 @@ def perturbed_plant(
 
 
 def perturbable_parameters(problem: OptimalControlProblem) -> tuple[str, ...]:
-    """Every float parameter of the problem's ``config()``, and the actuator gain."""
-    names = [k for k, v in problem.config().items() if isinstance(v, float)]
+    """The float parameters of the problem's ``config()`` that ``f`` depends on (a bound such
+    as ``u_max`` acts through the controller, not the plant), and the actuator gain.
+
+    A parameter counts when a 10 % change of it changes ``f`` at five sampled states and
+    random controls."""
+    rng = np.random.default_rng(0)
+    x = problem.sample_initial_conditions(rng, 5)
+    u = rng.standard_normal((5, problem.n_controls))
+    nominal = problem.dynamics(x, u)
+    names = [
+        name
+        for name, value in problem.config().items()
+        if isinstance(value, float)
+        and not np.array_equal(perturbed_plant(problem, name, 0.1).dynamics(x, u), nominal)
+    ]
     return (*names, ACTUATOR_GAIN)
 
 

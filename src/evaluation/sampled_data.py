@@ -48,7 +48,7 @@ class SampledLoop:
     ``input_gain`` the actuator gain ``g``.
     """
 
-    config_path: ClassVar[str] = "eval.robustness.loop"
+    config_path: ClassVar[str] = "SampledLoop"
 
     period: float = 0.01
     delay: int = 0
@@ -124,28 +124,44 @@ class _HeldInputPlant:
         return out
 
 
-def _hold(
-    held: _HeldInputPlant,
-    t0: float,
-    z0: np.ndarray,
-    t1: float,
-    rtol: float,
-    atol: float,
-    max_steps: int,
-) -> tuple[np.ndarray, np.ndarray]:
-    """``z(t1)`` from ``z(t0) = z0`` for every row, and which rows the integrator finished."""
-    integrator = BatchedRadau(
-        held.rhs, held.jacobian, t0, z0, t1, rtol=rtol, atol=atol, max_steps=max_steps
-    )
-    z1, ok = z0.copy(), np.ones(z0.shape[0], dtype=bool)
-    while integrator.n_active:
-        accepted, failed = integrator.step()
-        st = integrator.state
-        arrived = accepted & (st.t >= t1)
-        z1[st.index[arrived | failed]] = st.y[arrived | failed]
-        ok[st.index[failed]] = False
-        integrator.remove(arrived | failed)
-    return z1, ok
+class _Holds:
+    """The plant over one sampling interval after another, every trajectory at once: one
+    :class:`BatchedRadau` restarted at each sample with the new held inputs, so that step
+    sizes and factorisations carry over (an interval that takes the last interval's step
+    costs no new factorisation)."""
+
+    def __init__(self, held: _HeldInputPlant, settings: SimulationSettings) -> None:
+        self.held, self.settings = held, settings
+        self.integrator: BatchedRadau | None = None
+
+    def advance(self, t0: float, t1: float, z: np.ndarray, running: np.ndarray) -> np.ndarray:
+        """Integrate the rows ``running`` of ``z`` (updated in place) from ``t0`` to ``t1``;
+        returns which of them the integrator failed on (to be stopped by the caller)."""
+        s = self.settings
+        if self.integrator is None:
+            self.integrator = BatchedRadau(
+                self.held.rhs, self.held.jacobian, t0, z[running], t1,
+                rtol=s.rtol, atol=s.atol, max_steps=s.max_steps, even_steps=True,
+            )  # fmt: skip
+        else:
+            integrator = self.integrator
+            integrator.remove(~np.isin(integrator.state.index, running))
+            integrator.restart(t1, z[integrator.state.index])
+        integrator = self.integrator
+        failed_rows, parked = [], []
+        while integrator.n_active:
+            accepted, failed = integrator.step()
+            st = integrator.state
+            # an equal step reused up to round-off may end a hair before t1
+            done = (accepted & (st.t >= t1 - 1e-9 * (t1 - t0))) | failed
+            z[st.index[done]] = st.y[done]
+            failed_rows.append(st.index[failed])
+            gone = integrator.take_out(done)
+            gone = gone.take(~failed[done])
+            gone.t[:] = t1
+            parked.append(gone)
+        integrator.put_back(parked)
+        return np.isin(running, np.concatenate(failed_rows))
 
 
 def _noise_scale(problem: OptimalControlProblem) -> float:
@@ -168,7 +184,8 @@ def simulate_sampled(
     """Run ``controller`` on ``plant`` as a sampled-data loop from every row of ``x0``.
 
     The integrator works at ``settings.rtol``/``atol`` throughout (the continuous simulator's
-    looser tolerances after ``loose_after`` are not used: every interval is short).
+    looser tolerances after ``loose_after`` are not used) and ``settings.max_steps`` counts
+    a trajectory's steps over the whole run.
     ``record`` keeps the sampled states ``(t_k, x_k)`` (all initial conditions, NaN once
     stopped).
     """
@@ -215,17 +232,17 @@ def simulate_sampled(
     n_samples = np.zeros(B, dtype=np.int64)
     running = np.arange(B)
     z[running, n + 1 :] = applied(buffer[0], running)
+    holds = _Holds(held, s)
     samples = [(0.0, x0.copy())] if record else None
     for k in range(n_intervals):
         t0, t1 = k * h, min((k + 1) * h, s.t_final)
         with np.errstate(all="ignore"):
-            z_next, ok = _hold(held, t0, z[running], t1, s.rtol, s.atol, s.max_steps)
-        z[running] = z_next
+            failed = holds.advance(t0, t1, z, running)
         n_samples[running] += 1
         x = z[running, :n]
         with np.errstate(all="ignore"):
             norm = plant.norm(x)
-        broken = ~ok | ~np.isfinite(z_next).all(axis=1)
+        broken = failed | ~np.isfinite(z[running]).all(axis=1)
         diverged = ~broken & ~(norm <= s.divergence_norm)
         status[running[broken]] = Status.FAILED
         status[running[diverged]] = Status.DIVERGED

@@ -1,4 +1,5 @@
-"""All four closed-loop tests of protocol §4 on one controller, timed, as one report."""
+"""All four closed-loop tests of protocol §4 on one controller, timed, as one report; with
+``EvaluationSpec.robustness``, the robustness margins of :mod:`src.evaluation.robustness` too."""
 
 from __future__ import annotations
 
@@ -17,6 +18,7 @@ from src.evaluation.monte_carlo import (
     monte_carlo_optimality,
     monte_carlo_stability,
 )
+from src.evaluation.robustness import Margins, RobustnessSettings, robustness_margins
 from src.evaluation.simulate import Simulation, SimulationSettings, simulate
 from src.evaluation.stability import LinearStability, linear_stability
 from src.models.base import Controller
@@ -27,7 +29,8 @@ from src.settings import check_fields, require
 @dataclass(frozen=True)
 class EvaluationSpec:
     """The evaluation sets (protocol §2, §4): a test set of ``test_ntraj`` trajectories and
-    the Monte Carlo set of ``mc_count`` initial conditions at ``‖x0 - x_f‖ = mc_radius``."""
+    the Monte Carlo set of ``mc_count`` initial conditions at ``‖x0 - x_f‖ = mc_radius``;
+    ``robustness``: the margins' search (``None``, the paper's protocol: no margins)."""
 
     config_path: ClassVar[str] = "eval"
 
@@ -37,6 +40,7 @@ class EvaluationSpec:
     mc_radius: float = 1.2
     mc_seed: int = 0
     simulation: SimulationSettings = field(default_factory=SimulationSettings)
+    robustness: RobustnessSettings | None = None
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -47,6 +51,8 @@ class EvaluationSpec:
         require(self.mc_seed >= 0, self, "mc_seed", "must be non-negative")
         if not isinstance(self.simulation, SimulationSettings):
             raise TypeError("EvaluationSpec.simulation must be SimulationSettings")
+        if not isinstance(self.robustness, RobustnessSettings | None):
+            raise TypeError("EvaluationSpec.robustness must be RobustnessSettings or None")
 
 
 @dataclass
@@ -59,6 +65,7 @@ class EvaluationReport:
     stability: MonteCarloStability
     optimality: MonteCarloOptimality
     seconds: dict[str, float] = field(default_factory=dict)
+    margins: Margins | None = None
 
     def metrics(self) -> dict[str, float]:
         """Flat scalar metrics, named for logging (NaN where a test does not apply)."""
@@ -77,6 +84,7 @@ class EvaluationReport:
             "mc_stable": float(mc.stable),
             "mean_percent_extra_cost": opt.mean,
             "median_percent_extra_cost": opt.median,
+            **(self.margins.metrics() if self.margins is not None else {}),
             **{f"seconds_{name}": value for name, value in self.seconds.items()},
         }
 
@@ -88,8 +96,10 @@ def evaluate(
     monte_carlo: MonteCarloSet,
     settings: SimulationSettings | None = None,
     record: bool = False,
+    robustness: RobustnessSettings | None = None,
 ) -> EvaluationReport:
-    """Test accuracy, linear stability, Monte Carlo stability and optimality of ``controller``.
+    """Test accuracy, linear stability, Monte Carlo stability and optimality of ``controller``,
+    and its robustness margins from the Monte Carlo set where ``robustness`` is given.
 
     ``record`` keeps the Monte Carlo trajectories (for plots).
     """
@@ -105,5 +115,9 @@ def evaluate(
     seconds["monte_carlo"] = time.perf_counter() - start
     stab = monte_carlo_stability(sim)
     opt = monte_carlo_optimality(sim, monte_carlo.V0, stab.stable)
+    margins = None
+    if robustness is not None:
+        margins = robustness_margins(problem, controller, monte_carlo.x0, robustness, settings)
+        seconds["robustness"] = margins.seconds
     seconds["total"] = float(np.sum(list(seconds.values())))
-    return EvaluationReport(acc, lin, sim, stab, opt, seconds)
+    return EvaluationReport(acc, lin, sim, stab, opt, seconds, margins)

@@ -181,7 +181,7 @@ def _execute(spec: TrialSpec, run: TrackedRun, runtime: TrialRuntime) -> dict[st
         spec, problem, lqr, train_set, runtime.models_dir, runtime.progress
     )
     run.log_tags({"model_reused": reused})
-    report = evaluate(problem, model, test_set, mc_set, ev.simulation)
+    report = evaluate(problem, model, test_set, mc_set, ev.simulation, robustness=ev.robustness)
     history = training.pop("loss_history")
     run.log_metric_history("train_loss", history)
     run.log_artifact(model_path, "model")

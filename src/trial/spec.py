@@ -71,9 +71,18 @@ class TrialSpec:
             "solver": self.solver.to_dict(),
         }
 
+    def evaluation_identity(self) -> dict[str, Any]:
+        """The evaluation's settings; without robustness margins (the paper's protocol) the
+        ``robustness`` entry is left out, so that the protocol's keys are what they were
+        before margins existed."""
+        evaluation = dataclasses.asdict(self.evaluation)
+        if evaluation["robustness"] is None:
+            del evaluation["robustness"]
+        return evaluation
+
     def identity(self) -> dict[str, Any]:
         """Everything the trial's metrics depend on."""
-        return {**self.model_identity(), "evaluation": dataclasses.asdict(self.evaluation)}
+        return {**self.model_identity(), "evaluation": self.evaluation_identity()}
 
     def model_key(self) -> str:
         return digest(self.model_identity())
@@ -85,4 +94,4 @@ class TrialSpec:
         """The run's params (nested; the tracker flattens them), named as the config's groups
         and their command-line overrides are (``eval.simulation.f_tol``). The identity, and
         so the key, names the evaluation ``evaluation``: renaming it would change every key."""
-        return {**self.model_identity(), "eval": dataclasses.asdict(self.evaluation)}
+        return {**self.model_identity(), "eval": self.evaluation_identity()}
