@@ -67,6 +67,14 @@ def test_infinite_metrics_read_back_infinite(tmp_path):
     assert table.loc[0, "worst_final_norm"] == math.inf
 
 
+def test_an_analysis_attaches_to_a_run_only_where_the_store_has_it(tmp_path):
+    tracker = _store_with_a_run(tmp_path / "mlflow.db")
+    (run,) = tracker.runs()
+    tracker.attach(run.info.run_id).log_metrics({"ultimate_bound/ratio": 0.5})
+    assert tracker.client.get_run(run.info.run_id).data.metrics["ultimate_bound/ratio"] == 0.5
+    assert tracker.attach("0" * 32) is None  # a record's run from another store
+
+
 def test_unknown_store_schemes_are_refused():
     with pytest.raises(
         ValueError, match=r"tracking\.uri: no MLflow tracking store for scheme 'foo'"

@@ -75,7 +75,7 @@ from src.models.io import load_controller
 from src.problems import make_problem
 from src.runtime import reuse_freed_memory
 from src.settings import SettingsError, check_known, check_value, setting_error
-from src.tracking import Tracker, tracking_from_config
+from src.tracking import TrackedRun, Tracker, tracking_from_config
 from src.tracking.records import read_records
 
 log = logging.getLogger("src.analysis.max_error")
@@ -250,13 +250,14 @@ def analyse(cfg: DictConfig) -> Path:
             errors = control_errors(controller, test_set)
             row = _identity(record) | model_row(errors, norms, bounds, theta)
             rows.append(row | {"settings": settings_key})
+            run = _model_run(tracker, record)
             if _searched(record, settings["search"]):
-                context = (problem, lqr, solver, bounds, theta, paths["cache_dir"], out, tracker)
+                context = (problem, lqr, solver, bounds, theta, paths["cache_dir"], out, run)
                 searches += _worst_case(record, controller, errors, norms, context, settings)
             if settings["curve_seed"] == record["params"]["seed"]:
-                _curves(record, row, errors, norms, test_set.traj, bounds, theta, out, tracker)
-            if tracker is not None and record.get("run_id"):
-                _log_to_run(tracker, record["run_id"], row)
+                _curves(record, row, errors, norms, test_set.traj, bounds, theta, out, run)
+            if run is not None:
+                _log_to_run(run, row)
             if (i + 1) % 20 == 0:
                 log.info("%d of %d models", i + 1, len(records))
     if missing:
@@ -296,7 +297,18 @@ def _identity(record: Mapping[str, Any]) -> dict[str, Any]:
     }
 
 
-def _curves(record, row, errors, norms, traj, bounds, theta, out, tracker) -> None:
+def _model_run(tracker: Tracker | None, record: Mapping[str, Any]) -> TrackedRun | None:
+    """The run of ``record``'s trial in the store, to log the analysis there; ``None`` where
+    there is no store or the record's run is not in it (the record came from another one)."""
+    if tracker is None or not record.get("run_id"):
+        return None
+    run = tracker.attach(record["run_id"])
+    if run is None:
+        log.info("%s: its run is not in this store, nothing logged there", record["name"])
+    return run
+
+
+def _curves(record, row, errors, norms, traj, bounds, theta, out, run) -> None:
     """The δ_N-against-N figure of one model at its best radius (the largest where none)."""
     radius = row["radius"] if np.isfinite(row["radius"]) else max(bounds)
     inside = norms <= radius
@@ -311,8 +323,8 @@ def _curves(record, row, errors, norms, traj, bounds, theta, out, tracker) -> No
         curves, bounds[radius].delta_plus(theta), radius, f"{record['name']}: δ_N by subsampling"
     )
     save_figure(figure, out / "convergence" / f"{record['name']}.png")
-    if tracker is not None and record.get("run_id"):
-        tracker.attach(record["run_id"]).log_figure(figure, "ultimate_bound/convergence.png")
+    if run is not None:
+        run.log_figure(figure, "ultimate_bound/convergence.png")
 
 
 def _searched(record: Mapping[str, Any], search: Mapping[str, Any]) -> bool:
@@ -329,7 +341,7 @@ def _worst_case(record, controller, errors, norms, context, settings) -> list[di
     (the records' Monte Carlo radius where null): the largest error along the optimal
     trajectories inside the ball, against ``δ_N`` there and ``δ⁺``; the closed loop from the
     worst initial condition found; the solved trajectories kept as a set in the cache."""
-    problem, lqr, solver, bounds, theta, cache_dir, out, tracker = context
+    problem, lqr, solver, bounds, theta, cache_dir, out, model_run = context
     search = settings["search"]
     p = record["params"]
     radius = search["radius"] or float(p["eval"]["mc_radius"])
@@ -374,11 +386,10 @@ def _worst_case(record, controller, errors, norms, context, settings) -> list[di
     title = f"{record['name']}: search against sampling, {search['budget']} solves each"
     figure = search_figure(runs, title)
     save_figure(figure, out / "search" / f"{record['name']}.png")
-    if tracker is not None and record.get("run_id"):
-        run = tracker.attach(record["run_id"])
+    if model_run is not None:
         found = pd.DataFrame(rows).groupby("method")["largest"].median()
-        run.log_metrics({f"worst_case/{method}_largest": v for method, v in found.items()})
-        run.log_figure(figure, "worst_case/search.png")
+        model_run.log_metrics({f"worst_case/{method}_largest": v for method, v in found.items()})
+        model_run.log_figure(figure, "worst_case/search.png")
     return rows
 
 
@@ -418,11 +429,11 @@ def _log_grid(n: int) -> np.ndarray:
     return np.unique(np.geomspace(1, n, 30).astype(int))
 
 
-def _log_to_run(tracker: Tracker, run_id: str, row: Mapping[str, Any]) -> None:
+def _log_to_run(run: TrackedRun, row: Mapping[str, Any]) -> None:
     names = ("delta_n", "delta_plus", "ratio", "epsilon_n", "probability", "radius")
     metrics = {f"ultimate_bound/{k}": float(row[k]) for k in names if k in row}
     metrics["ultimate_bound/conclusive"] = float(bool(row["conclusive"]))
-    tracker.attach(run_id).log_metrics(metrics)
+    run.log_metrics(metrics)
 
 
 def _write_csv(table: pd.DataFrame, path: Path) -> None:

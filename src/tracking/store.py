@@ -430,10 +430,17 @@ class Tracker:
             raise
         self.client.set_terminated(run.info.run_id, RunStatus.to_string(RunStatus.FINISHED))
 
-    def attach(self, run_id: str) -> TrackedRun:
+    def attach(self, run_id: str) -> TrackedRun | None:
         """An existing run (finished or not), to log more to it: an analysis of the run's
-        model logs its figures there."""
-        return TrackedRun(self.client, self.client.get_run(run_id), self._lock)
+        model logs its figures there. ``None`` where this store has no such run (a trial
+        record written beside another store)."""
+        try:
+            run = self.client.get_run(run_id)
+        except MlflowException as exc:
+            if exc.error_code == "RESOURCE_DOES_NOT_EXIST":
+                return None
+            raise
+        return TrackedRun(self.client, run, self._lock)
 
     def open_sweep(self, sweep_id: str, run_name: str, tags: Mapping[str, Any]) -> TrackedRun:
         """The parent run of sweep ``sweep_id``, marked running: the one a previous launch
