@@ -15,7 +15,8 @@ noise) or on the continuous simulator with a perturbed plant (parameters, actuat
   gain ``g = 1 ± δ``.
 
 Otherwise stable means every final norm below ``threshold`` (protocol §4.3). A margin equal to
-its search's upper end means "at least that"; 0 means the nominal case already fails. The
+its search's upper end means "at least that"; 0 means the nominal case already fails (the
+sampling period's search starts at the nominal period, which it reports then). The
 **stabilisation time** (until ``‖x - x_f‖`` stays below 1 % of ``‖x0 - x_f‖``, median and
 worst) comes from the ideal loop, and the **linear delay margin** at the closed-loop
 equilibrium from the linearisation's frequency response (:func:`linear_delay_margin`), to
@@ -24,6 +25,7 @@ compare with the nonlinear one.
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from collections.abc import Callable
@@ -109,7 +111,8 @@ class RobustnessSettings:
 @dataclass
 class Margins:
     """The margins of one controller (see the module docstring); ``parameters`` maps a
-    parameter's name to its ``(downward, upward)`` relative margins."""
+    parameter's name to its ``(downward, upward)`` relative margins, ``phases`` each
+    search's seconds."""
 
     delay: float
     period: float
@@ -121,6 +124,7 @@ class Margins:
     n_simulations: int
     seconds: float
     searched: dict[str, float] = field(default_factory=dict)
+    phases: dict[str, float] = field(default_factory=dict)
 
     def metrics(self) -> dict[str, float]:
         """Flat metrics: ``margin_*``, ``stabilisation_time_*``, ``linear_delay_margin`` and the
@@ -268,8 +272,20 @@ def robustness_margins(
     sim_settings = s.simulation(simulation or SimulationSettings())
     x0 = np.asarray(x0, dtype=float)[: s.count]
     start, n_sim = time.perf_counter(), 0
-    say = progress or (lambda _message: None)
+    phases: dict[str, float] = {}
+    phase_start = [time.perf_counter(), None]
 
+    def say(phase: str) -> None:
+        """Start timing ``phase`` (closing the one before) and tell ``progress``."""
+        now = time.perf_counter()
+        if phase_start[1] is not None:
+            phases[phase_start[1]] = now - phase_start[0]
+        phase_start[:] = [now, phase]
+        if progress is not None:
+            progress(phase)
+
+    # the nominal loop starts every search: each verdict is simulated once
+    @functools.cache
     def sampled_stable(loop: SampledLoop) -> bool:
         nonlocal n_sim
         n_sim += 1
@@ -278,9 +294,15 @@ def robustness_margins(
             return bool(np.all(run.tail_norm < s.noise_ball))
         return bool(np.all(run.final_norm < s.threshold))
 
-    def continuous_stable(plant: OptimalControlProblem, gain: float = 1.0) -> bool:
+    @functools.cache
+    def continuous_stable(parameter: str | None, deviation: float) -> bool:
         nonlocal n_sim
         n_sim += 1
+        gain = 1.0 + deviation if parameter == ACTUATOR_GAIN else 1.0
+        if parameter in (None, ACTUATOR_GAIN):
+            plant = problem
+        else:
+            plant = perturbed_plant(problem, parameter, deviation)
         loop = ClosedLoop(
             plant,
             lambda _t, x: gain * controller.control(x),
@@ -310,18 +332,17 @@ def robustness_margins(
         s.tolerance,
     )
     parameters = {}
+    upper = {-1: min(s.max_deviation, 0.99), 1: s.max_deviation}
     for name in s.parameters if s.parameters is not None else perturbable_parameters(problem):
         say(f"parameter {name}")
-        if name == ACTUATOR_GAIN:
 
-            def check(delta, sign):
-                return continuous_stable(problem, 1.0 + sign * delta)
-        else:
+        def check(delta: float, sign: int, name: str = name) -> bool:
+            return (
+                continuous_stable(None, 0.0)
+                if delta == 0
+                else continuous_stable(name, sign * delta)
+            )
 
-            def check(delta, sign, name=name):
-                return continuous_stable(perturbed_plant(problem, name, sign * delta))
-
-        upper = {-1: min(s.max_deviation, 0.99), 1: s.max_deviation}
         parameters[name] = tuple(
             largest_stable(lambda v, sign=sign: check(v, sign), 0.0, upper[sign], s.tolerance)
             for sign in (-1, 1)
@@ -342,6 +363,7 @@ def robustness_margins(
         if lin.converged
         else 0.0
     )
+    phases[phase_start[1]] = time.perf_counter() - phase_start[0]
     return Margins(
         delay=d * h,
         period=period,
@@ -351,6 +373,7 @@ def robustness_margins(
         stabilisation_worst=float(np.max(times)),
         linear_delay=float(linear),
         n_simulations=n_sim,
+        phases=phases,
         seconds=time.perf_counter() - start,
         searched={
             "delay": s.max_delay,
