@@ -171,13 +171,17 @@ MARGIN_LABELS = {
 }
 
 
+#: The problems' parameters as the paper writes them (others keep their names).
+PARAMETER_SYMBOLS = {"mu": "μ", "nu": "ν", "beta": "β", "input_gain": "the actuator gain"}
+
+
 def margin_label(column: str) -> str:
     """The axis label of a margin column."""
     if column in MARGIN_LABELS:
         return MARGIN_LABELS[column]
     name, direction = column.removeprefix("margin_").rsplit("_", 1)
     sign = "-" if direction == "down" else "+"
-    return f"largest stable relative deviation of {name} ({sign})"
+    return f"largest stable relative deviation of {PARAMETER_SYMBOLS.get(name, name)} ({sign})"
 
 
 def margin_figures(table: pd.DataFrame) -> dict[str, Figure]:
