@@ -59,6 +59,8 @@ def main() -> None:
             f"core: {margins.seconds:.1f} s, {margins.n_simulations} simulations; the Monte "
             f"Carlo test of the same: {baseline:.2f} s (ratio {margins.seconds / baseline:.0f}×)"
         )
+        for phase, seconds in margins.phases.items():
+            print(f"  {phase:44s} {seconds:7.1f} s")
         for metric, value in margins.metrics().items():
             print(f"  {metric:32s} {value:.4g}")
 
