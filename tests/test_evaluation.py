@@ -135,6 +135,50 @@ def test_batched_radau_solves_a_stiff_linear_system_to_its_tolerance():
     assert len(set(steps.values())) > 1  # the step sizes really are per trajectory
 
 
+def test_batched_radau_restarted_at_samples_with_equal_steps_is_the_same_solution():
+    """A sampled-data run's use of the integrator: restarted every 0.05 (once with the state
+    kept, so the exact solution is known), trajectories parked as they arrive, equal steps
+    per interval. It ends at exp(3M) y0 to tolerance, lands on every sample time, and reuses
+    its factorisations on most steps."""
+    rng = np.random.default_rng(1)
+    d = 4
+    Q, _ = np.linalg.qr(rng.standard_normal((d, d)))
+    M = Q @ np.diag(-np.logspace(-1, 1, d)) @ Q.T  # steps longer than a sample once settled
+    y0 = rng.standard_normal((3, d))
+    integ = BatchedRadau(
+        lambda t, y: y @ M.T,
+        lambda t, y: np.broadcast_to(M, (len(y), d, d)).copy(),
+        0.0, y0, 0.05, rtol=1e-7, atol=1e-10, even_steps=True,
+    )  # fmt: skip
+    factorised = 0
+    original = integ._factorize
+
+    def counting(which, h):
+        nonlocal factorised
+        factorised += int(np.sum(which))
+        original(which, h)
+
+    integ._factorize = counting
+    for k in range(60):
+        t1 = 0.05 * (k + 1)
+        if k:
+            integ.restart(t1, integ.state.y.copy())
+        parked = []
+        while integ.n_active:
+            accepted, failed = integ.step()
+            assert not failed.any()
+            arrived = accepted & (integ.state.t >= t1 - 1e-9 * 0.05)
+            parked.append(integ.take_out(arrived))
+        integ.put_back(parked)
+        np.testing.assert_allclose(integ.state.t, t1, rtol=1e-9)
+    order = np.argsort(integ.state.index)
+    exact = y0 @ expm(3.0 * M).T
+    assert np.max(_relative(integ.state.y[order], exact)) < 1e-6
+    assert factorised < 0.2 * integ.state.n_steps.sum()
+    with pytest.raises(ValueError, match="not after"):
+        integ.restart(2.9)
+
+
 # ---------------------------------------------------------- simulator against the reference
 @pytest.mark.slow
 @pytest.mark.parametrize("case", ["burgers16", "van_der_pol"])
