@@ -43,8 +43,9 @@ class SampledLoop:
     """How the controller is run: period ``h``, delay ``d`` samples, noise, disturbance, gain.
 
     ``noise`` is the scale ``σ`` of Gaussian measurement noise, ``E‖n_k‖² = σ²`` in the
-    problem's norm, drawn from ``noise_seed`` per sample (so a run is reproducible whatever
-    the batch); ``disturbance`` the additive actuator disturbance ``w`` (empty: none);
+    problem's norm, drawn from ``noise_seed`` and the sample's number, row by row (a run is
+    reproducible, and the first initial conditions of a set keep their noise in a smaller
+    batch); ``disturbance`` the additive actuator disturbance ``w`` (empty: none);
     ``input_gain`` the actuator gain ``g``.
     """
 
