@@ -39,7 +39,7 @@ from src.evaluation.closed_loop import ClosedLoop, FeedbackController
 from src.evaluation.monte_carlo import STABILITY_THRESHOLD
 from src.evaluation.sampled_data import SampledLoop, simulate_sampled
 from src.evaluation.simulate import SimulationSettings, simulate
-from src.evaluation.stability import linear_stability
+from src.evaluation.stability import LinearStability, linear_stability
 from src.problems import make_problem
 from src.problems.base import OptimalControlProblem
 from src.settings import check_fields, require
@@ -265,9 +265,11 @@ def robustness_margins(
     settings: RobustnessSettings | None = None,
     simulation: SimulationSettings | None = None,
     progress: Callable[[str], None] | None = None,
+    linear: LinearStability | None = None,
 ) -> Margins:
     """Every margin of ``controller`` from the initial conditions ``x0`` (the first
-    ``settings.count`` rows are used)."""
+    ``settings.count`` rows are used); ``linear``: the closed-loop equilibrium, where the
+    caller has already found it (:func:`~src.evaluation.stability.linear_stability`)."""
     s = settings or RobustnessSettings()
     sim_settings = s.simulation(simulation or SimulationSettings())
     x0 = np.asarray(x0, dtype=float)[: s.count]
@@ -351,7 +353,7 @@ def robustness_margins(
     ideal = ClosedLoop.feedback(problem, controller)
     times = stabilisation_times(ideal, x0, sim_settings)
     n_sim += 1
-    lin = linear_stability(problem, controller)
+    lin = linear if linear is not None else linear_stability(problem, controller)
     x_bar = lin.equilibrium[None]
     u_bar = controller.control(x_bar)
     linear = (

@@ -33,7 +33,7 @@ import numpy as np
 from src.evaluation.closed_loop import FeedbackController
 from src.evaluation.events import Status
 from src.evaluation.radau import BatchedRadau
-from src.evaluation.simulate import SimulationSettings
+from src.evaluation.simulate import SimulationSettings, final_norms, initial_states
 from src.problems.base import OptimalControlProblem
 from src.settings import check_fields, require
 
@@ -198,9 +198,7 @@ def simulate_sampled(
         raise ValueError(f"settle_fraction: must be in (0, 1), got {settle_fraction}")
     start = time.perf_counter()
     n, m = plant.n_states, plant.n_controls
-    x0 = np.array(x0, dtype=np.float64, ndmin=2)
-    if x0.ndim != 2 or x0.shape[1] != n or x0.shape[0] == 0 or not np.isfinite(x0).all():
-        raise ValueError(f"initial conditions must be finite, shape (N, {n}); got {x0.shape}")
+    x0 = initial_states(x0, n)
     w = np.zeros(m) if not loop.disturbance else np.asarray(loop.disturbance, dtype=float)
     if w.shape != (m,):
         raise ValueError(f"disturbance: must have {m} components, got {len(loop.disturbance)}")
@@ -280,9 +278,7 @@ def simulate_sampled(
             break
     t_stop[running] = s.t_final
     x_final = z[:, :n]
-    with np.errstate(all="ignore"):
-        final_norm = plant.norm(x_final)
-    final_norm = np.where(np.isfinite(final_norm), final_norm, np.inf)
+    final_norm = final_norms(plant, x_final)
     return SampledSimulation(
         x0=x0,
         x_final=x_final,

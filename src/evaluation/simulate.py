@@ -27,6 +27,7 @@ from scipy.integrate import solve_ivp
 from src.evaluation.closed_loop import ClosedLoop
 from src.evaluation.events import LeavesBall, Status, SteadyState, ivp_event
 from src.evaluation.radau import BatchedRadau
+from src.problems.base import OptimalControlProblem
 from src.settings import check_fields, require
 
 
@@ -116,16 +117,23 @@ class Simulation:
         return self.status == Status.DIVERGED
 
 
-def _initial_states(closed_loop: ClosedLoop, x0: np.ndarray) -> np.ndarray:
+def initial_states(x0: np.ndarray, n_states: int) -> np.ndarray:
+    """``x0`` as a float64 ``(N, n_states)`` array of finite initial conditions, ``N >= 1``."""
     x0 = np.array(x0, dtype=np.float64, ndmin=2)
-    if x0.ndim != 2 or x0.shape[1] != closed_loop.n_states or x0.shape[0] == 0:
+    if x0.ndim != 2 or x0.shape[1] != n_states or x0.shape[0] == 0:
         raise ValueError(
-            f"initial conditions must have shape (N, {closed_loop.n_states}) with N >= 1, "
-            f"got {x0.shape}"
+            f"initial conditions must have shape (N, {n_states}) with N >= 1, got {x0.shape}"
         )
     if not np.isfinite(x0).all():
         raise ValueError("initial conditions must be finite")
     return x0
+
+
+def final_norms(problem: OptimalControlProblem, x_final: np.ndarray) -> np.ndarray:
+    """``‖x - x_f‖`` of the final states, ``∞`` where it is not finite (a blown-up state)."""
+    with np.errstate(all="ignore"):
+        norm = problem.norm(x_final)
+    return np.where(np.isfinite(norm), norm, np.inf)
 
 
 def _locate(
@@ -181,7 +189,7 @@ def simulate(
     s = settings or SimulationSettings()
     leaves, steady = s.events()
     start = time.perf_counter()
-    x0 = _initial_states(closed_loop, x0)
+    x0 = initial_states(x0, closed_loop.n_states)
     n, B = closed_loop.n_states, x0.shape[0]
     z0 = np.hstack([x0, np.zeros((B, 1))])
     z_final, t_final = z0.copy(), np.zeros(B)
@@ -274,9 +282,7 @@ def _record_steps(records, integrator, idx, rows, points: int) -> None:
 def _result(closed_loop, x0, z_final, t_final, status, n_steps, seconds, records) -> Simulation:
     n = closed_loop.n_states
     x_final = z_final[:, :n]
-    with np.errstate(all="ignore"):
-        final_norm = closed_loop.problem.norm(x_final)
-    final_norm = np.where(np.isfinite(final_norm), final_norm, np.inf)
+    final_norm = final_norms(closed_loop.problem, x_final)
     trajectories = None
     if records is not None:
         trajectories = []
@@ -314,7 +320,7 @@ def simulate_reference(
     s = settings or SimulationSettings()
     leaves, steady = s.events()
     start = time.perf_counter()
-    x0 = _initial_states(closed_loop, x0)
+    x0 = initial_states(x0, closed_loop.n_states)
     n, B = closed_loop.n_states, x0.shape[0]
     z_final = np.hstack([x0, np.zeros((B, 1))])
     t_final = np.zeros(B)

@@ -117,7 +117,9 @@ def evaluate(
     opt = monte_carlo_optimality(sim, monte_carlo.V0, stab.stable)
     margins = None
     if robustness is not None:
-        margins = robustness_margins(problem, controller, monte_carlo.x0, robustness, settings)
+        margins = robustness_margins(
+            problem, controller, monte_carlo.x0, robustness, settings, linear=lin
+        )
         seconds["robustness"] = margins.seconds
     seconds["total"] = float(np.sum(list(seconds.values())))
     return EvaluationReport(acc, lin, sim, stab, opt, seconds, margins)
