@@ -123,7 +123,6 @@ class Margins:
     linear_delay: float
     n_simulations: int
     seconds: float
-    searched: dict[str, float] = field(default_factory=dict)
     phases: dict[str, float] = field(default_factory=dict)
 
     def metrics(self) -> dict[str, float]:
@@ -377,10 +376,4 @@ def robustness_margins(
         n_simulations=n_sim,
         phases=phases,
         seconds=time.perf_counter() - start,
-        searched={
-            "delay": s.max_delay,
-            "period": s.max_period,
-            "noise": s.max_noise,
-            "deviation": s.max_deviation,
-        },
     )
