@@ -14,26 +14,25 @@ from __future__ import annotations
 
 import argparse
 import time
-from pathlib import Path
 
 import numpy as np
-import yaml
 
+from src.config import compose_config
 from src.control import solve_lqr
 from src.evaluation.closed_loop import ClosedLoop
 from src.evaluation.robustness import RobustnessSettings, robustness_margins
 from src.evaluation.simulate import SimulationSettings, simulate
 from src.models import make_controller
 from src.problems import make_problem
+from src.run import spec_from_config
 from src.runtime import limited_threads, reuse_freed_memory
-
-EXPERIMENTS = Path(__file__).resolve().parents[1] / "conf" / "experiment"
 
 
 def experiment_settings(problem: str) -> RobustnessSettings:
-    """The robustness settings of ``conf/experiment/robustness_<problem>.yaml``."""
-    config = yaml.safe_load((EXPERIMENTS / f"robustness_{problem}.yaml").read_text())
-    return RobustnessSettings(**config["eval"]["robustness"])
+    """The robustness settings of ``experiment=robustness_<problem>``, composed as the CLI
+    composes them."""
+    config = compose_config("config", [f"experiment=robustness_{problem}"])
+    return spec_from_config(config).evaluation.robustness
 
 
 def main() -> None:
