@@ -9,7 +9,7 @@ import yaml
 
 from src.config import CONF_DIR, compose_config, solver_settings
 from src.data.dataset import DatasetSpec
-from src.problems import make_problem
+from src.problems import make_problem, problem_identity
 from src.run import spec_from_config
 
 OVERRIDES = ["problem=van_der_pol", "ntraj=3", "eval.test_ntraj=4", "eval.mc_count=4"]
@@ -62,3 +62,34 @@ def test_training_precision_and_tolerances_are_in_the_keys():
     for override in ("eval.simulation.rtol=1e-6", "eval.simulation.loose_after=150"):
         changed = keys(override)
         assert changed[0] != base[0] and changed[1] == base[1], override
+
+
+def test_the_committed_protocol_records_keep_their_keys():
+    """Every architecture's committed Burgers record (made before ``source_amplitude`` was a
+    parameter) is the trial its experiment composes today: an added parameter at the value
+    the problem had before it existed leaves every key as it was."""
+    records = Path(__file__).parents[1] / "experiments" / "burgers" / "trials"
+    for arch in ("v_nn", "u_qrnet", "lambda_jac_qrnet"):
+        path = next(records.glob(f"{arch}-burgers-n8-s1-*.json"))
+        overrides = ["experiment=paper_burgers", f"arch={arch}", "ntraj=8", "seed=1"]
+        spec = spec_from_config(compose_config("config", overrides))
+        assert spec.problem["source_amplitude"] == 25.0  # conf/problem/burgers.yaml has it
+        assert path.stem.endswith(spec.key())
+
+
+def test_an_added_parameter_is_in_the_keys_only_away_from_its_former_value():
+    def dataset_key(**params):
+        return DatasetSpec(
+            make_problem("burgers", **params), "train", 0, solver_settings("burgers")
+        ).digest
+
+    before = "b9b69939a2826965"  # the training sets' key before source_amplitude existed
+    assert dataset_key() == dataset_key(source_amplitude=25.0) == before
+    assert dataset_key(source_amplitude=30.0) != before
+    assert problem_identity(make_problem("burgers").config()) == {
+        "name": "burgers",
+        "n_states": 64,
+        "nu": 0.02,
+        "beta": 0.1,
+        "n_modes": 10,
+    }

@@ -11,11 +11,13 @@ from src.evaluation.robustness import (
     RobustnessSettings,
     largest_stable,
     linear_delay_margin,
+    perturbable_parameters,
     perturbed_plant,
     robustness_margins,
 )
 from src.evaluation.sampled_data import SampledLoop, _noise_scale, simulate_sampled
 from src.evaluation.simulate import SimulationSettings, simulate_reference
+from src.problems.burgers import Burgers
 from src.problems.van_der_pol import VanDerPol
 from src.runtime import limited_threads
 
@@ -193,6 +195,25 @@ def test_perturbed_plant_is_the_problem_built_with_the_parameter():
     assert plant.config() == {**nominal.config(), "mu": 2.2}
     with pytest.raises(ValueError, match="x_bounds"):
         perturbed_plant(nominal, "x_bounds", 0.1)
+
+
+def test_burgers_source_amplitude_is_a_parameter_of_the_plant():
+    """The source ``α`` scales with ``source_amplitude`` (25 in the paper), and the margins
+    search it as they search ``ν`` and ``β``."""
+    nominal = Burgers(n_states=16)
+    plant = perturbed_plant(nominal, "source_amplitude", -0.2)
+    np.testing.assert_allclose(plant.alpha, 0.8 * nominal.alpha, rtol=1e-15, atol=0)
+    assert plant.alpha.max() > 0 and plant.config()["source_amplitude"] == 20.0
+    x = nominal.sample_initial_conditions(np.random.default_rng(0), 3)
+    u = np.zeros((3, 2))
+    np.testing.assert_allclose(  # f is affine in α: the source term is all that changes
+        nominal.dynamics(x, u) - plant.dynamics(x, u),
+        0.2 * nominal.alpha * x * np.exp(-nominal.beta * x),
+        atol=1e-12,
+    )
+    assert perturbable_parameters(nominal) == ("nu", "beta", "source_amplitude", "input_gain")
+    with pytest.raises(ValueError, match="source_amplitude"):
+        Burgers(source_amplitude=-1.0)
 
 
 @pytest.mark.slow

@@ -35,6 +35,7 @@ from src.data.dataset import (
 )
 from src.data.generate import SolvedTrajectory, solve_many
 from src.data.store import ReadOnlyCache, TrajectoryStore, discard, folder_lock
+from src.problems import problem_identity
 from src.problems.base import OptimalControlProblem
 from src.provenance import code_version
 from src.settings import setting_error
@@ -164,7 +165,7 @@ def assemble(problem: OptimalControlProblem, solved: list[SolvedTrajectory]) -> 
     parts = [s.trajectory for s in solved]
     seconds = [s.seconds for s in solved]
     metadata = {
-        "problem": problem.config(),
+        "problem": problem_identity(problem.config()),
         "n_trajectories": len(parts),
         "n_points": int(sum(len(p) for p in parts)),
         "rejected": int(sum(s.rejected for s in solved)),

@@ -26,6 +26,7 @@ import numpy as np
 from src.data.solver import SolverSettings
 from src.files import atomic_write
 from src.keys import digest as key_digest
+from src.problems import problem_identity
 from src.problems.base import OptimalControlProblem
 from src.settings import setting_error
 
@@ -95,7 +96,7 @@ class DatasetSpec:
     def _build_key(self) -> dict[str, Any]:
         key = {
             "format_version": FORMAT_VERSION,
-            "problem": self.problem.config(),
+            "problem": problem_identity(self.problem.config()),
             "split": self.split,
             "seed": self.seed,
             "solver": self.solver.to_dict(),

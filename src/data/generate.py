@@ -22,6 +22,7 @@ from src.control.lqr import LQR
 from src.data.dataset import DatasetSpec
 from src.data.solver import SolverSettings, TrajectorySolver, make_solver
 from src.data.trajectory import BVPFailure, Trajectory
+from src.problems import problem_identity
 from src.problems.base import OptimalControlProblem
 from src.runtime import limited_threads, reuse_freed_memory
 
@@ -58,7 +59,7 @@ _SOLVERS: dict[tuple[str, SolverSettings], TrajectorySolver] = {}
 def _solver(problem: OptimalControlProblem, lqr: LQR, settings: SolverSettings) -> TrajectorySolver:
     """One solver per process and configuration: the direct method's NLP is built once.
     A problem is named by its config, as in the dataset key."""
-    key = (json.dumps(problem.config(), sort_keys=True), settings)
+    key = (json.dumps(problem_identity(problem.config()), sort_keys=True), settings)
     if key not in _SOLVERS:
         _SOLVERS[key] = make_solver(problem, lqr, settings)
     return _SOLVERS[key]

@@ -21,6 +21,7 @@ from src.files import atomic_write
 from src.models import make_controller
 from src.models.base import Controller
 from src.models.scaling import Scaling
+from src.problems import problem_identity
 from src.problems.base import OptimalControlProblem
 
 FORMAT_VERSION = 2
@@ -107,7 +108,7 @@ def load_controller_with_extra(
         raise CorruptModelFile(f"{path} is not a controller file of format {FORMAT_VERSION}")
     if payload.get("sha256") != content_digest(payload):
         raise CorruptModelFile(f"{path}: content does not match its checksum (corrupt file)")
-    if payload["problem"] != problem.config():
+    if problem_identity(payload["problem"]) != problem_identity(problem.config()):
         raise ValueError(
             f"{path} was saved for problem {payload['problem']}, not {problem.config()}"
         )

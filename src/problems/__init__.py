@@ -8,6 +8,7 @@ Adding a problem: write ``src/problems/<name>.py`` with a subclass of
 from __future__ import annotations
 
 import importlib
+from collections.abc import Mapping
 from typing import Any
 
 from src.problems.base import OptimalControlProblem
@@ -20,6 +21,21 @@ PROBLEMS: dict[str, str] = {
 }
 
 
+def _problem_class(name: str) -> type[OptimalControlProblem]:
+    module, cls = PROBLEMS[name].split(":")
+    return getattr(importlib.import_module(module), cls)
+
+
+def problem_identity(config: Mapping[str, Any]) -> dict[str, Any]:
+    """A problem's parameters (its ``config()`` or its settings) as every key names them:
+    without the parameters at their :attr:`~src.problems.base.OptimalControlProblem.
+    implicit_parameters` value, so that a parameter added later keeps the keys of what was
+    computed before it existed."""
+    name = config.get("name")
+    implicit = _problem_class(name).implicit_parameters if name in PROBLEMS else {}
+    return {k: v for k, v in config.items() if not (k in implicit and v == implicit[k])}
+
+
 def make_problem(name: str, **params: Any) -> OptimalControlProblem:
     """Build the problem registered as ``name`` with constructor ``params``, checked by name
     and type first; a bad parameter is a :class:`~src.settings.SettingsError` naming it
@@ -28,8 +44,7 @@ def make_problem(name: str, **params: Any) -> OptimalControlProblem:
         raise setting_error(
             "problem.name", f"unknown problem {name!r}; available: {', '.join(sorted(PROBLEMS))}"
         )
-    module, cls = PROBLEMS[name].split(":")
-    problem_cls = getattr(importlib.import_module(module), cls)
+    problem_cls = _problem_class(name)
     params = check_parameters(problem_cls, params, "problem")
     try:
         return problem_cls(**params)
@@ -39,4 +54,4 @@ def make_problem(name: str, **params: Any) -> OptimalControlProblem:
         raise SettingsError(f"problem.{exc}") from exc
 
 
-__all__ = ["PROBLEMS", "OptimalControlProblem", "make_problem"]
+__all__ = ["PROBLEMS", "OptimalControlProblem", "make_problem", "problem_identity"]

@@ -13,7 +13,7 @@ costates ``lam`` ``(N, n)``; Jacobians ``(N, rows, cols)``. Everything is float6
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -79,7 +79,13 @@ class OptimalControlProblem(ABC):
 
     @abstractmethod
     def config(self) -> dict[str, Any]:
-        """The parameters that define the problem (they key the dataset cache)."""
+        """The parameters that define the problem, every one (the keys use
+        :func:`~src.problems.problem_identity` of it)."""
+
+    #: Parameters added after keys had been made from :meth:`config`, each with the value the
+    #: problem had before it existed: at that value the keys leave it out, since what they
+    #: name is what was computed before (:func:`~src.problems.problem_identity`).
+    implicit_parameters: ClassVar[dict[str, Any]] = {}
 
     # ------------------------------------------------------------ optional overrides
     def norm(self, x: np.ndarray) -> np.ndarray:

@@ -12,7 +12,7 @@ tests can run on small grids.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -24,9 +24,9 @@ from src.problems.chebyshev import (
 )
 
 
-def _bump(xi: np.ndarray, lo: float, hi: float) -> np.ndarray:
-    """``25·|(ξ - lo)(ξ - hi)|`` on ``lo ≤ ξ ≤ hi``, zero elsewhere."""
-    return np.where((xi >= lo) & (xi <= hi), 25.0 * np.abs((xi - lo) * (xi - hi)), 0.0)
+def _bump(xi: np.ndarray, lo: float, hi: float, height: float = 25.0) -> np.ndarray:
+    """``height·|(ξ - lo)(ξ - hi)|`` on ``lo ≤ ξ ≤ hi``, zero elsewhere."""
+    return np.where((xi >= lo) & (xi <= hi), height * np.abs((xi - lo) * (xi - hi)), 0.0)
 
 
 class Burgers(OptimalControlProblem):
@@ -40,13 +40,23 @@ class Burgers(OptimalControlProblem):
         Viscosity ``ν`` and the source's decay rate ``β``.
     n_modes
         Number of sine modes of the initial-condition distribution.
+    source_amplitude
+        The factor of the destabilising source ``α(ξ) = source_amplitude·|(ξ + 1/5)(ξ - 1/5)|``
+        on ``|ξ| ≤ 1/5`` (25 in the paper), a parameter so that a plant with another source can
+        be built (model error, :mod:`src.evaluation.robustness`).
     """
 
     name = "burgers"
     n_controls = 2
+    implicit_parameters: ClassVar[dict[str, Any]] = {"source_amplitude": 25.0}
 
     def __init__(
-        self, n_states: int = 64, nu: float = 0.02, beta: float = 0.1, n_modes: int = 10
+        self,
+        n_states: int = 64,
+        nu: float = 0.02,
+        beta: float = 0.1,
+        n_modes: int = 10,
+        source_amplitude: float = 25.0,
     ) -> None:
         if int(n_states) < 2:
             raise ValueError(f"n_states: Burgers needs at least 2 nodes, got {n_states}")
@@ -54,16 +64,21 @@ class Burgers(OptimalControlProblem):
             raise ValueError(f"nu: the viscosity must be positive, got {nu}")
         if int(n_modes) < 1:
             raise ValueError(f"n_modes: must be at least 1, got {n_modes}")
+        if not 0 <= source_amplitude < np.inf:
+            raise ValueError(
+                f"source_amplitude: must be a finite non-negative number, got {source_amplitude}"
+            )
         self.n_states = n = int(n_states)
         self.nu = float(nu)
         self.beta = float(beta)
         self.n_modes = int(n_modes)
+        self.source_amplitude = float(source_amplitude)
         D_full = chebyshev_differentiation_matrix(n + 1)
         self.xi = chebyshev_nodes(n + 1)[1:-1]
         self.D = D_full[1:-1, 1:-1].copy()
         self.D2 = (D_full @ D_full)[1:-1, 1:-1].copy()
         self.weights = clenshaw_curtis_weights(n + 1)[1:-1].copy()
-        self.alpha = _bump(self.xi, -0.2, 0.2)
+        self.alpha = _bump(self.xi, -0.2, 0.2, self.source_amplitude)
         self.B = np.stack([_bump(self.xi, -0.8, -0.4), _bump(self.xi, 0.4, 0.8)], axis=1)
         self.R = 0.5 * np.eye(2)
         self.x_f = np.zeros(n)
@@ -77,6 +92,7 @@ class Burgers(OptimalControlProblem):
             "nu": self.nu,
             "beta": self.beta,
             "n_modes": self.n_modes,
+            "source_amplitude": self.source_amplitude,
         }
 
     def dynamics(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:

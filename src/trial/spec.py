@@ -17,6 +17,7 @@ from src.data.indirect import IndirectSettings
 from src.data.solver import SolverSettings
 from src.evaluation.suite import EvaluationSpec
 from src.keys import digest
+from src.problems import problem_identity
 from src.settings import SettingsError
 from src.training import TrainSettings
 
@@ -63,7 +64,7 @@ class TrialSpec:
         train = dataclasses.asdict(self.train)
         return {
             "version": TRIAL_VERSION,
-            "problem": self.problem,
+            "problem": problem_identity(self.problem),
             "arch": self.arch,
             "ntraj": int(self.ntraj),
             "seed": int(self.seed),
