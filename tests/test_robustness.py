@@ -183,6 +183,13 @@ def test_noise_is_scaled_in_the_problems_norm_and_reproducible():
 
     np.testing.assert_array_equal(run(3), run(3))
     np.testing.assert_array_equal(run(3, slice(0, 2)), run(3)[:2])  # a prefix keeps its noise
+    rows = np.array([3, 1])  # any subset keeps its noise when it names its rows
+    loop = SampledLoop(period=0.05, noise=0.05, noise_seed=3)
+    subset = simulate_sampled(plant, controller, x0[rows], loop, settings, rows=rows).x_final
+    np.testing.assert_array_equal(subset, run(3)[rows])
+    assert not np.allclose(
+        simulate_sampled(plant, controller, x0[rows], loop, settings).x_final, subset
+    )
     assert not np.allclose(run(3), run(4))
 
 

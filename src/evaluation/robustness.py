@@ -14,7 +14,9 @@ noise) or on the continuous simulator with a perturbed plant (parameters, actuat
   (``p(1 ± δ)``, the problem rebuilt with it, :func:`perturbed_plant`), and of the actuator
   gain ``g = 1 ± δ``.
 
-Otherwise stable means every final norm below ``threshold`` (protocol §4.3). A margin equal to
+Otherwise stable means every final norm below ``threshold`` (protocol §4.3). A verdict is the
+whole set's, but the initial condition that failed the latest failing verdict is simulated
+first, alone: where it fails again (the usual case past a margin) the other rows are not run. A margin equal to
 its search's upper end means "at least that"; 0 means the nominal case already fails (the
 sampling period's search starts at the nominal period, which it reports then). The
 **stabilisation time** (until ``‖x - x_f‖`` stays below 1 % of ``‖x0 - x_f‖``, median and
@@ -127,7 +129,8 @@ class Margins:
 
     def metrics(self) -> dict[str, float]:
         """Flat metrics: ``margin_*``, ``stabilisation_time_*``, ``linear_delay_margin`` and the
-        number of simulations the searches took (the seconds are the report's)."""
+        number of verdicts the searches took (``robustness_simulations``; the seconds are the
+        report's)."""
         out = {
             "margin_delay": self.delay,
             "margin_period": self.period,
@@ -285,20 +288,40 @@ def robustness_margins(
         if progress is not None:
             progress(phase)
 
+    witnesses: list[int] = []  # rows that failed a verdict, the latest first
+
+    def every_row_stable(scores: Callable[[np.ndarray], np.ndarray]) -> bool:
+        """Whether every initial condition passes, ``scores(rows)`` being the rows' final
+        norms over what passing allows (``< 1`` passes). The row that failed the latest
+        failing verdict is simulated first, alone: a failing case usually fails there too,
+        and one trajectory costs a fraction of the set (the verdict is the whole set's)."""
+        nonlocal n_sim
+        n_sim += 1
+        rows = np.arange(len(x0))
+        if witnesses:
+            if not scores(np.array(witnesses[:1]))[0] < 1:
+                return False
+            rows = np.delete(rows, witnesses[0])
+        score = scores(rows)
+        if not np.all(score < 1):
+            worst = int(rows[np.argmax(np.where(score < 1, -np.inf, score))])
+            witnesses[:] = [worst, *(w for w in witnesses if w != worst)]
+            return False
+        return True
+
     # the nominal loop starts every search: each verdict is simulated once
     @functools.cache
     def sampled_stable(loop: SampledLoop) -> bool:
-        nonlocal n_sim
-        n_sim += 1
-        run = simulate_sampled(problem, controller, x0, loop, sim_settings)
-        if loop.noise > 0:
-            return bool(np.all(run.tail_norm < s.noise_ball))
-        return bool(np.all(run.final_norm < s.threshold))
+        def scores(rows: np.ndarray) -> np.ndarray:
+            run = simulate_sampled(problem, controller, x0[rows], loop, sim_settings, rows=rows)
+            if loop.noise > 0:
+                return run.tail_norm / s.noise_ball
+            return run.final_norm / s.threshold
+
+        return every_row_stable(scores)
 
     @functools.cache
     def continuous_stable(parameter: str | None, deviation: float) -> bool:
-        nonlocal n_sim
-        n_sim += 1
         gain = 1.0 + deviation if parameter == ACTUATOR_GAIN else 1.0
         if parameter in (None, ACTUATOR_GAIN):
             plant = problem
@@ -309,7 +332,9 @@ def robustness_margins(
             lambda _t, x: gain * controller.control(x),
             lambda _t, x: gain * controller.control_jacobian(x),
         )
-        return bool(np.all(simulate(loop, x0, sim_settings).final_norm < s.threshold))
+        return every_row_stable(
+            lambda rows: simulate(loop, x0[rows], sim_settings).final_norm / s.threshold
+        )
 
     h = s.period
     nominal = SampledLoop(period=h, noise_seed=s.noise_seed)

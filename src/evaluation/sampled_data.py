@@ -181,6 +181,7 @@ def simulate_sampled(
     tail: float = 0.1,
     settle_fraction: float = 0.01,
     record: bool = False,
+    rows: np.ndarray | None = None,
 ) -> SampledSimulation:
     """Run ``controller`` on ``plant`` as a sampled-data loop from every row of ``x0``.
 
@@ -188,7 +189,8 @@ def simulate_sampled(
     looser tolerances after ``loose_after`` are not used) and ``settings.max_steps`` counts
     a trajectory's steps over the whole run.
     ``record`` keeps the sampled states ``(t_k, x_k)`` (all initial conditions, NaN once
-    stopped).
+    stopped). ``rows``: the numbers of ``x0``'s rows in a larger set, whose noise they get
+    (a subset run is then that set's run restricted to them); by default ``0 … len(x0) - 1``.
     """
     loop = loop or SampledLoop()
     s = settings or SimulationSettings()
@@ -203,6 +205,9 @@ def simulate_sampled(
     if w.shape != (m,):
         raise ValueError(f"disturbance: must have {m} components, got {len(loop.disturbance)}")
     B = x0.shape[0]
+    rows = np.arange(B) if rows is None else np.asarray(rows, dtype=np.int64)
+    if rows.shape != (B,) or (B and rows.min() < 0):
+        raise ValueError(f"rows: must be {B} non-negative row numbers, got {rows}")
     held = _HeldInputPlant(plant)
     h, d, g = loop.period, loop.delay, loop.input_gain
     noise_scale = loop.noise * _noise_scale(plant)
@@ -210,8 +215,8 @@ def simulate_sampled(
     def measure(k: int, x: np.ndarray) -> np.ndarray:
         if loop.noise == 0:
             return x
-        draw = np.random.default_rng([loop.noise_seed, k]).standard_normal((B, n))
-        return x + noise_scale * draw
+        draw = np.random.default_rng([loop.noise_seed, k]).standard_normal((rows.max() + 1, n))
+        return x + noise_scale * draw[rows]
 
     def applied(y: np.ndarray, rows: np.ndarray) -> np.ndarray:
         with np.errstate(all="ignore"):
