@@ -5,8 +5,10 @@ import shutil
 
 import pandas as pd
 import pytest
+import torch
 
 from src.evaluation import EvaluationSpec
+from src.provenance import environment
 from src.tracking import Tracker, TrackingSettings, results_table
 from src.tracking.records import (
     RecordError,
@@ -66,6 +68,8 @@ def test_a_finished_trial_writes_its_record(recorded):
         mc = record["monte_carlo"]
         assert len(mc["worst_x0"]) == 2 and "x0" not in mc
         assert mc["final_norm"][mc["worst_index"]] == max(mc["final_norm"])
+        assert record["environment"] == environment()  # the machine: it sets float32's bits
+        assert record["environment"]["cpu_capability"] == torch.backends.cpu.get_cpu_capability()
 
 
 def test_a_record_is_what_the_store_holds(recorded, tmp_path):

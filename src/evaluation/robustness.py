@@ -16,13 +16,13 @@ noise) or on the continuous simulator with a perturbed plant (parameters, actuat
 
 Otherwise stable means every final norm below ``threshold`` (protocol §4.3). A verdict is the
 whole set's, but the initial condition that failed the latest failing verdict is simulated
-first, alone: where it fails again (the usual case past a margin) the other rows are not run. A margin equal to
-its search's upper end means "at least that"; 0 means the nominal case already fails (the
-sampling period's search starts at the nominal period, which it reports then). The
-**stabilisation time** (until ``‖x - x_f‖`` stays below 1 % of ``‖x0 - x_f‖``, median and
-worst) comes from the ideal loop, and the **linear delay margin** at the closed-loop
-equilibrium from the linearisation's frequency response (:func:`linear_delay_margin`), to
-compare with the nonlinear one.
+first, alone: where it fails again (the usual case past a margin) the other rows are not run.
+A margin equal to its search's upper end means "at least that"; 0 means the nominal case
+already fails (the sampling period's search starts at the nominal period, which it reports
+then). The **stabilisation time** (until ``‖x - x_f‖`` stays below 1 % of ``‖x0 - x_f‖``,
+median and worst) comes from the ideal loop, and the **linear delay margin** at the
+closed-loop equilibrium from the linearisation's frequency response
+(:func:`linear_delay_margin`), to compare with the nonlinear one.
 """
 
 from __future__ import annotations

@@ -53,7 +53,8 @@ def record_path(directory: str | Path, name: str, key: str) -> Path:
 
 def make_record(result: Mapping[str, Any], run_id: str | None, code: Mapping[str, Any]) -> dict:
     """The record of a trial from its ``result.json`` content (:mod:`src.trial`), its run and
-    the code version it ran with (``{"commit", "dirty"}``)."""
+    the code version it ran with (``{"commit", "dirty"}``); the machine where the result names
+    it (``environment``, :func:`src.provenance.environment`; older results do not)."""
     mc = dict(result["monte_carlo"])
     x0 = mc.pop("x0", None)
     if x0 is not None and len(mc["final_norm"]):
@@ -67,6 +68,7 @@ def make_record(result: Mapping[str, Any], run_id: str | None, code: Mapping[str
         "key": result["key"],
         "run_id": run_id,
         "code": dict(code),
+        **({"environment": result["environment"]} if "environment" in result else {}),
         "params": result["params"],
         "metrics": result["metrics"],
         "training": training,

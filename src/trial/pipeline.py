@@ -26,7 +26,7 @@ from src.evaluation.figures import trial_figures
 from src.models import Controller
 from src.problems import make_problem
 from src.problems.base import OptimalControlProblem
-from src.provenance import code_version
+from src.provenance import code_version, environment
 from src.runtime import limited_threads
 from src.tracking import TrackedRun, Tracker, run_metrics
 from src.tracking.controller_model import save_controller_model
@@ -202,6 +202,7 @@ def _execute(spec: TrialSpec, run: TrackedRun, runtime: TrialRuntime) -> dict[st
         "name": spec.name,
         "key": spec.key(),
         "params": spec.params(),
+        "environment": environment(),
         "metrics": metrics,
         "training": training,
         "eigenvalues": _complex_pairs(report.linear.eigenvalues),
