@@ -1,0 +1,71 @@
+"""Two runs of the same trials, side by side: what a rerun on another machine reproduces.
+
+For every trial key found in both record folders (the same settings, so the same key), prints
+the relative test error, the stability verdicts, the mean extra cost, the iterations and the
+training seconds of each run, and then the verdicts that differ and the largest relative
+change of the error and the extra cost::
+
+    python benchmarks/reproduce.py experiments/burgers/reproduced/trials experiments/burgers/trials
+
+float32 training is bitwise reproducible on one machine (the same process twice gives the same
+loss to the last bit), but another processor's kernels round differently, and 2000 L-BFGS
+iterations carry those differences to a different model (README, "Reproducibility").
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+from src.tracking.records import read_records
+
+VERDICTS = ("locally_stable", "mc_stable")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("rerun", help="records folder of the rerun")
+    parser.add_argument("original", help="records folder holding the same keys")
+    args = parser.parse_args()
+    original = {r["key"]: r for r in read_records(args.original)}
+    pairs = [(r, original[r["key"]]) for r in read_records(args.rerun) if r["key"] in original]
+    if not pairs:
+        raise SystemExit("no trial key is in both folders")
+    print(
+        f"{'trial':30s} {'error':>15s} {'loc.':>5s} {'MC':>5s} {'extra cost %':>15s} "
+        f"{'iterations':>11s} {'seconds':>9s}"
+    )
+    changes, differing = {"error": [], "extra cost": []}, []
+    for new, old in sorted(pairs, key=lambda p: p[0]["name"]):
+        a, b = new["metrics"], old["metrics"]
+        print(
+            f"{new['name']:30s} {a['u_relative_mean_l2']:7.4f} {b['u_relative_mean_l2']:7.4f} "
+            f"{a['locally_stable']:.0f}/{b['locally_stable']:.0f}   "
+            f"{a['mc_stable']:.0f}/{b['mc_stable']:.0f}  "
+            f"{a['mean_percent_extra_cost']:7.3f} {b['mean_percent_extra_cost']:7.3f} "
+            f"{a['train_iterations']:5.0f}/{b['train_iterations']:<5.0f} "
+            f"{a['train_seconds']:4.0f}/{b['train_seconds']:<4.0f}"
+        )
+        differing += [f"{new['name']} {v}" for v in VERDICTS if a[v] != b[v]]
+        for label, metric in (
+            ("error", "u_relative_mean_l2"),
+            ("extra cost", "mean_percent_extra_cost"),
+        ):
+            if np.isfinite(a[metric]) and np.isfinite(b[metric]):
+                changes[label].append(abs(a[metric] - b[metric]) / abs(b[metric]))
+    print(
+        f"\n{len(pairs)} trials in both (rerun / original); verdicts that differ: "
+        f"{', '.join(differing) or 'none'}"
+    )
+    for label, values in changes.items():
+        print(
+            f"relative change of the {label}: median {np.median(values):.1%}, "
+            f"largest {np.max(values):.1%} ({len(values)} trials)"
+        )
+    machines = {str(r.get("environment")) for r, _ in pairs}
+    print(f"rerun's machine: {', '.join(sorted(machines))}")
+
+
+if __name__ == "__main__":
+    main()
