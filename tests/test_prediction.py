@@ -152,6 +152,28 @@ def test_the_command_judges_every_recorded_model(tmp_path):
         assert {"worst_case/search_largest", "worst_case/sampling_largest"} <= set(run.data.metrics)
     pd.testing.assert_frame_equal(results_table(tracker), trials)  # not columns of the table
 
+    # a run stopped after its first model: the rerun keeps that model's rows and its solves,
+    # and does the other
+    first, second = sorted(table["name"])
+    kept_first = {p: p.stat().st_mtime_ns for p in kept if first in str(p)}
+    kept_second = {p: p.stat().st_mtime_ns for p in kept if second in str(p)}
+    for name in ("prediction.csv", "search.csv"):
+        written = pd.read_csv(out / name)
+        written[written["name"] == first].to_csv(out / name, index=False)
+    resumed = subprocess.run(
+        [*command, *search], cwd=tmp_path, env=env, capture_output=True, text=True
+    )
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    assert {p: p.stat().st_mtime_ns for p in kept if first in str(p)} == kept_first
+    assert all(p.stat().st_mtime_ns > t for p, t in kept_second.items())  # solved again
+    pd.testing.assert_frame_equal(pd.read_csv(out / "prediction.csv"), table)
+    again_searched = pd.read_csv(out / "search.csv")
+    assert sorted(again_searched["name"]) == sorted(searched["name"])
+    pd.testing.assert_frame_equal(  # the kept model's rows, as they were
+        again_searched[again_searched["name"] == first].reset_index(drop=True),
+        searched[searched["name"] == first].reset_index(drop=True),
+    )
+
     # without the models and the store, the committed table is what is left: rows kept
     for model in (tmp_path / "models").iterdir():
         model.unlink()

@@ -22,11 +22,13 @@ under ``out_dir`` (default ``experiments/<problem>/ultimate_bound``):
   fails (:mod:`src.evaluation.worst_case`); ``search/<trial>.png``, the largest error against
   the solves. The solved trajectories are kept in the cache (``<problem>/worst_case/``).
 
-A model found neither on disk nor in the store keeps its row of an earlier
-``prediction.csv`` made with the same settings (a fresh clone re-aggregates from the committed
-table); one with neither is reported as missing. Where the store has the model's run, its
-figures are logged there too: the metrics ``ultimate_bound/*`` and ``worst_case/*`` (not
-columns of a results table, :data:`src.tracking.results.ANALYSIS_SEPARATOR`), the
+The rows of ``prediction.csv`` and ``search.csv`` are written as each model is done, and a
+model with rows made with the same settings keeps them: a rerun resumes where a stopped one
+left off, and a model found neither on disk nor in the store keeps its rows (a fresh clone
+re-aggregates from the committed tables); one with neither is reported as missing. Where the
+store has the model's run, its figures are logged there too: the metrics ``ultimate_bound/*``
+and ``worst_case/*`` (not columns of a results table,
+:data:`src.tracking.results.ANALYSIS_SEPARATOR`), the
 convergence and search figures.
 """
 
@@ -179,15 +181,22 @@ def _model_file(
     return files[0] if len(files) == 1 else None
 
 
-def _earlier_rows(path: Path, settings_key: str) -> dict[str, dict[str, Any]]:
-    """The rows of an earlier ``prediction.csv`` made with the same settings, by trial key."""
+def _earlier_rows(path: Path, settings_key: str) -> dict[str, list[dict[str, Any]]]:
+    """The rows of an earlier table (``prediction.csv``, ``search.csv``) made with the same
+    settings, by trial key."""
     if not path.exists():
         return {}
     table = pd.read_csv(path)
-    if "settings" not in table:
+    if "settings" not in table or "key" not in table:
         return {}
-    rows = table[table["settings"] == settings_key]
-    return {row["key"]: row.to_dict() for _, row in rows.iterrows()}
+    rows: dict[str, list[dict[str, Any]]] = {}
+    for _, row in table[table["settings"] == settings_key].iterrows():
+        rows.setdefault(row["key"], []).append(row.to_dict())
+    return rows
+
+
+def _rows(by_key: Mapping[str, list[dict[str, Any]]], keys: list[str]) -> pd.DataFrame:
+    return pd.DataFrame([row for key in keys for row in by_key.get(key, [])])
 
 
 def analyse(cfg: DictConfig) -> Path:
@@ -234,44 +243,51 @@ def analyse(cfg: DictConfig) -> Path:
 
     judged_by = {k: settings[k] for k in ("radii", "theta")}
     settings_key = digest({**judged_by, "test_set": test_set.metadata["key"], "samples": largest})
-    earlier = _earlier_rows(out / "prediction.csv", settings_key)
+    search_key = digest({"model_rows": settings_key, **settings["search"]})
+    # a model's rows are written as they come and kept by a rerun with the same settings
+    predicted = _earlier_rows(out / "prediction.csv", settings_key)
+    searched = _earlier_rows(out / "search.csv", search_key)
     norms = problem.norm(test_set.x)
-    rows, missing, searches = [], [], []
+    records = sorted(records, key=lambda r: r["name"])
+    keys, missing = [r["key"] for r in records], []
     with tempfile.TemporaryDirectory() as work:
-        for i, record in enumerate(sorted(records, key=lambda r: r["name"])):
+        for i, record in enumerate(records):
+            search = _searched(record, settings["search"])
+            if record["key"] in predicted and (not search or record["key"] in searched):
+                continue
             model_path = _model_file(record, paths["models_dir"], tracker, Path(work))
             if model_path is None:
-                if record["key"] in earlier:
-                    rows.append(earlier[record["key"]])
-                else:
-                    missing.append(record["name"])
+                missing.append(record["name"])
                 continue
             controller = load_controller(model_path, problem, record["params"]["arch"]["name"])
             errors = control_errors(controller, test_set)
             row = _identity(record) | model_row(errors, norms, bounds, theta)
-            rows.append(row | {"settings": settings_key})
             run = _model_run(tracker, record)
-            if _searched(record, settings["search"]):
+            if search:
                 context = (problem, lqr, solver, bounds, theta, paths["cache_dir"], out, run)
-                searches += _worst_case(record, controller, errors, norms, context, settings)
+                found = _worst_case(record, controller, errors, norms, context, settings)
+                searched[record["key"]] = [r | {"settings": search_key} for r in found]
+                _write_csv(_rows(searched, keys), out / "search.csv")
             if settings["curve_seed"] == record["params"]["seed"]:
                 _curves(record, row, errors, norms, test_set.traj, bounds, theta, out, run)
             if run is not None:
                 _log_to_run(run, row)
+            predicted[record["key"]] = [row | {"settings": settings_key}]
+            _write_csv(_rows(predicted, keys), out / "prediction.csv")
             if (i + 1) % 20 == 0:
                 log.info("%d of %d models", i + 1, len(records))
     if missing:
         log.warning("%d models found neither on disk nor in the store: %s", len(missing), missing)
-    table = pd.DataFrame(rows)
+    table = _rows(predicted, keys)
+    searches = _rows(searched, keys)
     summary = {**prediction_summary(table), "missing": missing, "theta": theta}
     _write_csv(table, out / "prediction.csv")
     atomic_write(out / "prediction.json", lambda f: f.write(json.dumps(summary, indent=2).encode()))
     figure = prediction_figure(table, f"{problem.name}: {len(table)} models, θ = {theta:g}")
     save_figure(figure, out / "fig_prediction.png")
-    if searches:
-        table_of_searches = pd.DataFrame(searches)
-        _write_csv(table_of_searches, out / "search.csv")
-        print(_search_summary(table_of_searches))
+    if len(searches):
+        _write_csv(searches, out / "search.csv")
+        print(_search_summary(searches))
     with pd.option_context("display.width", 120):
         print(table_of_bounds.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
     cells = summary["all"]
@@ -368,6 +384,7 @@ def _worst_case(record, controller, errors, norms, context, settings) -> list[di
             rows.append(
                 {
                     "name": record["name"],
+                    "key": record["key"],
                     "arch": p["arch"]["name"],
                     "ntraj": p["ntraj"],
                     "search_seed": seed,
