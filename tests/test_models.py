@@ -13,7 +13,7 @@ from src.models.mlp import MLP
 from src.models.value import InputGradient
 from src.problems import make_problem
 
-PROBLEMS = [("van_der_pol", {}), ("burgers", {"n_states": 8})]
+PROBLEMS = [("van_der_pol", {}), ("burgers", {"n_states": 8}), ("satellite", {})]
 EQUILIBRIUM = ["lambda_qrnet", "u_qrnet", "sqrnet", "lambda_jac_qrnet", "u_jac_qrnet"]
 
 

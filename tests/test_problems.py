@@ -5,7 +5,7 @@ from conftest import reference_costs
 
 from src.problems import PROBLEMS, make_problem
 
-CASES = [("burgers", {}), ("burgers", {"n_states": 8}), ("van_der_pol", {})]
+CASES = [("burgers", {}), ("burgers", {"n_states": 8}), ("van_der_pol", {}), ("satellite", {})]
 
 
 def _points(problem, rng, count=5):

@@ -58,15 +58,30 @@ class LQR:
 
 
 def solve_lqr(problem: OptimalControlProblem) -> LQR:
-    """Solve the continuous algebraic Riccati equation for ``problem``'s linearisation."""
+    """Solve the continuous algebraic Riccati equation for ``problem``'s linearisation.
+
+    Where the problem names :meth:`~src.problems.base.OptimalControlProblem.lqr_coordinates`
+    ``T``, the equation is solved for ``(TᵀAT, TᵀB, TᵀQT, R)`` and ``P = T P_r Tᵀ``,
+    ``K = K_r Tᵀ``: the left-out coordinates must neither drive the others nor be weighted
+    (``TᵀA(I - TTᵀ) = 0``, ``Q(I - TTᵀ) = 0``), so that ``P`` solves the full equation too
+    and ``A - BK`` keeps their modes as they are."""
     A, B, Q, R = problem.linearize()
+    T = problem.lqr_coordinates()
+    if T is None:
+        T = np.eye(A.shape[0])
+    left_out = np.eye(A.shape[0]) - T @ T.T
+    if not (np.allclose(T.T @ A @ left_out, 0.0) and np.allclose(Q @ left_out, 0.0)):
+        raise ValueError(
+            f"{problem.name}: the coordinates its LQR leaves out drive the others or are "
+            "weighted by the cost at x_f"
+        )
     try:
-        P = scipy.linalg.solve_continuous_are(A, B, Q, R)
+        P_r = scipy.linalg.solve_continuous_are(T.T @ A @ T, T.T @ B, T.T @ Q @ T, R)
     except (np.linalg.LinAlgError, ValueError) as exc:
         raise ValueError(
             f"no stabilising Riccati solution for {problem.name}: is (A, B) stabilisable "
             f"and (A, Q^1/2) detectable? ({exc})"
         ) from exc
-    P = 0.5 * (P + P.T)
+    P = T @ (0.5 * (P_r + P_r.T)) @ T.T
     K = np.linalg.solve(R, B.T @ P)
     return LQR(A=A, B=B, Q=Q, R=R, P=P, K=K, x_f=problem.x_f.copy(), u_f=problem.u_f.copy())

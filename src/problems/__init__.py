@@ -17,6 +17,7 @@ from src.settings import SettingsError, check_parameters, setting_error
 #: name -> "module:Class"; modules are imported on first use.
 PROBLEMS: dict[str, str] = {
     "burgers": "src.problems.burgers:Burgers",
+    "satellite": "src.problems.satellite:Satellite",
     "van_der_pol": "src.problems.van_der_pol:VanDerPol",
 }
 

@@ -113,6 +113,13 @@ class OptimalControlProblem(ABC):
         e = x0 - self.x_f
         return self.x_f + e * (radius / self.norm(x0))[:, None]
 
+    def lqr_coordinates(self) -> np.ndarray | None:
+        """Orthonormal columns ``T`` ``(n, r)`` spanning the coordinates the LQR is solved on,
+        or ``None`` (the default): all of them. A problem whose linearisation has a mode that
+        is neither stabilisable nor detectable (a constraint's normal direction, such as a
+        unit quaternion's scalar part) names the others (:func:`~src.control.solve_lqr`)."""
+        return None
+
     def dynamics_vjp(self, x: np.ndarray, u: np.ndarray, lam: np.ndarray) -> np.ndarray:
         """``(∂f/∂x)^T λ``, shape ``(N, n)``; override to avoid forming ``∂f/∂x``."""
         return np.einsum("nki,nk->ni", self.jac_x(x, u), lam)

@@ -1,0 +1,106 @@
+"""The satellite (a unit quaternion and body rates, three saturated torques): what it has that
+the other problems have not — a conserved quaternion norm, a sampler of rotations, and an LQR
+solved on the coordinates that are controllable and weighted. Its derivatives are checked
+against finite differences with the other problems' (tests/test_problems.py)."""
+
+import numpy as np
+import pytest
+import torch
+from scipy.spatial.transform import Rotation
+
+from src.control import solve_lqr
+from src.problems import make_problem
+from src.problems.satellite import Satellite
+
+
+@pytest.fixture
+def satellite():
+    return make_problem("satellite")
+
+
+def test_the_dynamics_keep_the_quaternion_norm(satellite, rng):
+    x = satellite.sample_initial_conditions(rng, 50)
+    x[:, :4] *= rng.uniform(0.5, 2.0, (50, 1))  # off the unit sphere too: ‖q‖ is a first integral
+    u = rng.uniform(-0.3, 0.3, (50, 3))
+    f = satellite.dynamics(x, u)
+    rate_of_norm = np.sum(x[:, :4] * f[:, :4], axis=1)  # ½ d‖(q0, q)‖²/dt
+    np.testing.assert_allclose(rate_of_norm, 0.0, atol=1e-16)
+
+
+def test_initial_conditions_are_the_rotations_of_their_euler_angles(satellite, rng):
+    coefficients = rng.uniform(
+        satellite.sampler_bounds()[:, 0], satellite.sampler_bounds()[:, 1], (20, 6)
+    )
+    x = satellite.from_coefficients(coefficients)
+    roll, pitch, yaw = coefficients[:, 0], coefficients[:, 1], coefficients[:, 2]
+    expected = Rotation.from_euler("ZYX", np.stack([yaw, pitch, roll], axis=1)).as_quat()
+    expected = np.hstack([expected[:, 3:], expected[:, :3]])  # scalar first
+    expected *= np.sign(expected[:, :1])
+    np.testing.assert_allclose(x[:, :4], expected, atol=1e-14)
+    np.testing.assert_array_equal(x[:, 4:], coefficients[:, 3:])
+    drawn = satellite.sample_initial_conditions(rng, 500)
+    np.testing.assert_allclose(np.linalg.norm(drawn[:, :4], axis=1), 1.0, atol=1e-15)
+    assert (drawn[:, 0] >= 0).all()
+    assert np.abs(drawn[:, 4:]).max() <= np.deg2rad(5.0)
+
+
+@pytest.mark.parametrize("radius", [0.6, 1.0, 1.5])
+def test_monte_carlo_states_follow_the_authors_distance_rule(satellite, rng, radius):
+    x = satellite.sample_at_norm(rng, 30, radius)
+    np.testing.assert_allclose(satellite.norm(x), radius, rtol=1e-14)
+    np.testing.assert_allclose(np.linalg.norm(x[:, :4], axis=1), 1.0, atol=1e-15)
+    rates = np.linalg.norm(x[:, 4:], axis=1)
+    np.testing.assert_allclose(rates, np.sqrt(max(radius**2 - 1, 0.0)), atol=1e-15)
+
+
+def test_lqr_is_solved_on_the_controllable_coordinates(satellite):
+    lqr = solve_lqr(satellite)
+    A, B, _, _ = satellite.linearize()
+    assert np.all(A[0] == 0) and np.all(A[:, 0] == 0) and np.all(B[0] == 0)  # q0 at x_f
+    np.testing.assert_allclose(lqr.riccati_residual(), 0.0, atol=1e-11)  # the full equation
+    assert np.all(lqr.P[0] == 0) and np.all(lqr.K[:, 0] == 0)
+    T = satellite.lqr_coordinates()
+    reduced = np.linalg.eigvals(T.T @ lqr.closed_loop_matrix @ T)
+    assert reduced.real.max() < 0  # the reduced closed loop is Hurwitz
+    full = np.sort_complex(np.linalg.eigvals(lqr.closed_loop_matrix))
+    np.testing.assert_allclose(  # and the full one keeps q0's mode at 0
+        full, np.sort_complex(np.append(reduced, 0.0)), atol=1e-12
+    )
+
+
+def test_coordinates_left_out_of_the_lqr_must_be_neither_driving_nor_weighted():
+    class DroppingARate(Satellite):
+        def lqr_coordinates(self):
+            return np.eye(7)[:, :6]  # leaves ω3 out: weighted by the cost
+
+    with pytest.raises(ValueError, match="leaves out"):
+        solve_lqr(DroppingARate())
+
+
+def test_bad_parameters_are_named():
+    with pytest.raises(ValueError, match="inertia"):
+        Satellite(inertia=((1.0, 2.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)))
+    with pytest.raises(ValueError, match="u_max"):
+        Satellite(u_max=0.0)
+
+
+@pytest.mark.parametrize("arch", ["u_qrnet", "lambda_qrnet", "u_nn", "qrnet"])
+def test_network_controls_stay_within_the_torque_bounds(satellite, rng, arch):
+    from src.models import Scaling, make_controller
+
+    x = satellite.sample_initial_conditions(rng, 200)
+    scaling = Scaling(
+        x_center=np.zeros(7),
+        x_half_range=np.ones(7),
+        lam_center=np.zeros(7),
+        lam_half_range=np.full(7, 50.0),  # large costates: u* saturates
+        u_center=np.zeros(3),
+        u_half_range=np.full(3, 0.3),
+        V_max=10.0,
+    )
+    model = make_controller(arch, satellite, solve_lqr(satellite), scaling, seed=1)
+    with torch.no_grad():  # large weights: outputs far past the bounds before σ or the clip
+        for parameter in model.parameters():
+            parameter.mul_(5.0)
+    u = model.control(x)
+    assert np.abs(u).max() <= 0.3 and np.abs(u).max() > 0.2  # bounded, and reaching them
