@@ -104,3 +104,32 @@ def test_network_controls_stay_within_the_torque_bounds(satellite, rng, arch):
             parameter.mul_(5.0)
     u = model.control(x)
     assert np.abs(u).max() <= 0.3 and np.abs(u).max() > 0.2  # bounded, and reaching them
+
+
+def test_the_chart_lifts_onto_the_sphere(satellite, rng):
+    from conftest import finite_difference_jacobian as fd
+
+    x = satellite.sample_at_norm(rng, 5, 0.7)
+    C = satellite.chart_coordinates()
+    for point in x:
+        lifted, jac = satellite.lift(C.T @ point)
+        np.testing.assert_allclose(lifted, point, atol=1e-15)  # q0 ≥ 0: the chart's hemisphere
+        numeric = fd(lambda zz: np.stack([satellite.lift(r)[0] for r in zz]), (C.T @ point)[None])
+        np.testing.assert_allclose(jac, numeric[0], rtol=1e-6, atol=1e-8)
+
+
+def test_local_stability_is_judged_on_the_sphere(satellite):
+    from src.evaluation.stability import linear_stability
+    from src.models import make_controller
+
+    lqr = solve_lqr(satellite)
+    controller = make_controller("lqr", satellite, lqr)
+    result = linear_stability(satellite, controller)
+    assert result.converged and result.stable and result.distance == 0.0
+    C = satellite.chart_coordinates()
+    expected = np.linalg.eigvals(C.T @ lqr.closed_loop_matrix @ C)
+    np.testing.assert_allclose(
+        np.sort_complex(result.eigenvalues), np.sort_complex(expected), atol=1e-12
+    )
+    # in all seven coordinates the conserved norm is an eigenvalue 0 for every controller
+    assert np.abs(np.linalg.eigvals(lqr.closed_loop_matrix)).min() < 1e-14

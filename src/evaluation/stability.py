@@ -3,6 +3,12 @@
 The equilibrium ``x̄`` of ``ẋ = f(x, û(x))`` is found by root finding from ``x_f`` with the
 exact closed-loop Jacobian ``𝒜 = f_x + f_u ∂û/∂x`` (`eq: general linearized closed loop
 model`); the controller is locally stable iff the search converged and ``𝒜(x̄)`` is Hurwitz.
+For a problem whose states live on a manifold (:meth:`~src.problems.base.
+OptimalControlProblem.chart_coordinates` ``C``, :meth:`~src.problems.base.
+OptimalControlProblem.lift` ``x(z)``), both are found in the chart, ``ż = Cᵀf(x(z), û(x(z)))``
+with the Jacobian ``Cᵀ𝒜 ∂x/∂z``: the equilibrium stays on the manifold, and the direction
+off it, along which the dynamics conserve the constraint (an eigenvalue 0 for every
+controller), is not part of the verdict.
 """
 
 from __future__ import annotations
@@ -50,20 +56,32 @@ def linear_stability(
     """
     closed_loop = ClosedLoop.feedback(problem, controller)
     t = np.zeros(1)
+    chart = problem.chart_coordinates()
 
-    def residual_and_jacobian(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return closed_loop.dynamics(t, x[None])[0], closed_loop.jacobian(t, x[None])[0]
+    def state(z: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        return (z, None) if chart is None else problem.lift(z)
 
+    def residual_and_jacobian(z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        x, dx_dz = state(z)
+        f, jac = closed_loop.dynamics(t, x[None])[0], closed_loop.jacobian(t, x[None])[0]
+        return (f, jac) if chart is None else (chart.T @ f, chart.T @ jac @ dx_dz)
+
+    z_f = problem.x_f if chart is None else chart.T @ problem.x_f
     with np.errstate(all="ignore"):
         try:
             sol = scipy.optimize.root(
-                residual_and_jacobian, problem.x_f, jac=True, method="hybr", options={"xtol": xtol}
+                residual_and_jacobian, z_f, jac=True, method="hybr", options={"xtol": xtol}
             )
-            x_bar, message = sol.x, str(sol.message)
+            z_bar, message = sol.x, str(sol.message)
         except (ValueError, np.linalg.LinAlgError, FloatingPointError) as exc:
-            x_bar, message = problem.x_f.copy(), f"root search failed: {exc}"
+            z_bar, message = z_f.copy(), f"root search failed: {exc}"
+        x_bar = state(z_bar)[0]
         finite = bool(np.isfinite(x_bar).all())
-        f_bar, jac = residual_and_jacobian(x_bar) if finite else (np.full(1, np.inf), None)
+        if finite:
+            f_bar = closed_loop.dynamics(t, x_bar[None])[0]
+            jac = residual_and_jacobian(z_bar)[1]
+        else:
+            f_bar, jac = np.full(1, np.inf), None
     residual = float(np.linalg.norm(f_bar)) if np.isfinite(f_bar).all() else np.inf
     converged = finite and residual <= residual_tol
     if jac is not None and np.isfinite(jac).all():
@@ -71,7 +89,7 @@ def linear_stability(
         eigenvalues = eigenvalues[np.argsort(-eigenvalues.real, kind="stable")]
         max_real = float(eigenvalues[0].real)
     else:
-        eigenvalues, max_real = np.full(problem.n_states, np.nan + 0j), np.nan
+        eigenvalues, max_real = np.full(z_f.size, np.nan + 0j), np.nan
     if not converged:
         message = f"no equilibrium found (residual {residual:.3g}): {message}"
     return LinearStability(

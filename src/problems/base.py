@@ -120,6 +120,18 @@ class OptimalControlProblem(ABC):
         unit quaternion's scalar part) names the others (:func:`~src.control.solve_lqr`)."""
         return None
 
+    def chart_coordinates(self) -> np.ndarray | None:
+        """Orthonormal columns ``C`` ``(n, r)`` whose coordinates ``z = Cᵀx`` chart the states
+        near ``x_f`` when the dynamics keep them on an ``r``-dimensional manifold (a unit
+        quaternion's sphere), with :meth:`lift` back to the state; ``None`` (the default): the
+        state is free. The closed-loop tests find equilibria and eigenvalues in the chart."""
+        return None
+
+    def lift(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The state ``x`` ``(n,)`` on the manifold with chart coordinates ``z`` ``(r,)``, and
+        ``∂x/∂z`` ``(n, r)``; only for a problem with :meth:`chart_coordinates`."""
+        raise NotImplementedError(f"{self.name} has no state manifold to lift to")
+
     def dynamics_vjp(self, x: np.ndarray, u: np.ndarray, lam: np.ndarray) -> np.ndarray:
         """``(∂f/∂x)^T λ``, shape ``(N, n)``; override to avoid forming ``∂f/∂x``."""
         return np.einsum("nki,nk->ni", self.jac_x(x, u), lam)

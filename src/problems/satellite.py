@@ -163,10 +163,24 @@ class Satellite(OptimalControlProblem):
         e = as_batch(x, 7, "x") - self.x_f
         return np.sqrt(np.sum(e[:, 1:] ** 2, axis=1))
 
-    def lqr_coordinates(self) -> np.ndarray:
-        """The coordinates ``(q, ω)`` (columns of the identity): the Riccati equation is
-        solved there, since ``q0`` is uncontrollable and unobserved at ``x_f``."""
+    def chart_coordinates(self) -> np.ndarray:
+        """The coordinates ``(q, ω)`` (columns of the identity): near ``x_f`` the unit sphere
+        is the graph ``q0 = √(1 - ‖q‖²)``."""
         return np.eye(7)[:, 1:]
+
+    def lift(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(√(1 - ‖q‖²), q, ω)`` and its Jacobian in ``(q, ω)``."""
+        z = np.asarray(z, dtype=float)
+        q = z[:3]
+        q0 = np.sqrt(max(1.0 - float(q @ q), 0.0))
+        jac = np.vstack([np.zeros((1, 6)), np.eye(6)])
+        jac[0, :3] = -q / q0 if q0 > 0 else np.nan
+        return np.concatenate([[q0], z]), jac
+
+    def lqr_coordinates(self) -> np.ndarray:
+        """The chart's coordinates ``(q, ω)``: the Riccati equation is solved there, since
+        ``q0``, the sphere's normal at ``x_f``, is uncontrollable and unobserved."""
+        return self.chart_coordinates()
 
     def sample_initial_conditions(self, rng: np.random.Generator, count: int) -> np.ndarray:
         """Euler angles (roll, pitch, yaw) uniform on ``[-π, π] × [-π/2, π/2] × [-π, π]`` as a
