@@ -133,3 +133,24 @@ def test_local_stability_is_judged_on_the_sphere(satellite):
     )
     # in all seven coordinates the conserved norm is an eigenvalue 0 for every controller
     assert np.abs(np.linalg.eigvals(lqr.closed_loop_matrix)).min() < 1e-14
+
+
+def test_optimal_trajectories_stay_on_the_sphere(satellite, tmp_path):
+    """Real BVP solves: every accepted trajectory passes the data checks with its states
+    projected back onto the unit sphere, the drift the collocation left recorded."""
+    from src.config import solver_settings
+    from src.data.cache import fetch
+    from src.data.checks import CONSTRAINT_TOL, trajectory_failures
+    from src.data.dataset import DatasetSpec
+    from src.data.store import TrajectoryStore
+
+    spec = DatasetSpec(satellite, "train", 0, solver_settings("satellite"))
+    data, _ = fetch(tmp_path, spec, 2, progress=False)
+    assert satellite.constraint_violation(data.x).max() <= 1e-8
+    stored = TrajectoryStore(
+        tmp_path / "satellite" / "train" / f"seed0-{spec.digest}" / "trajectories", satellite
+    )
+    for index in range(2):
+        trajectory = stored.load(index).trajectory
+        assert 0 < trajectory.info["constraint_drift"] <= CONSTRAINT_TOL
+        assert trajectory_failures(satellite, trajectory, trajectory.x[0], np.inf) == []

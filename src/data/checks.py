@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from src.data.trajectory import BVPFailure, Trajectory
@@ -9,6 +11,9 @@ from src.problems.base import OptimalControlProblem
 
 #: Relative agreement required between V(0) and the trapezoidal ∫L dt over the samples.
 QUADRATURE_TOL = 1e-3
+#: How far a solved trajectory's states may be off the problem's state manifold before they
+#: are projected onto it (the collocation conserves a first integral only to its tolerance).
+CONSTRAINT_TOL = 1e-6
 
 
 def reached_steady_state(
@@ -23,10 +28,16 @@ def reached_steady_state(
 def accept(
     problem: OptimalControlProblem, traj: Trajectory, x0: np.ndarray, J_lqr: float, cut_tol: float
 ) -> Trajectory:
-    """Raise :class:`BVPFailure` if ``traj`` fails a check, else return it cut at steady state."""
+    """Raise :class:`BVPFailure` if ``traj`` fails a check, else return it cut at steady state,
+    its states projected onto the problem's manifold where it has one (the drift they had,
+    ``info["constraint_drift"]``, within :data:`CONSTRAINT_TOL`)."""
     failures = trajectory_failures(problem, traj, x0, J_lqr)
     if failures:
         raise BVPFailure("; ".join(failures))
+    if problem.chart_coordinates() is not None:
+        drift = float(problem.constraint_violation(traj.x).max())
+        info = {**traj.info, "constraint_drift": drift}
+        traj = dataclasses.replace(traj, x=problem.project(traj.x), info=info)
     return traj.cut(problem.running_cost(traj.x, traj.u), cut_tol)
 
 
@@ -46,6 +57,7 @@ def trajectory_failures(
       equilibrium, on an infinite-horizon optimal trajectory);
     - ``V(0)`` within ``quadrature_tol`` (relative) of the trapezoidal ``∫ L dt``;
     - ``V(0) ≤ J_lqr (1 + lqr_slack)``: the optimum is no worse than LQR;
+    - the states within :data:`CONSTRAINT_TOL` of the problem's manifold, where it has one;
     - all values finite.
     """
     failures = []
@@ -69,4 +81,7 @@ def trajectory_failures(
         failures.append(f"V(0) = {traj.V[0]:.6g} but the trapezoidal ∫L dt = {integral:.6g}")
     if traj.V[0] > J_lqr * (1.0 + lqr_slack):
         failures.append(f"V(0) = {traj.V[0]:.6g} exceeds the LQR cost {J_lqr:.6g}")
+    drift = float(problem.constraint_violation(traj.x).max())
+    if drift > CONSTRAINT_TOL:
+        failures.append(f"the states leave the problem's manifold by {drift:.2e}")
     return failures

@@ -234,6 +234,7 @@ class DirectSolver:
             raise BVPFailure(f"no steady state reached by T={s.horizon:g}")
         traj = accept(p, traj, x0, J_lqr, s.cut_tol)
         traj.info = {
+            **traj.info,
             "horizon": s.horizon,
             "nodes": int(traj.t.size),
             "ipopt_iterations": int(stats["iter_count"]),

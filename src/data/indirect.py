@@ -243,6 +243,7 @@ class IndirectSolver:
         traj = Trajectory(t=t, x=x, lam=lam, u=p.optimal_control(x, lam), V=V, horizon=T)
         traj = accept(p, traj, x0, J_lqr, s.cut_tol)
         traj.info = {
+            **traj.info,
             "horizon": T,
             "nodes": int(t.size),
             "newton_iterations": int(newton),

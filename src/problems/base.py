@@ -132,6 +132,15 @@ class OptimalControlProblem(ABC):
         ``∂x/∂z`` ``(n, r)``; only for a problem with :meth:`chart_coordinates`."""
         raise NotImplementedError(f"{self.name} has no state manifold to lift to")
 
+    def constraint_violation(self, x: np.ndarray) -> np.ndarray:
+        """How far each state is off the manifold of :meth:`chart_coordinates`, ``(N,)``
+        (zero for a free state)."""
+        return np.zeros(as_batch(x, self.n_states, "x").shape[0])
+
+    def project(self, x: np.ndarray) -> np.ndarray:
+        """The states moved onto that manifold, ``(N, n)`` (a free state is left as it is)."""
+        return as_batch(x, self.n_states, "x")
+
     def dynamics_vjp(self, x: np.ndarray, u: np.ndarray, lam: np.ndarray) -> np.ndarray:
         """``(∂f/∂x)^T λ``, shape ``(N, n)``; override to avoid forming ``∂f/∂x``."""
         return np.einsum("nki,nk->ni", self.jac_x(x, u), lam)

@@ -177,6 +177,16 @@ class Satellite(OptimalControlProblem):
         jac[0, :3] = -q / q0 if q0 > 0 else np.nan
         return np.concatenate([[q0], z]), jac
 
+    def constraint_violation(self, x: np.ndarray) -> np.ndarray:
+        """``|‖(q0, q)‖ - 1|``."""
+        return np.abs(np.linalg.norm(as_batch(x, 7, "x")[:, :4], axis=1) - 1.0)
+
+    def project(self, x: np.ndarray) -> np.ndarray:
+        """The quaternion normalised, the rates as they are."""
+        x = as_batch(x, 7, "x").copy()
+        x[:, :4] /= np.linalg.norm(x[:, :4], axis=1, keepdims=True)
+        return x
+
     def lqr_coordinates(self) -> np.ndarray:
         """The chart's coordinates ``(q, ω)``: the Riccati equation is solved there, since
         ``q0``, the sphere's normal at ``x_f``, is uncontrollable and unobserved."""
