@@ -205,8 +205,8 @@ def simulate_sampled(
     if w.shape != (m,):
         raise ValueError(f"disturbance: must have {m} components, got {len(loop.disturbance)}")
     B = x0.shape[0]
-    rows = np.arange(B) if rows is None else np.asarray(rows, dtype=np.int64)
-    if rows.shape != (B,) or (B and rows.min() < 0):
+    numbers = np.arange(B) if rows is None else np.asarray(rows, dtype=np.int64)
+    if numbers.shape != (B,) or (B and numbers.min() < 0):
         raise ValueError(f"rows: must be {B} non-negative row numbers, got {rows}")
     held = _HeldInputPlant(plant)
     h, d, g = loop.period, loop.delay, loop.input_gain
@@ -215,8 +215,8 @@ def simulate_sampled(
     def measure(k: int, x: np.ndarray) -> np.ndarray:
         if loop.noise == 0:
             return x
-        draw = np.random.default_rng([loop.noise_seed, k]).standard_normal((rows.max() + 1, n))
-        return x + noise_scale * draw[rows]
+        draw = np.random.default_rng([loop.noise_seed, k]).standard_normal((numbers.max() + 1, n))
+        return x + noise_scale * draw[numbers]
 
     def applied(y: np.ndarray, rows: np.ndarray) -> np.ndarray:
         with np.errstate(all="ignore"):
