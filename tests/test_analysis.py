@@ -216,6 +216,17 @@ def test_the_cli_writes_tables_and_figures(store, tmp_path):
     assert other.returncode == 2
     assert "problem: no finished trials of 'van_der_pol'" in other.stderr
 
+    # the claims' thresholds are settings (tests/test_claims.py: what they decide), checked
+    bad = subprocess.run(
+        [*command[:-1], f"out_dir={tmp_path / 'bad'}", "claims.alpha=2"],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+    )
+    assert bad.returncode == 2 and "claims.alpha: must lie in (0, 1)" in bad.stderr
+    assert not (tmp_path / "bad").exists()
+
 
 def test_the_closed_loop_figure_draws_the_state_over_space_and_time():
     t = np.linspace(0.0, 2.0, 7)

@@ -39,14 +39,20 @@ from src.analysis import (
     training_time_figure,
     trial_statistics,
 )
-from src.analysis.claims import check_claims, claims_json, claims_markdown, protocol_notes
+from src.analysis.claims import (
+    ClaimSettings,
+    check_claims,
+    claims_json,
+    claims_markdown,
+    protocol_notes,
+)
 from src.analysis.closed_loop import example_source, keep_model, least_stable_run, replay
 from src.config import check_folder, check_paths, config_dict, exit_invalid, hydra_cli
 from src.evaluation.events import Status
 from src.files import atomic_write
 from src.problems import PROBLEMS
 from src.runtime import reuse_freed_memory
-from src.settings import SettingsError, check_known, setting_error
+from src.settings import SettingsError, check_known, setting_error, settings_from_dict
 from src.tracking import Tracker, TrackingSettings, flatten, tracking_from_config
 from src.tracking.results import trials_table
 from src.tracking.store import COMMAND_TAG, KIND_TAG
@@ -60,7 +66,7 @@ def _write_text(text: str, path: Path) -> None:
 
 
 #: The settings of ``conf/analysis.yaml``.
-SETTINGS = ("problem", "tracking", "paths", "out_dir")
+SETTINGS = ("problem", "tracking", "paths", "out_dir", "claims")
 
 
 def _store(tracking: TrackingSettings, records_dir: Path | None) -> Tracker | None:
@@ -86,6 +92,7 @@ def analyse(cfg: DictConfig) -> Path:
     problem = params["problem"].get("name")
     if problem not in PROBLEMS:
         raise setting_error("problem.name", f"unknown problem {problem!r}")
+    claim_settings = settings_from_dict(ClaimSettings, params["claims"])
     out = check_folder("out_dir", params["out_dir"])
     records_dir = check_paths(params, {"records_dir": False})["records_dir"]
     tracking = tracking_from_config(cfg)
@@ -100,7 +107,7 @@ def analyse(cfg: DictConfig) -> Path:
         raise SettingsError(f"problem: no finished trials of {problem!r} in {where}")
     stats = trial_statistics(table, "train_seconds")
     summary = architecture_summary(table)
-    claims = check_claims(table)
+    claims = check_claims(table, claim_settings)
     _write_text(table.to_csv(index=False), out / "results.csv")
     _write_text(stats.to_csv(index=False), out / "training_time.csv")
     _write_text(summary.to_csv(index=False), out / "summary.csv")

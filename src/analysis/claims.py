@@ -30,7 +30,7 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from enum import StrEnum
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import pandas as pd
@@ -56,7 +56,10 @@ class Verdict(StrEnum):
 
 @dataclass(frozen=True)
 class ClaimSettings:
-    """The thresholds of the checks (see the module docstring)."""
+    """The thresholds of the checks (see the module docstring); ``claims`` of
+    ``conf/analysis.yaml``."""
+
+    config_path: ClassVar[str] = "claims"
 
     min_trials: int = 10
     zero_factor: float = 10.0
