@@ -16,6 +16,7 @@ from src.analysis.claims import (
     claims_json,
     claims_markdown,
     complete_sizes,
+    protocol_notes,
 )
 from src.settings import SettingsError
 
@@ -249,3 +250,11 @@ def test_claims_over_every_network_wait_for_all_seven_architectures():
     verdicts = _verdicts(partial)
     assert verdicts["stable_networks_beat_lqr"] == Verdict.UNDECIDED
     assert verdicts["extra_cost_falls_with_error"] == Verdict.UNDECIDED
+
+
+def test_the_papers_test_set_is_named_only_for_its_problem():
+    table = paper_like().assign(n_test_points=70_491.0)
+    burgers = protocol_notes(table.assign(problem="burgers"))
+    assert any("the paper's: 66,060" in note for note in burgers)
+    satellite = protocol_notes(table.assign(problem="satellite"))
+    assert not any("66,060" in note for note in satellite)

@@ -454,7 +454,7 @@ def claims_json(claims: Sequence[Claim]) -> str:
     return json.dumps([clean(c.to_dict()) for c in claims], indent=2)
 
 
-#: The paper's test set (`sec: burgers description`).
+#: The paper's test set (`sec: burgers description`): 400 Burgers trajectories.
 PAPER_TEST_POINTS = 66_060
 
 
@@ -476,7 +476,8 @@ def protocol_notes(table: pd.DataFrame) -> list[str]:
             "stopped there); the paper's stops on the relative change of the loss, so the "
             "training times (output_models_train_faster) are those of capped runs"
         )
-    if "n_test_points" in table and table["n_test_points"].notna().any():
+    burgers = "problem" in table and set(table["problem"]) == {"burgers"}
+    if burgers and "n_test_points" in table and table["n_test_points"].notna().any():
         points = ", ".join(f"{int(p):,}" for p in sorted(set(table["n_test_points"].dropna())))
         notes.append(
             f"the test set's 400 trajectories have {points} points (the paper's: "
