@@ -114,11 +114,12 @@ class OptimalControlProblem(ABC):
         return self.x_f + e * (radius / self.norm(x0))[:, None]
 
     def lqr_coordinates(self) -> np.ndarray | None:
-        """Orthonormal columns ``T`` ``(n, r)`` spanning the coordinates the LQR is solved on,
-        or ``None`` (the default): all of them. A problem whose linearisation has a mode that
-        is neither stabilisable nor detectable (a constraint's normal direction, such as a
-        unit quaternion's scalar part) names the others (:func:`~src.control.solve_lqr`)."""
-        return None
+        """Orthonormal columns ``T`` ``(n, r)`` spanning the coordinates the LQR is solved on
+        (:func:`~src.control.solve_lqr`), or ``None``: all of them. By default those of
+        :meth:`chart_coordinates`: the normal of a state manifold (a unit quaternion's scalar
+        part) is a mode neither stabilisable nor detectable. A problem with another such
+        mode names the coordinates without it."""
+        return self.chart_coordinates()
 
     def chart_coordinates(self) -> np.ndarray | None:
         """Orthonormal columns ``C`` ``(n, r)`` whose coordinates ``z = Cᵀx`` chart the states

@@ -10,7 +10,7 @@ The state is the attitude quaternion, scalar first, and the body rates,
 ``x_f = (1, 0, …, 0)``. The dynamics keep ``‖(q0, q)‖`` constant, so the state stays on the
 unit sphere it starts on; at ``x_f`` the scalar part ``q0`` is neither controllable nor seen
 by the cost (its row and column of the linearisation vanish), which is why the LQR is solved
-on :meth:`Satellite.lqr_coordinates`, the six coordinates ``(q, ω)``.
+on the chart's six coordinates ``(q, ω)`` (:meth:`Satellite.chart_coordinates`).
 """
 
 from __future__ import annotations
@@ -187,17 +187,11 @@ class Satellite(OptimalControlProblem):
         x[:, :4] /= np.linalg.norm(x[:, :4], axis=1, keepdims=True)
         return x
 
-    def lqr_coordinates(self) -> np.ndarray:
-        """The chart's coordinates ``(q, ω)``: the Riccati equation is solved there, since
-        ``q0``, the sphere's normal at ``x_f``, is uncontrollable and unobserved."""
-        return self.chart_coordinates()
-
     def sample_initial_conditions(self, rng: np.random.Generator, count: int) -> np.ndarray:
         """Euler angles (roll, pitch, yaw) uniform on ``[-π, π] × [-π/2, π/2] × [-π, π]`` as a
         unit quaternion with ``q0 ≥ 0``; rates uniform in ``±max_rate_deg`` °/s per axis."""
-        return self.from_coefficients(
-            rng.uniform(self.sampler_bounds()[:, 0], self.sampler_bounds()[:, 1], (count, 6))
-        )
+        bounds = self.sampler_bounds()
+        return self.from_coefficients(rng.uniform(bounds[:, 0], bounds[:, 1], (count, 6)))
 
     def sampler_bounds(self) -> np.ndarray:
         """The three Euler angles, then the three rates (rad/s)."""
