@@ -17,7 +17,8 @@ search:                                 # the worst-case error search (src/evalu
   budget: 0            # open-loop solves per search and per sampling (0: no search)
   seeds: [0, 1, 2]     # the optimiser's and the sampler's seeds
   sizes: [8, 128]      # the models searched: these training-set sizes ...
-  model_seed: 0        # ... of this seed, every architecture
+  model_seed: 0        # ... of this seed ...
+  archs: null          # ... and these architectures (null: every one)
   radius: null         # the sphere ‖x0 - x_f‖ = r searched; null: the Monte Carlo radius
 out_dir: experiments/${problem.name}/ultimate_bound
 paths:

@@ -9,18 +9,22 @@ import sys
 import numpy as np
 import pandas as pd
 import pytest
+import torch
 from conftest import small_trial_spec
 
+from src.analysis.max_error import _searched, _settings
 from src.analysis.ultimate_bound import model_row, prediction_summary
 from src.data.cache import fetch
 from src.data.dataset import DatasetSpec, load_dataset
 from src.data.indirect import IndirectSettings
 from src.evaluation.ultimate_bound import UltimateBound
-from src.models.io import load_controller
+from src.models.io import load_controller, load_controller_with_extra, save_controller
 from src.problems import make_problem
+from src.settings import SettingsError
 from src.tracking import Tracker, TrackingSettings
 from src.tracking.results import results_table
 from src.trial import TrialRuntime, run_trial
+from src.trial.model_store import is_recorded_model
 
 
 def _bound(radius: float, k3: float) -> UltimateBound:
@@ -73,6 +77,35 @@ def test_the_summary_counts_the_four_cells():
         "inconclusive_unstable": 1,
     }
     assert summary["by_arch"]["a"]["conclusive_unstable"] == 1
+
+
+def _search_settings(**search):
+    base = {"budget": 5, "seeds": [0], "sizes": [8], "model_seed": 0, "archs": None}
+    params = {"radii": [1.0], "theta": 0.5, "curve_seed": None}
+    return _settings({**params, "search": {**base, "radius": None, **search}})
+
+
+def test_the_search_takes_the_chosen_sizes_seed_and_architectures():
+    def record(arch: str, ntraj: int = 8, seed: int = 0) -> dict:
+        return {"params": {"arch": {"name": arch}, "ntraj": ntraj, "seed": seed}}
+
+    every = _search_settings()["search"]
+    assert _searched(record("u_nn"), every) and _searched(record("v_nn"), every)
+    assert not _searched(record("u_nn", ntraj=16), every)
+    assert not _searched(record("u_nn", seed=1), every)
+    chosen = _search_settings(archs=["u_qrnet"])["search"]
+    assert _searched(record("u_qrnet"), chosen) and not _searched(record("u_nn"), chosen)
+    assert not _searched(record("u_qrnet"), _search_settings(budget=0)["search"])
+    with pytest.raises(SettingsError, match=r"search\.archs"):
+        _search_settings(archs="u_qrnet")
+
+
+def test_a_retrained_model_is_not_the_recorded_one():
+    training = {"iterations": 30, "evaluations": 34, "initial_loss": 1.5, "final_loss": 2e-3}
+    assert is_recorded_model({"training": {**training, "seconds": 9.0}}, training)
+    assert not is_recorded_model({"training": {**training, "final_loss": 2.0001e-3}}, training)
+    assert not is_recorded_model({"training": {**training, "iterations": 31}}, training)
+    assert not is_recorded_model({}, training)
 
 
 @pytest.mark.slow
@@ -173,6 +206,24 @@ def test_the_command_judges_every_recorded_model(tmp_path):
         again_searched[again_searched["name"] == first].reset_index(drop=True),
         searched[searched["name"] == first].reset_index(drop=True),
     )
+
+    # a retraining of the first model's key (another machine's rounding) is another model:
+    # its record's verdict is not about it, so it gets no row and is reported
+    committed = (out / "prediction.csv").read_bytes()
+    (path,) = (tmp_path / "models").glob(f"{first}-*.pt")
+    model, extra = load_controller_with_extra(path, problem)
+    with torch.no_grad():
+        for weight in model.parameters():
+            weight.add_(1e-3)
+    extra["training"]["final_loss"] *= 1.01
+    save_controller(model, path, extra)
+    written = pd.read_csv(out / "prediction.csv")
+    written[written["name"] != first].to_csv(out / "prediction.csv", index=False)
+    paired = subprocess.run(command, cwd=tmp_path, env=env, capture_output=True, text=True)
+    assert paired.returncode == 0, paired.stderr[-3000:]
+    assert list(pd.read_csv(out / "prediction.csv")["name"]) == [second]
+    assert json.loads((out / "prediction.json").read_text())["retrained"] == [first]
+    (out / "prediction.csv").write_bytes(committed)
 
     # without the models and the store, the committed table is what is left: rows kept
     for model in (tmp_path / "models").iterdir():

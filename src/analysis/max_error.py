@@ -15,20 +15,23 @@ under ``out_dir`` (default ``experiments/<problem>/ultimate_bound``):
   ``fig_prediction.png``: ``δ_N / δ⁺`` against the worst final norm;
 - ``convergence/<trial>.png`` for the models of seed ``curve_seed``: ``δ_N`` against ``N``
   (points, and whole trajectories, resampled), at the radius of their best ratio;
-- with ``search.budget`` solves (0: none), for the models of sizes ``search.sizes`` and seed
-  ``search.model_seed``: ``search.csv``, the largest error found along optimal trajectories
-  from the sphere by differential evolution and by sampling at the same budget, per seed,
-  beside ``δ_N`` and ``δ⁺`` there, and whether the closed loop from the worst point found
-  fails (:mod:`src.evaluation.worst_case`); ``search/<trial>.png``, the largest error against
-  the solves. The solved trajectories are kept in the cache (``<problem>/worst_case/``).
+- with ``search.budget`` solves (0: none), for the models of sizes ``search.sizes``, seed
+  ``search.model_seed`` and architectures ``search.archs`` (null: all): ``search.csv``, the
+  largest error found along optimal trajectories from the sphere by differential evolution
+  and by sampling at the same budget, per seed, beside ``δ_N`` and ``δ⁺`` there, and whether
+  the closed loop from the worst point found fails (:mod:`src.evaluation.worst_case`);
+  ``search/<trial>.png``, the largest error against the solves. The solved trajectories are
+  kept in the cache (``<problem>/worst_case/``).
 
 The rows of ``prediction.csv`` and ``search.csv`` are written as each model is done, and a
 model with rows made with the same settings keeps them: a rerun resumes where a stopped one
 left off, and a model found neither on disk nor in the store keeps its rows (a fresh clone
-re-aggregates from the committed tables); one with neither is reported as missing. Where the
-store has the model's run, its figures are logged there too: the metrics ``ultimate_bound/*``
-and ``worst_case/*`` (not columns of a results table,
-:data:`src.tracking.results.ANALYSIS_SEPARATOR`), the
+re-aggregates from the committed tables); one with neither is reported as missing. A model
+file is paired with a record only if it is the model the record judged: a retraining of the
+same key (on another machine) is another model, reported as retrained and left out
+(:func:`src.trial.model_store.is_recorded_model`). Where the store has the model's run, its
+figures are logged there too: the metrics ``ultimate_bound/*`` and ``worst_case/*`` (not
+columns of a results table, :data:`src.tracking.results.ANALYSIS_SEPARATOR`), the
 convergence and search figures.
 """
 
@@ -73,18 +76,21 @@ from src.evaluation.worst_case import sample, solve_and_score
 from src.evaluation.worst_case import search as worst_case_search
 from src.files import atomic_write
 from src.keys import digest
-from src.models.io import load_controller
+from src.models.io import load_controller_with_extra
 from src.problems import make_problem
 from src.runtime import reuse_freed_memory
 from src.settings import SettingsError, check_known, check_value, setting_error
 from src.tracking import TrackedRun, Tracker, tracking_from_config
 from src.tracking.records import read_records
+from src.trial.model_store import is_recorded_model
 
 log = logging.getLogger("src.analysis.max_error")
 
 #: The settings of ``conf/max_error.yaml``.
 SETTINGS = ("problem", "tracking", "paths", "radii", "theta", "curve_seed", "search", "out_dir")
-SEARCH_SETTINGS = ("budget", "seeds", "sizes", "model_seed", "radius")
+SEARCH_SETTINGS = ("budget", "seeds", "sizes", "model_seed", "archs", "radius")
+#: The search settings that decide a searched model's rows (the rest choose the models).
+SEARCH_METHOD = ("budget", "seeds", "radius")
 #: The sweep's settings an experiment brings beside its problem and records folder, not read
 #: here: the records name the problem's parameters, the solver and the test set.
 EXPERIMENT_SETTINGS = ("eval", "train", "progress", "n_jobs", "threads")
@@ -112,6 +118,7 @@ def _settings(params: Mapping[str, Any]) -> dict[str, Any]:
     seeds = check_value(search["seeds"], list[int], "search.seeds")
     sizes = check_value(search["sizes"], list[int], "search.sizes")
     model_seed = check_value(search["model_seed"], int, "search.model_seed")
+    archs = check_value(search["archs"], list[str] | None, "search.archs")
     search_radius = check_value(search["radius"], float | None, "search.radius")
     if search_radius is not None and search_radius <= 0:
         raise setting_error("search.radius", f"must be positive or null, got {search_radius}")
@@ -126,6 +133,7 @@ def _settings(params: Mapping[str, Any]) -> dict[str, Any]:
             "seeds": seeds,
             "sizes": sizes,
             "model_seed": model_seed,
+            "archs": archs,
             "radius": search_radius,
         },
     }
@@ -243,13 +251,15 @@ def analyse(cfg: DictConfig) -> Path:
 
     judged_by = {k: settings[k] for k in ("radii", "theta")}
     settings_key = digest({**judged_by, "test_set": test_set.metadata["key"], "samples": largest})
-    search_key = digest({"model_rows": settings_key, **settings["search"]})
+    search_key = digest(
+        {"model_rows": settings_key, **{k: settings["search"][k] for k in SEARCH_METHOD}}
+    )
     # a model's rows are written as they come and kept by a rerun with the same settings
     predicted = _earlier_rows(out / "prediction.csv", settings_key)
     searched = _earlier_rows(out / "search.csv", search_key)
     norms = problem.norm(test_set.x)
     records = sorted(records, key=lambda r: r["name"])
-    keys, missing = [r["key"] for r in records], []
+    keys, missing, retrained = [r["key"] for r in records], [], []
     with tempfile.TemporaryDirectory() as work:
         for i, record in enumerate(records):
             search = _searched(record, settings["search"])
@@ -259,7 +269,11 @@ def analyse(cfg: DictConfig) -> Path:
             if model_path is None:
                 missing.append(record["name"])
                 continue
-            controller = load_controller(model_path, problem, record["params"]["arch"]["name"])
+            arch = record["params"]["arch"]["name"]
+            controller, extra = load_controller_with_extra(model_path, problem, arch)
+            if not is_recorded_model(extra, record["training"]):
+                retrained.append(record["name"])  # its verdict is another model's
+                continue
             errors = control_errors(controller, test_set)
             row = _identity(record) | model_row(errors, norms, bounds, theta)
             run = _model_run(tracker, record)
@@ -278,9 +292,20 @@ def analyse(cfg: DictConfig) -> Path:
                 log.info("%d of %d models", i + 1, len(records))
     if missing:
         log.warning("%d models found neither on disk nor in the store: %s", len(missing), missing)
+    if retrained:
+        log.warning(
+            "%d model files are retrainings, not the models their records judged; left out: %s",
+            len(retrained),
+            retrained,
+        )
     table = _rows(predicted, keys)
     searches = _rows(searched, keys)
-    summary = {**prediction_summary(table), "missing": missing, "theta": theta}
+    summary = {
+        **prediction_summary(table),
+        "missing": missing,
+        "retrained": retrained,
+        "theta": theta,
+    }
     _write_csv(table, out / "prediction.csv")
     atomic_write(out / "prediction.json", lambda f: f.write(json.dumps(summary, indent=2).encode()))
     figure = prediction_figure(table, f"{problem.name}: {len(table)} models, θ = {theta:g}")
@@ -349,6 +374,7 @@ def _searched(record: Mapping[str, Any], search: Mapping[str, Any]) -> bool:
         bool(search["budget"])
         and p["ntraj"] in search["sizes"]
         and p["seed"] == search["model_seed"]
+        and (search["archs"] is None or p["arch"]["name"] in search["archs"])
     )
 
 

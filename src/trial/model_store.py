@@ -17,6 +17,17 @@ from src.trial.spec import TrialSpec
 
 log = logging.getLogger(__name__)
 
+#: What tells one training run from another of the same model key: a model retrained on
+#: another machine ends elsewhere (float32 rounding), and these figures with it.
+TRAINING_FINGERPRINT = ("iterations", "evaluations", "initial_loss", "final_loss")
+
+
+def is_recorded_model(extra: dict[str, Any], training: dict[str, Any]) -> bool:
+    """Whether the model saved with ``extra`` is the one a trial record's ``training``
+    describes, and not a retraining of the same key (:data:`TRAINING_FINGERPRINT`)."""
+    saved = extra.get("training") or {}
+    return all(saved.get(k) == training.get(k) for k in TRAINING_FINGERPRINT)
+
 
 def trained_model(
     spec: TrialSpec,
