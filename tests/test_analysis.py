@@ -242,6 +242,10 @@ def test_the_closed_loop_figure_draws_the_state_over_space_and_time():
     assert len(bottom.lines) == 2 and top.get_title() == "example"
     lines = closed_loop_figure(t, x, u).axes[0].lines
     assert len(lines) == 4  # without nodes: one line per state
+    assert [line.get_label() for line in lines] == ["x1", "x2", "x3", "x4"]
+    named = closed_loop_figure(t, x, u, state_names=("q0", "q1", "ω1", "ω2")).axes[0].lines
+    assert [line.get_label() for line in named] == ["q0", "q1", "ω1", "ω2"]
+    np.testing.assert_array_equal(named[2].get_ydata(), x[:, 2])
 
 
 def test_replaying_a_run_reproduces_its_worst_monte_carlo_trajectory(tmp_path):

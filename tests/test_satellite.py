@@ -77,6 +77,11 @@ def test_coordinates_left_out_of_the_lqr_must_be_neither_driving_nor_weighted():
         solve_lqr(DroppingARate())
 
 
+def test_the_states_are_named_in_figures(satellite):
+    assert satellite.state_names == ("q0", "q1", "q2", "q3", "ω1", "ω2", "ω3")
+    assert len(satellite.state_names) == satellite.n_states
+
+
 def test_bad_parameters_are_named():
     with pytest.raises(ValueError, match="inertia"):
         Satellite(inertia=((1.0, 2.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)))
@@ -133,6 +138,43 @@ def test_local_stability_is_judged_on_the_sphere(satellite):
     )
     # in all seven coordinates the conserved norm is an eigenvalue 0 for every controller
     assert np.abs(np.linalg.eigvals(lqr.closed_loop_matrix)).min() < 1e-14
+
+
+def test_the_linear_delay_margin_is_taken_on_the_sphere(satellite):
+    """The delayed loop's linearisation in the chart is the reduced LQR loop's; in all seven
+    coordinates q0's mode (eigenvalue 0) would make every delay margin 0."""
+    from src.evaluation.robustness import closed_loop_linearisation, linear_delay_margin
+    from src.models import make_controller
+
+    lqr = solve_lqr(satellite)
+    controller = make_controller("lqr", satellite, lqr)
+    A, B, K = closed_loop_linearisation(satellite, controller, satellite.x_f)
+    C = satellite.chart_coordinates()
+    A_full, B_full, _, _ = satellite.linearize()
+    np.testing.assert_allclose(A, C.T @ A_full @ C, atol=1e-14)
+    np.testing.assert_allclose(B, C.T @ B_full, atol=1e-14)
+    np.testing.assert_allclose(K, -lqr.K @ C, atol=1e-14)
+    tau = linear_delay_margin(A, B, K)
+    assert 0.0 < tau < np.inf
+    assert linear_delay_margin(A_full, B_full, -lqr.K) == 0.0
+
+
+def test_the_lyapunov_function_is_compared_with_the_norm_on_the_sphere(satellite, rng):
+    """Section 5's ``k1``, ``k2`` for ``W = eᵀPe``: ``P`` and the norm both leave q0 out, so
+    they are compared on the LQR's coordinates (in all seven, ``G`` is singular)."""
+    from src.evaluation.ultimate_bound import lyapunov_norm_bounds, norm_gram
+
+    P, gram = solve_lqr(satellite).P, norm_gram(satellite)
+    k1, k2 = lyapunov_norm_bounds(satellite, P, gram)
+    T = satellite.lqr_coordinates()
+    expected = np.linalg.eigvalsh(T.T @ P @ T)  # the norm is Euclidean on (q1..3, ω)
+    assert (k1, k2) == pytest.approx((expected[0], expected[-1]), rel=1e-12)
+    x = satellite.sample_initial_conditions(rng, 200)
+    e = x - satellite.x_f
+    w = np.einsum("ni,ij,nj->n", e, P, e)
+    norms = satellite.norm(x) ** 2
+    assert np.all(k1 * norms <= w * (1 + 1e-12)) and np.all(w <= k2 * norms * (1 + 1e-12))
+    assert lyapunov_norm_bounds(satellite, P, np.eye(7))[0] == 0.0  # a norm weighting q0
 
 
 def test_optimal_trajectories_stay_on_the_sphere(satellite, tmp_path):

@@ -173,7 +173,8 @@ def _closed_loop_figure(
         f"final norm {float(example.problem.norm(trajectory.x[-1])[0]):.2e})"
     )
     nodes = getattr(example.problem, "xi", None)
-    figure = closed_loop_figure(trajectory.t, trajectory.x, trajectory.u, nodes, title)
+    names = example.problem.state_names
+    figure = closed_loop_figure(trajectory.t, trajectory.x, trajectory.u, nodes, title, names)
     save_figure(figure, out / "fig1_closed_loop.png")
 
 

@@ -49,10 +49,12 @@ def closed_loop_figure(
     u: np.ndarray,
     nodes: np.ndarray | None = None,
     title: str = "",
+    state_names: Sequence[str] | None = None,
 ) -> Figure:
     """Fig. 1: a closed-loop simulation — the state ``x`` ``(T, n)`` over time as a heat map
     over the spatial ``nodes`` of a discretised PDE (zero boundary values added at ±1), or
-    its components against time without nodes — and the control ``u`` ``(T, m)`` below."""
+    its components against time without nodes (named ``state_names``, else ``x1 … xn``) —
+    and the control ``u`` ``(T, m)`` below."""
     fig = Figure(figsize=(8, 6), layout="constrained")
     top, bottom = fig.subplots(2, 1, sharex=True, height_ratios=[2, 1])
     if nodes is not None:
@@ -63,8 +65,9 @@ def closed_loop_figure(
         fig.colorbar(mesh, ax=top, label="X(t, ξ)")
         top.set_ylabel("ξ")
     else:
-        for j in range(x.shape[1]):
-            top.plot(t, x[:, j], label=f"x{j + 1}")
+        names = state_names or [f"x{j + 1}" for j in range(x.shape[1])]
+        for j, name in enumerate(names):
+            top.plot(t, x[:, j], label=name)
         top.set_ylabel("state")
         top.legend(fontsize="small")
     for k in range(u.shape[1]):
@@ -155,6 +158,7 @@ def worst_trajectory_figure(
         trajectory.u,
         getattr(problem, "xi", None),
         f"{title}: {heading}" if title else heading,
+        problem.state_names,
     )
 
 

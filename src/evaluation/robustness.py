@@ -22,7 +22,8 @@ already fails (the sampling period's search starts at the nominal period, which 
 then). The **stabilisation time** (until ``‖x - x_f‖`` stays below 1 % of ``‖x0 - x_f‖``,
 median and worst) comes from the ideal loop, and the **linear delay margin** at the
 closed-loop equilibrium from the linearisation's frequency response
-(:func:`linear_delay_margin`), to compare with the nonlinear one.
+(:func:`linear_delay_margin`, in the problem's chart where it has one:
+:func:`closed_loop_linearisation`), to compare with the nonlinear one.
 """
 
 from __future__ import annotations
@@ -202,6 +203,24 @@ def perturbable_parameters(problem: OptimalControlProblem) -> tuple[str, ...]:
     return (*names, ACTUATOR_GAIN)
 
 
+def closed_loop_linearisation(
+    problem: OptimalControlProblem, controller: FeedbackController, x_bar: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(A, B, K)`` of the loop ``ẋ = f(x, û(x))`` linearised at ``x_bar``: ``f_x``, ``f_u``
+    and ``û_x``; on a problem's chart (:meth:`~src.problems.base.OptimalControlProblem.
+    chart_coordinates` ``C``, :meth:`~src.problems.base.OptimalControlProblem.lift`), those of
+    ``ż = Cᵀf(x(z), û(x(z)))``, ``CᵀA ∂x/∂z``, ``CᵀB`` and ``K ∂x/∂z``, as local stability
+    judges it (a conserved quantity's zero eigenvalue left out)."""
+    x = np.asarray(x_bar, dtype=np.float64)[None]
+    u = controller.control(x)
+    A, B, K = problem.jac_x(x, u)[0], problem.jac_u(x, u)[0], controller.control_jacobian(x)[0]
+    chart = problem.chart_coordinates()
+    if chart is None:
+        return A, B, K
+    dx_dz = problem.lift(chart.T @ x[0])[1]
+    return chart.T @ A @ dx_dz, chart.T @ B, K @ dx_dz
+
+
 def linear_delay_margin(A: np.ndarray, B: np.ndarray, K: np.ndarray, points: int = 4000) -> float:
     """The smallest delay ``τ`` at which ``ẋ = A x + B K x(t - τ)`` loses stability.
 
@@ -378,14 +397,8 @@ def robustness_margins(
     times = stabilisation_times(ideal, x0, sim_settings)
     n_sim += 1
     lin = linear if linear is not None else linear_stability(problem, controller)
-    x_bar = lin.equilibrium[None]
-    u_bar = controller.control(x_bar)
     linear = (
-        linear_delay_margin(
-            problem.jac_x(x_bar, u_bar)[0],
-            problem.jac_u(x_bar, u_bar)[0],
-            controller.control_jacobian(x_bar)[0],
-        )
+        linear_delay_margin(*closed_loop_linearisation(problem, controller, lin.equilibrium))
         if lin.converged
         else 0.0
     )

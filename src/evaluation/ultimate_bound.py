@@ -50,6 +50,25 @@ def norm_gram(problem: OptimalControlProblem) -> np.ndarray:
     return 0.5 * (gram + gram.T)
 
 
+def lyapunov_norm_bounds(
+    problem: OptimalControlProblem, P: np.ndarray, gram: np.ndarray
+) -> tuple[float, float]:
+    """``k1``, ``k2`` with ``k1‖e‖² ≤ eᵀPe ≤ k2‖e‖²``: the extreme generalised eigenvalues
+    of ``(P, G)``. Where the LQR is solved on some coordinates only
+    (:meth:`~src.problems.base.OptimalControlProblem.lqr_coordinates` ``T``, a quaternion's
+    scalar part left out), ``P`` vanishes off them, and so must the norm: the pair is
+    compared on ``T``, ``(TᵀPT, TᵀGT)``, and a norm that weights a left-out coordinate makes
+    ``k1 = 0``."""
+    T = problem.lqr_coordinates()
+    if T is None:
+        eigenvalues = scipy.linalg.eigh(P, gram, eigvals_only=True)
+        return float(eigenvalues[0]), float(eigenvalues[-1])
+    left_out = np.eye(problem.n_states) - T @ T.T
+    eigenvalues = scipy.linalg.eigh(T.T @ P @ T, T.T @ gram @ T, eigvals_only=True)
+    k1 = 0.0 if np.abs(left_out @ gram @ left_out).max() > 1e-12 else float(eigenvalues[0])
+    return k1, float(eigenvalues[-1])
+
+
 def decrease_rates(
     problem: OptimalControlProblem, lqr: LQR, x: np.ndarray, u: np.ndarray
 ) -> np.ndarray:
@@ -120,8 +139,7 @@ def ultimate_bound(
     x = as_batch(x, problem.n_states, "x")
     u = as_batch(u, problem.n_controls, "u")
     gram = norm_gram(problem)
-    eigenvalues = scipy.linalg.eigh(lqr.P, gram, eigvals_only=True)
-    k1, k2 = float(eigenvalues[0]), float(eigenvalues[-1])
+    k1, k2 = lyapunov_norm_bounds(problem, lqr.P, gram)
     norms = problem.norm(x)
     inside = (norms <= radius) & (norms > min_norm)
     if not inside.any():

@@ -43,6 +43,8 @@ class OptimalControlProblem(ABC):
     R: np.ndarray
     u_min: np.ndarray | None = None
     u_max: np.ndarray | None = None
+    #: The states' names in figures (``None``: ``x1 … xn``).
+    state_names: tuple[str, ...] | None = None
 
     # ------------------------------------------------------------------ primitives
     @abstractmethod

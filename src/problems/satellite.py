@@ -52,6 +52,7 @@ class Satellite(OptimalControlProblem):
     name = "satellite"
     n_states = 7
     n_controls = 3
+    state_names = ("q0", "q1", "q2", "q3", "ω1", "ω2", "ω3")
 
     def __init__(
         self,
