@@ -1,4 +1,4 @@
-# dvc repro: per problem of params.yaml, datasets → sweep (trial records, and runs in the
+# dvc repro: per problem of params.yaml (its keys), datasets → sweep (trial records, and runs in the
 # MLflow store) → tables, figures and the claims report (experiments/<problem>/).
 # `dvc repro aggregate@burgers` runs one problem's stages only.
 # A problem's protocol is its experiment config, conf/experiment/paper_<problem>.yaml (the
@@ -14,7 +14,7 @@ stages:
     # the test and Monte Carlo sets, and every training set of every seed of the sweep
     foreach: ${problems}
     do:
-      cmd: python -m src.data experiment=paper_${item} progress=false
+      cmd: python -m src.data experiment=paper_${key} progress=false
       deps:
         - src/data
         - src/problems
@@ -31,7 +31,7 @@ stages:
         - conf/solver
         - conf/solver_defaults
       params:
-        - conf/experiment/paper_${item}.yaml:
+        - conf/experiment/paper_${key}.yaml:
             - eval.test_seed
             - eval.test_ntraj
             - eval.mc_seed
@@ -40,7 +40,7 @@ stages:
             - hydra.sweeper.params.seed
             - hydra.sweeper.params.ntraj
       outs:
-        - data/cache/${item}:
+        - data/cache/${key}:
             persist: true
   sweep:
     # every trial of the experiment, then LQR once per size; jobs start in the order of the
@@ -48,8 +48,8 @@ stages:
     foreach: ${problems}
     do:
       cmd: >-
-        python -m src.run -m experiment=paper_${item}
-        && python -m src.run -m experiment=paper_${item} arch=lqr seed=0
+        python -m src.run -m experiment=paper_${key}
+        && python -m src.run -m experiment=paper_${key} arch=lqr seed=0
       deps:
         - src/problems
         - src/control
@@ -75,22 +75,22 @@ stages:
         - conf/solver_defaults
         - conf/train
         - conf/tracking
-        - data/cache/${item}
+        - data/cache/${key}
       params:
-        - conf/experiment/paper_${item}.yaml:
+        - conf/experiment/paper_${key}.yaml:
       outs:
         # a record per finished trial, committed: a trial recorded here is never run again,
         # so a protocol can be finished in parts and aggregated from a fresh clone
-        - experiments/${item}/trials:
+        - experiments/${key}/trials:
             cache: false
             persist: true
   aggregate:
     foreach: ${problems}
     do:
-      cmd: python -m src.analysis problem=${item}
+      cmd: python -m src.analysis problem=${key}
       # Fig. 1 replays a model: the code that simulates it is a dependency too
       deps:
-        - experiments/${item}/trials
+        - experiments/${key}/trials
         - src/analysis
         - src/tracking
         - src/evaluation
@@ -100,41 +100,43 @@ stages:
         - src/config.py
         - conf/analysis.yaml
       outs:
-        - experiments/${item}/training_time.csv: {cache: false}
-        - experiments/${item}/summary.csv: {cache: false}
-        - experiments/${item}/claims.md: {cache: false}
-        - experiments/${item}/claims.json: {cache: false}
-        - experiments/${item}/fig1:   # Fig. 1's model, kept to redraw it from a clone
+        - experiments/${key}/training_time.csv: {cache: false}
+        - experiments/${key}/summary.csv: {cache: false}
+        - experiments/${key}/claims.md: {cache: false}
+        - experiments/${key}/claims.json: {cache: false}
+        - experiments/${key}/fig1:   # Fig. 1's model, kept to redraw it from a clone
             cache: false
             persist: true
       # dvc metrics show / diff: the headline numbers per architecture and size
       metrics:
-        - experiments/${item}/metrics.json: {cache: false}
+        - experiments/${key}/metrics.json: {cache: false}
       # dvc plots show / diff: the paper's figures as images, and each model's extra cost
       # against its test error drawn by DVC from the results table (Fig. 5's data)
       plots:
-        - experiments/${item}/results.csv:
+        - experiments/${key}/results.csv:
             cache: false
             template: scatter
             x: u_relative_mean_l2
             y: mean_percent_extra_cost
             title: extra cost (%) against relative test error, one point per model
-        - experiments/${item}/fig1_closed_loop.png: {cache: false}
-        - experiments/${item}/fig2_training_time.png: {cache: false}
-        - experiments/${item}/fig3_eigenvalues.png: {cache: false}
-        - experiments/${item}/fig4_final_state.png: {cache: false}
-        - experiments/${item}/fig5_suboptimality.png: {cache: false}
+        - experiments/${key}/fig1_closed_loop.png: {cache: false}
+        - experiments/${key}/fig2_training_time.png: {cache: false}
+        - experiments/${key}/fig3_eigenvalues.png: {cache: false}
+        - experiments/${key}/fig4_final_state.png: {cache: false}
+        - experiments/${key}/fig5_suboptimality.png: {cache: false}
   ultimate_bound:
-    # section 5 over the protocol's models (src/analysis/max_error.py): does δ_N < δ⁺ of
-    # lemma: ultimate boundedness predict the Monte Carlo verdict? The models are the sweep's
-    # (data/models, or the store's artifacts); a model found in neither keeps its row of the
-    # committed prediction.csv, so a clone re-runs the stage without retraining anything
+    # section 5 over a problem's models (src/analysis/max_error.py): does δ_N < δ⁺ of
+    # lemma: ultimate boundedness predict the Monte Carlo verdict? The records are the
+    # problem's ultimate_bound_records (params.yaml), the models theirs (data/models, or the
+    # store's artifacts; a retraining of the same key is not paired); a model found in
+    # neither keeps its row of the committed prediction.csv, so a clone re-runs the stage
+    # without retraining anything
     foreach: ${problems}
     do:
-      cmd: python -m src.analysis.max_error experiment=paper_${item}
+      cmd: python -m src.analysis.max_error experiment=ultimate_bound_${key}
       deps:
-        - experiments/${item}/trials
-        - data/cache/${item}
+        - ${item.ultimate_bound_records}
+        - data/cache/${key}
         - src/analysis/max_error.py
         - src/analysis/ultimate_bound.py
         - src/evaluation/max_error.py
@@ -143,8 +145,10 @@ stages:
         - src/problems
         - src/control
         - conf/max_error.yaml
+      params:
+        - conf/experiment/ultimate_bound_${key}.yaml:
       outs:
-        - experiments/${item}/ultimate_bound:
+        - experiments/${key}/ultimate_bound:
             cache: false
             persist: true
   robustness:
@@ -155,13 +159,13 @@ stages:
     foreach: ${problems}
     do:
       cmd: >-
-        python -m src.run -m experiment=robustness_${item}
-        && python -m src.run -m experiment=robustness_${item} arch=lqr seed=0
-        && python -m src.analysis problem=${item} out_dir=experiments/${item}/robustness
+        python -m src.run -m experiment=robustness_${key}
+        && python -m src.run -m experiment=robustness_${key} arch=lqr seed=0
+        && python -m src.analysis problem=${key} out_dir=experiments/${key}/robustness
         tracking.experiment=qrlab-robustness
       deps:
-        - experiments/${item}/trials
-        - data/cache/${item}
+        - experiments/${key}/trials
+        - data/cache/${key}
         - src/evaluation
         - src/analysis
         - src/models
@@ -171,8 +175,8 @@ stages:
         - src/run.py
         - conf/eval
       params:
-        - conf/experiment/robustness_${item}.yaml:
+        - conf/experiment/robustness_${key}.yaml:
       outs:
-        - experiments/${item}/robustness:
+        - experiments/${key}/robustness:
             cache: false
             persist: true

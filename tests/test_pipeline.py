@@ -77,7 +77,8 @@ def repo(tmp_path):
         shutil.copy(ROOT / name, tmp_path / name)
     for name in ("src", "conf"):
         shutil.copytree(ROOT / name, tmp_path / name, ignore=shutil.ignore_patterns("__pycache__"))
-    (tmp_path / "params.yaml").write_text(yaml.safe_dump({"problems": ["van_der_pol"]}))
+    records = {"ultimate_bound_records": "experiments/van_der_pol/trials"}
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump({"problems": {"van_der_pol": records}}))
     (tmp_path / "conf" / "experiment" / "paper_van_der_pol.yaml").write_text(_experiment())
     (tmp_path / "conf" / "experiment" / "robustness_van_der_pol.yaml").write_text(_robustness())
     _run(tmp_path, "git", "init", "-q")
@@ -115,9 +116,18 @@ def test_the_paper_experiment_is_the_protocol_of_the_spec():
     jac = yaml.safe_load((EXPERIMENTS / "jac_burgers.yaml").read_text())
     assert jac["defaults"] == ["paper_burgers"]
     assert jac["hydra"]["sweeper"]["params"] == {"arch": "lambda_jac_qrnet,u_jac_qrnet"}
-    assert yaml.safe_load((ROOT / "params.yaml").read_text()) == {
-        "problems": ["burgers", "van_der_pol"]
-    }
+    problems = yaml.safe_load((ROOT / "params.yaml").read_text())["problems"]
+    assert list(problems) == ["burgers", "van_der_pol", "satellite"]
+
+
+def test_section_5_reads_the_records_its_dvc_stage_depends_on():
+    problems = yaml.safe_load((ROOT / "params.yaml").read_text())["problems"]
+    for name, settings in problems.items():
+        experiment = yaml.safe_load((EXPERIMENTS / f"ultimate_bound_{name}.yaml").read_text())
+        preset = yaml.safe_load((EXPERIMENTS / f"paper_{name}.yaml").read_text())
+        records = experiment.get("paths", preset["paths"])["records_dir"]
+        assert records == settings["ultimate_bound_records"], name
+        assert (ROOT / records).is_dir(), records
 
 
 @pytest.mark.slow
