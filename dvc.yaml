@@ -87,7 +87,7 @@ stages:
   aggregate:
     foreach: ${problems}
     do:
-      cmd: python -m src.analysis problem=${key}
+      cmd: python -m src.analysis problem=${key} claims.min_trials=${item.claims_min_trials}
       # Fig. 1 replays a model: the code that simulates it is a dependency too
       deps:
         - experiments/${key}/trials
@@ -162,7 +162,7 @@ stages:
         python -m src.run -m experiment=robustness_${key}
         && python -m src.run -m experiment=robustness_${key} arch=lqr seed=0
         && python -m src.analysis problem=${key} out_dir=experiments/${key}/robustness
-        tracking.experiment=qrlab-robustness
+        tracking.experiment=qrlab-robustness claims.min_trials=${item.claims_min_trials}
       deps:
         - experiments/${key}/trials
         - data/cache/${key}

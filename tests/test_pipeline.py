@@ -77,7 +77,7 @@ def repo(tmp_path):
         shutil.copy(ROOT / name, tmp_path / name)
     for name in ("src", "conf"):
         shutil.copytree(ROOT / name, tmp_path / name, ignore=shutil.ignore_patterns("__pycache__"))
-    records = {"ultimate_bound_records": "experiments/van_der_pol/trials"}
+    records = {"claims_min_trials": 10, "ultimate_bound_records": "experiments/van_der_pol/trials"}
     (tmp_path / "params.yaml").write_text(yaml.safe_dump({"problems": {"van_der_pol": records}}))
     (tmp_path / "conf" / "experiment" / "paper_van_der_pol.yaml").write_text(_experiment())
     (tmp_path / "conf" / "experiment" / "robustness_van_der_pol.yaml").write_text(_robustness())
@@ -120,11 +120,16 @@ def test_the_paper_experiment_is_the_protocol_of_the_spec():
     assert list(problems) == ["burgers", "van_der_pol", "satellite"]
 
 
-def test_section_5_reads_the_records_its_dvc_stage_depends_on():
+def test_each_problem_of_the_pipeline_agrees_with_its_experiments():
+    """params.yaml's values per problem are those of its experiment configs: the claims ask
+    for as many trials as the protocol has seeds, and section 5's stage depends on the
+    records its experiment reads."""
     problems = yaml.safe_load((ROOT / "params.yaml").read_text())["problems"]
     for name, settings in problems.items():
         experiment = yaml.safe_load((EXPERIMENTS / f"ultimate_bound_{name}.yaml").read_text())
         preset = yaml.safe_load((EXPERIMENTS / f"paper_{name}.yaml").read_text())
+        seeds = str(preset["hydra"]["sweeper"]["params"]["seed"]).split(",")
+        assert settings["claims_min_trials"] == len(seeds), name
         records = experiment.get("paths", preset["paths"])["records_dir"]
         assert records == settings["ultimate_bound_records"], name
         assert (ROOT / records).is_dir(), records
