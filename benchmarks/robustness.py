@@ -7,7 +7,7 @@ the paper's continuous Monte Carlo simulation of the same controller, the baseli
 machinery the bisections reuse. Prints the seconds, the number of simulations, their ratio
 and the margins::
 
-    python benchmarks/robustness.py --problem van_der_pol burgers
+    python benchmarks/robustness.py --problem van_der_pol burgers satellite
 """
 
 from __future__ import annotations
@@ -28,11 +28,12 @@ from src.run import spec_from_config
 from src.runtime import limited_threads, reuse_freed_memory
 
 
-def experiment_settings(problem: str) -> RobustnessSettings:
+def experiment_settings(problem: str) -> tuple[RobustnessSettings, float, SimulationSettings]:
     """The robustness settings of ``experiment=robustness_<problem>``, composed as the CLI
-    composes them."""
+    composes them, with its Monte Carlo radius and simulation settings."""
     config = compose_config("config", [f"experiment=robustness_{problem}"])
-    return spec_from_config(config).evaluation.robustness
+    evaluation = spec_from_config(config).evaluation
+    return evaluation.robustness, evaluation.mc_radius, evaluation.simulation
 
 
 def main() -> None:
@@ -44,11 +45,11 @@ def main() -> None:
         problem = make_problem(name)
         lqr = solve_lqr(problem)
         controller = make_controller("lqr", problem, lqr)
-        settings = experiment_settings(name)
-        x0 = problem.sample_at_norm(np.random.default_rng(0), settings.count, 1.2)
+        settings, radius, simulation = experiment_settings(name)
+        x0 = problem.sample_at_norm(np.random.default_rng(0), settings.count, radius)
         with limited_threads(1):
             start = time.perf_counter()
-            simulate(ClosedLoop.feedback(problem, controller), x0, SimulationSettings())
+            simulate(ClosedLoop.feedback(problem, controller), x0, simulation)
             baseline = time.perf_counter() - start
             margins = robustness_margins(
                 problem, controller, x0, settings, progress=lambda m: print(f"  … {m}")
