@@ -177,6 +177,17 @@ def test_batched_radau_restarted_at_samples_with_equal_steps_is_the_same_solutio
     assert factorised < 0.2 * integ.state.n_steps.sum()
     with pytest.raises(ValueError, match="not after"):
         integ.restart(2.9)
+    # parked all at once and put back: the same trajectories, in the same order
+    before = integ.state
+    parked = integ.take_out(np.ones(3, dtype=bool))
+    assert integ.n_active == 0 and parked is before
+    integ.put_back([parked])
+    assert integ.state is before
+    first = integ.take_out(np.array([False, True, False]))
+    second = integ.take_out(np.ones(2, dtype=bool))
+    integ.put_back([first, second])
+    np.testing.assert_array_equal(integ.state.index, before.index[[1, 0, 2]])
+    np.testing.assert_array_equal(integ.state.y, before.y[[1, 0, 2]])
 
 
 # ---------------------------------------------------------- simulator against the reference

@@ -245,6 +245,9 @@ class BatchedRadau:
         """Remove the trajectories where ``rows`` is true and return their state, to be put
         back (:meth:`put_back`) once the others have caught up with them."""
         rows = np.asarray(rows, dtype=bool)
+        if rows.all():  # all of them (a sampled-data interval's usual end): no copy
+            out, self.state = self.state, self.state.take(~rows)
+            return out
         out = self.state.take(rows)
         if rows.any():
             self.state = self.state.take(~rows)
@@ -252,7 +255,11 @@ class BatchedRadau:
 
     def put_back(self, parked: list[RadauState]) -> None:
         """Return trajectories taken out by :meth:`take_out` to the active ones."""
-        self.state = RadauState.concatenate([self.state, *parked])
+        states = [s for s in (self.state, *parked) if s.index.size]
+        if len(states) == 1:  # nothing to join (every trajectory was parked at once)
+            self.state = states[0]
+        elif states:
+            self.state = RadauState.concatenate(states)
 
     def restart(self, t_bound: float, y: np.ndarray | None = None) -> None:
         """Go on to a later ``t_bound`` from the current points, replaced by ``y`` (rows in

@@ -158,7 +158,8 @@ class _Holds:
             z[st.index[done]] = st.y[done]
             failed_rows.append(st.index[failed])
             gone = integrator.take_out(done)
-            gone = gone.take(~failed[done])
+            if failed.any():
+                gone = gone.take(~failed[done])
             gone.t[:] = t1
             parked.append(gone)
         integrator.put_back(parked)
