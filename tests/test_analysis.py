@@ -23,6 +23,7 @@ from src.analysis import (
     training_time_figure,
     trial_statistics,
 )
+from src.analysis.__main__ import problem_trials
 from src.analysis.closed_loop import example_source, keep_model, least_stable_run, replay
 from src.tracking import Tracker, TrackingSettings, results_table
 from src.tracking.records import export_records
@@ -153,6 +154,27 @@ def test_figures_show_one_marker_per_model_and_the_reference_lines(store, tmp_pa
     path = save_figure(cost, tmp_path / "fig5.png")
     image = imread(path)
     assert image.ndim == 3 and image.shape[0] > 300 and image.shape[1] > 300
+
+
+def test_a_problems_table_leaves_out_the_margins_only_other_problems_have():
+    table = pd.DataFrame(
+        {
+            "problem": ["burgers", "satellite", "satellite"],
+            "margin_delay": [0.5, 5.0, np.nan],
+            "margin_nu_down": [0.09, np.nan, np.nan],
+            "margin_input_gain_down": [0.56, 0.65, 0.63],
+            "u_relative_mean_l2": [0.2, np.nan, np.nan],
+        }
+    )
+    satellite = problem_trials(table, "satellite")
+    assert list(satellite.columns) == [
+        "problem",
+        "margin_delay",
+        "margin_input_gain_down",
+        "u_relative_mean_l2",  # not a margin: kept, empty or not
+    ]
+    assert list(satellite.index) == [1, 2]
+    assert list(problem_trials(table, "burgers").columns) == list(table.columns)
 
 
 def test_margin_figures_show_each_margin_with_lqrs_line(store):

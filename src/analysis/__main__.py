@@ -84,6 +84,14 @@ def _store(tracking: TrackingSettings, records_dir: Path | None) -> Tracker | No
     return Tracker(tracking, create=False)
 
 
+def problem_trials(table: pd.DataFrame, problem: str) -> pd.DataFrame:
+    """The rows of ``problem``, without the margins only other problems have (a store or
+    folder shared by problems holds their parameters' margins, ``margin_nu_down`` …)."""
+    table = table[table["problem"] == problem]
+    others = [c for c in table if c.startswith("margin_") and table[c].isna().all()]
+    return table.drop(columns=others)
+
+
 def analyse(cfg: DictConfig) -> Path:
     """Write the tables, figures and claims report of the finished trials of
     ``cfg.problem`` (its records and its runs in the store); return ``out_dir``."""
@@ -99,7 +107,7 @@ def analyse(cfg: DictConfig) -> Path:
     tracker = _store(tracking, records_dir)
     table = trials_table(tracker, records_dir)
     if not table.empty:
-        table = table[table["problem"] == problem]
+        table = problem_trials(table, problem)
     if table.empty:
         where = " and ".join(
             str(w) for w in (records_dir, tracker and tracking.uri) if w is not None
