@@ -474,7 +474,10 @@ def protocol_notes(table: pd.DataFrame) -> list[str]:
         notes.append(
             f"L-BFGS stops after at most {cap} iterations ({at_cap} of {len(trained)} models "
             "stopped there); the paper's stops on the relative change of the loss, so the "
-            "training times (output_models_train_faster) are those of capped runs"
+            "training times (output_models_train_faster) are those of capped runs, and a "
+            "plain network that fails under the cap may pass when trained on to the loss "
+            "rule (plain_networks_need_data, accurate_plain_networks_fail; README "
+            '"The iteration cap")'
         )
     burgers = "problem" in table and set(table["problem"]) == {"burgers"}
     if burgers and "n_test_points" in table and table["n_test_points"].notna().any():
