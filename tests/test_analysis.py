@@ -23,8 +23,9 @@ from src.analysis import (
     training_time_figure,
     trial_statistics,
 )
-from src.analysis.__main__ import problem_trials
+from src.analysis.__main__ import check_one_protocol, problem_trials
 from src.analysis.closed_loop import example_source, keep_model, least_stable_run, replay
+from src.settings import SettingsError
 from src.tracking import Tracker, TrackingSettings, results_table
 from src.tracking.records import export_records
 from src.trial import TrialRuntime, run_trial
@@ -175,6 +176,24 @@ def test_a_problems_table_leaves_out_the_margins_only_other_problems_have():
     ]
     assert list(satellite.index) == [1, 2]
     assert list(problem_trials(table, "burgers").columns) == list(table.columns)
+
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_a_table_mixing_protocols_is_refused():
+    """Two trials of one architecture, size and seed (another study's runs in the store) would
+    be counted twice; the committed experiments hold one each."""
+    table = pd.DataFrame(
+        {"arch": ["u_nn", "u_nn", "lqr"], "ntraj": [128, 64, 128], "seed": [1, 1, 0]}
+    ).assign(key=["a", "b", "c"])
+    check_one_protocol(table)
+    mixed = pd.concat([table, table.iloc[[0]].assign(key="d")])
+    with pytest.raises(SettingsError, match="u_nn at 128 trajectories seed 1"):
+        check_one_protocol(mixed)
+    check_one_protocol(pd.concat([table, table.iloc[[0]]]))  # the same trial twice: one key
+    for problem in ("burgers", "van_der_pol", "satellite"):
+        check_one_protocol(pd.read_csv(ROOT / "experiments" / problem / "results.csv"))
 
 
 def test_margin_figures_show_each_margin_with_lqrs_line(store):

@@ -92,6 +92,22 @@ def problem_trials(table: pd.DataFrame, problem: str) -> pd.DataFrame:
     return table.drop(columns=others)
 
 
+def check_one_protocol(table: pd.DataFrame) -> None:
+    """A ``SettingsError`` unless ``table`` holds at most one trial per architecture, size and
+    seed: two (another study's runs in the store, records of another iteration cap) would be
+    counted twice by every figure and claim."""
+    keys = table.groupby(["arch", "ntraj", "seed"])["key"].nunique()
+    doubled = keys[keys > 1]
+    if len(doubled):
+        arch, ntraj, seed = doubled.index[0]
+        raise SettingsError(
+            f"tracking.experiment: {len(doubled)} trials (architecture, size, seed) have more "
+            f"than one key, {arch} at {ntraj} trajectories seed {seed} the first: the store "
+            "or the records mix protocols; keep another study's runs in an experiment and a "
+            "records folder of their own (tracking.experiment, paths.records_dir)"
+        )
+
+
 def analyse(cfg: DictConfig) -> Path:
     """Write the tables, figures and claims report of the finished trials of
     ``cfg.problem`` (its records and its runs in the store); return ``out_dir``."""
@@ -113,6 +129,7 @@ def analyse(cfg: DictConfig) -> Path:
             str(w) for w in (records_dir, tracker and tracking.uri) if w is not None
         )
         raise SettingsError(f"problem: no finished trials of {problem!r} in {where}")
+    check_one_protocol(table)
     stats = trial_statistics(table, "train_seconds")
     summary = architecture_summary(table)
     claims = check_claims(table, claim_settings)
