@@ -98,6 +98,8 @@ def test_the_search_takes_the_chosen_sizes_seed_and_architectures():
     assert not _searched(record("u_qrnet"), _search_settings(budget=0)["search"])
     with pytest.raises(SettingsError, match=r"search\.archs"):
         _search_settings(archs="u_qrnet")
+    with pytest.raises(SettingsError, match=r"search\.archs: unknown architectures \['u_qrnt'\]"):
+        _search_settings(archs=["u_qrnet", "u_qrnt"])
 
 
 def test_a_retrained_model_is_not_the_recorded_one():

@@ -76,6 +76,7 @@ from src.evaluation.worst_case import sample, solve_and_score
 from src.evaluation.worst_case import search as worst_case_search
 from src.files import atomic_write
 from src.keys import digest
+from src.models import ARCHITECTURES
 from src.models.io import load_controller_with_extra
 from src.problems import make_problem
 from src.runtime import reuse_freed_memory
@@ -119,6 +120,12 @@ def _settings(params: Mapping[str, Any]) -> dict[str, Any]:
     sizes = check_value(search["sizes"], list[int], "search.sizes")
     model_seed = check_value(search["model_seed"], int, "search.model_seed")
     archs = check_value(search["archs"], list[str] | None, "search.archs")
+    unknown = sorted(set(archs or ()) - set(ARCHITECTURES))
+    if unknown:
+        raise setting_error(
+            "search.archs",
+            f"unknown architectures {unknown}; available: {', '.join(sorted(ARCHITECTURES))}",
+        )
     search_radius = check_value(search["radius"], float | None, "search.radius")
     if search_radius is not None and search_radius <= 0:
         raise setting_error("search.radius", f"must be positive or null, got {search_radius}")
