@@ -32,6 +32,8 @@ from src.trial import TrialRuntime, run_trial
 
 ARCHS, SIZES, SEEDS = ("v_nn", "u_qrnet"), (8, 16), (0, 1, 2, 3)
 
+ROOT = Path(__file__).resolve().parents[1]
+
 
 def _metrics(arch, ntraj, seed):
     """Made-up but distinct metrics; v_nn with seed 0 is unstable."""
@@ -176,9 +178,6 @@ def test_a_problems_table_leaves_out_the_margins_only_other_problems_have():
     ]
     assert list(satellite.index) == [1, 2]
     assert list(problem_trials(table, "burgers").columns) == list(table.columns)
-
-
-ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_a_table_mixing_protocols_is_refused():
