@@ -10,7 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from src.config import solver_settings
+from src.config import CONF_DIR, solver_settings
+from src.data.__main__ import check_config
 from src.data.cache import DatasetCache, monte_carlo_set
 from src.data.dataset import CorruptCacheFile, DatasetSpec, load_dataset
 from src.problems import make_problem
@@ -156,6 +157,29 @@ def test_cli_generates_every_set_of_an_experiment(tmp_path):
         make_problem("van_der_pol"), 0, solver_settings("van_der_pol"), 1.2
     )
     assert paths[1] == DatasetCache(tmp_path / "cache", spec).dataset_path(2)  # what a trial reads
+
+
+@pytest.mark.parametrize(
+    "experiment",
+    sorted(
+        path.stem
+        for kind in ("paper", "jac", "robustness")
+        for path in (CONF_DIR / "experiment").glob(f"{kind}_*.yaml")
+    ),
+)
+def test_cli_names_the_sets_of_every_sweep_experiment(experiment):
+    """``python -m src.data experiment=<e>`` for every experiment a sweep runs: the test and
+    Monte Carlo sets and a training set per seed and size, whatever else the experiment sets
+    for its sweep (a robustness experiment's ``tracking``)."""
+    from hydra import compose, initialize_config_dir
+
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        cfg = compose("data", [f"experiment={experiment}"], return_hydra_config=True)
+    requests = check_config(cfg)
+    splits = [cache.spec.split for cache, _ in requests]
+    assert splits[:2] == ["test", "montecarlo"] and set(splits[2:]) == {"train"}
+    sweep = cfg.hydra.sweeper.params
+    assert len(splits) - 2 == len(str(sweep.seed).split(",")) * len(str(sweep.ntraj).split(","))
 
 
 @pytest.mark.slow
