@@ -91,6 +91,46 @@ class ScalarPlant(OptimalControlProblem):
         return rng.uniform(-1, 1, size=(count, 1))
 
 
+class LinearPlant(OptimalControlProblem):
+    """``ẋ = A x + B u``, ``L = |x|² + |u|²`` for any ``A``, ``B`` (a non-normal ``A`` makes a
+    stable loop swing out before it settles)."""
+
+    name = "linear_plant"
+
+    def __init__(self, A, B):
+        self.A, self.B = np.atleast_2d(A).astype(float), np.atleast_2d(B).astype(float)
+        self.n_states, self.n_controls = self.B.shape
+        self.R = np.eye(self.n_controls)
+        self.x_f, self.u_f = np.zeros(self.n_states), np.zeros(self.n_controls)
+
+    def config(self):
+        return {"name": self.name}
+
+    def dynamics(self, x, u):
+        return x @ self.A.T + u @ self.B.T
+
+    def jac_x(self, x, u):
+        return np.broadcast_to(self.A, (x.shape[0], *self.A.shape)).copy()
+
+    def jac_u(self, x, u):
+        return np.broadcast_to(self.B, (x.shape[0], *self.B.shape)).copy()
+
+    def state_cost(self, x):
+        return np.sum(x * x, axis=1)
+
+    def state_cost_grad(self, x):
+        return 2 * x
+
+    def state_cost_hess(self, x):
+        return np.broadcast_to(2 * np.eye(self.n_states), (x.shape[0], *self.A.shape)).copy()
+
+    def costate_curvature(self, x, u, lam):
+        return np.zeros((x.shape[0], *self.A.shape))
+
+    def sample_initial_conditions(self, rng, count):
+        return rng.uniform(-1, 1, size=(count, self.n_states))
+
+
 class LinearFeedback:
     """``û(x) = K x``."""
 

@@ -3,10 +3,11 @@
 import numpy as np
 import pytest
 import scipy.optimize
-from linear_quadratic import LinearFeedback, LinearQuadratic, ScalarPlant
+from linear_quadratic import LinearFeedback, LinearPlant, LinearQuadratic, ScalarPlant
 
 from src.control import solve_lqr
 from src.evaluation.closed_loop import ClosedLoop
+from src.evaluation.events import Status
 from src.evaluation.robustness import (
     RobustnessSettings,
     largest_stable,
@@ -159,6 +160,58 @@ def test_delay_margin_is_the_lifted_systems():
         return bool(np.all(run.final_norm < 1e-3))
 
     assert largest_stable(stable, 0, 7, 0.05, integer=True) == d_star
+
+
+def test_a_run_stops_at_the_first_divergence_where_asked():
+    """``stop_on_divergence`` ends the others at the sample where the first trajectory left,
+    in the state they had there; without it each goes on to leave the ball itself."""
+    plant, controller = _scalar()
+    h, d = 0.1, 7  # past the delay margin: every trajectory but x = 0 grows
+    assert _lifted_radius(h, d) > 1
+    x0 = np.array([[1.0], [1e-3]])
+    loop, settings = SampledLoop(period=h, delay=d), SimulationSettings(divergence_norm=10.0)
+    full = simulate_sampled(plant, controller, x0, loop, settings, record=True)
+    assert list(full.status) == [Status.DIVERGED, Status.DIVERGED]
+    assert full.t_final[1] > full.t_final[0] + 1
+    early = simulate_sampled(plant, controller, x0, loop, settings, stop_on_divergence=True)
+    assert list(early.status) == [Status.DIVERGED, Status.STOPPED]
+    assert early.t_final[0] == early.t_final[1] == full.t_final[0]
+    k = round(full.t_final[0] / h)
+    np.testing.assert_array_equal(early.x_final, full.samples[k][1])
+    assert early.final_norm[1] < 10.0 < early.final_norm[0]
+
+
+def test_escape_narrows_the_ball_and_noise_scales_the_absolute_tolerance():
+    base = SimulationSettings()
+    settings = RobustnessSettings(escape=2.0, atol=1e-6, threshold=1e-3, noise_ball=0.1)
+    plain, noisy = settings.simulation(base, 1.5), settings.simulation(base, 1.5, noise=True)
+    assert plain.divergence_norm == noisy.divergence_norm == 3.0
+    assert (plain.atol, noisy.atol) == (1e-6, 1e-6 * 0.1 / 1e-3)
+    assert plain.t_final == settings.t_final and plain.rtol == noisy.rtol == settings.rtol
+    wide = RobustnessSettings(escape=None).simulation(base, 1.5)
+    assert wide.divergence_norm == base.divergence_norm
+    assert RobustnessSettings(escape=1e6).simulation(base, 1.5).divergence_norm == 100.0
+    with pytest.raises(ValueError, match=r"eval\.robustness\.escape"):
+        RobustnessSettings(escape=1.0)
+
+
+def test_a_loop_that_swings_past_the_escape_ball_fails_every_margin():
+    """``ẋ₁ = -x₁ + 10 x₂``, ``ẋ₂ = -x₂``, no control: from ``(0, 1)`` the state swings out to
+    ``√101/e ≈ 3.70`` times its start and settles. Every verdict fails inside a ball of twice
+    the start and holds inside one of five times (the control is zero: nothing else acts)."""
+    plant = LinearPlant([[-1.0, 10.0], [0.0, -1.0]], [[0.0], [1.0]])
+    controller = LinearFeedback([[0.0, 0.0]])
+    x0 = np.array([[0.0, 1.0]])
+    common = dict(count=1, period=0.1, max_delay=1.0, max_period=1.0, max_noise=0.1,
+                  tolerance=0.1, t_final=20.0, parameters=("input_gain",))  # fmt: skip
+    inside = robustness_margins(plant, controller, x0, RobustnessSettings(escape=5.0, **common))
+    assert (inside.delay, inside.period, inside.noise) == (1.0, 1.0, 0.1)
+    assert inside.parameters["input_gain"] == (0.99, 1.0)
+    assert np.isfinite(inside.stabilisation_worst)
+    out = robustness_margins(plant, controller, x0, RobustnessSettings(escape=2.0, **common))
+    assert (out.delay, out.period, out.noise) == (0.0, 0.1, 0.0)
+    assert out.parameters["input_gain"] == (0.0, 0.0)
+    assert out.stabilisation_worst == np.inf
 
 
 def test_largest_stable_brackets_the_threshold():

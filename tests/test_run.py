@@ -163,6 +163,9 @@ def test_the_robustness_experiment_reuses_the_protocols_models():
     )
     margins = spec.evaluation.robustness
     assert (margins.count, margins.period, margins.parameters) == (20, 0.05, None)
+    assert margins.escape is None  # the oscillator swings out and back: the simulation's ball
+    burgers = spec_from_config(_compose("experiment=robustness_burgers", "arch=u_nn"))
+    assert burgers.evaluation.robustness.escape == 2.0
     assert spec.model_key() == paper.model_key() and spec.key() != paper.key()
     cfg = _compose("experiment=robustness_van_der_pol")
     assert str(runtime_from_config(cfg).records_dir).endswith("van_der_pol/robustness/trials")
@@ -171,6 +174,8 @@ def test_the_robustness_experiment_reuses_the_protocols_models():
         "eval.robustness.max_period=0.01": r"eval\.robustness\.max_period: must exceed period",
         "eval.robustness.parameters=[1]": r"eval\.robustness\.parameters\[0\]: must be a string",
         "+eval.robustness.colour=1": r"unknown eval\.robustness settings: colour",
+        "eval.robustness.escape=1": r"eval\.robustness\.escape: must exceed 1",
+        "eval.robustness.escape=far": r"eval\.robustness\.escape: must be a number, got .far.",
     }
     for override, message in bad.items():
         with pytest.raises(ValueError, match=message):

@@ -21,6 +21,7 @@ eval:
     parameters: null      # null: the float parameters of the dynamics, and input_gain
     tolerance: 0.05       # bisections stop at a bracket 5 % of its lower end
     t_final: 40.0
+    escape: 2.0           # a loop that takes the state 2× as far as it started has failed
     threshold: 1.0e-3
     rtol: 1.0e-4          # the integrator's tolerances in these simulations
     atol: 1.0e-6

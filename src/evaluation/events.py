@@ -32,6 +32,9 @@ class Status(StrEnum):
     DIVERGED = "diverged"
     #: The integrator broke down (step size underflow, the step limit, a NaN control).
     FAILED = "failed"
+    #: Ended with the others once one trajectory of the set diverged or failed (a verdict on
+    #: the whole set is decided then; :func:`~src.evaluation.sampled_data.simulate_sampled`).
+    STOPPED = "stopped"
 
 
 @dataclass(frozen=True)

@@ -9,14 +9,23 @@ noise) or on the continuous simulator with a perturbed plant (parameters, actuat
 - **delay** ``τ = d h`` at the nominal period ``h``, ``d`` bisected over the integers;
 - **sampling period** ``h`` with no delay;
 - **noise** scale ``σ`` at the nominal period; stable means ultimately bounded, every
-  trajectory's largest norm over the last tenth of the horizon below ``noise_ball``;
+  trajectory's largest norm over the last tenth of the horizon below ``noise_ball``
+  (integrated with the absolute tolerance scaled from ``threshold`` to ``noise_ball``, the
+  same fraction of what the verdict judges);
 - **parameters**: the relative deviation ``δ`` of each named plant parameter, each direction
   (``p(1 ± δ)``, the problem rebuilt with it, :func:`perturbed_plant`), and of the actuator
   gain ``g = 1 ± δ``.
 
-Otherwise stable means every final norm below ``threshold`` (protocol §4.3). A verdict is the
-whole set's, but the initial condition that failed the latest failing verdict is simulated
-first, alone: where it fails again (the usual case past a margin) the other rows are not run.
+Otherwise stable means every final norm below ``threshold`` (protocol §4.3). Either way no
+trajectory may leave the simulators' divergence ball, which ``escape`` (where set) narrows to
+``escape`` times the set's initial distance ``max ‖x0 - x_f‖``: on Burgers a loop past a
+margin does not blow up but oscillates far from ``x_f`` to the horizon, at the small steps
+a large state needs, while every loop that converges stays within its initial distance (the
+README's "Robustness margins"); an oscillator such as Van der Pol swings out and back, and
+keeps the simulators' ball. A verdict is the whole set's: a sampled run ends at the first
+trajectory that leaves, and the initial condition that failed the latest failing verdict is
+simulated first, alone: where it fails again (the usual case past a margin) the other rows
+are not run.
 A margin equal to its search's upper end means "at least that"; 0 means the nominal case
 already fails (the sampling period's search starts at the nominal period, which it reports
 then). The **stabilisation time** (until ``‖x - x_f‖`` stays below 1 % of ``‖x0 - x_f‖``,
@@ -60,8 +69,10 @@ class RobustnessSettings:
     the plant parameters perturbed (``None``: :func:`perturbable_parameters`);
     ``tolerance``: a bisection stops when its bracket is narrower than this fraction of its
     lower end (one sample for the delay); ``t_final``: the horizon of every simulation;
-    ``rtol``, ``atol``: the integrator's tolerances there (a verdict at ``threshold`` does
-    not need the Monte Carlo test's).
+    ``escape``: a trajectory farther than this multiple of the set's initial distance from
+    ``x_f`` has failed (``None``: farther than the simulation's ``divergence_norm``);
+    ``rtol``, ``atol``: the integrator's tolerances (a verdict at ``threshold`` does not need
+    the Monte Carlo test's; with noise ``atol`` is scaled by ``noise_ball / threshold``).
     """
 
     config_path: ClassVar[str] = "eval.robustness"
@@ -77,6 +88,7 @@ class RobustnessSettings:
     parameters: tuple[str, ...] | None = None
     tolerance: float = 0.05
     t_final: float = 40.0
+    escape: float | None = None
     threshold: float = STABILITY_THRESHOLD
     rtol: float = 1e-4
     atol: float = 1e-6
@@ -99,14 +111,26 @@ class RobustnessSettings:
         require(0 < self.tolerance < 1, self, "tolerance", "must be in (0, 1)")
         require(self.noise_seed >= 0, self, "noise_seed", "must be non-negative")
         require(self.rtol < 1, self, "rtol", "must be below 1")
+        require(
+            self.escape is None or self.escape > 1,
+            self,
+            "escape",
+            "must exceed 1 (the initial distance)",
+        )
 
-    def simulation(self, base: SimulationSettings) -> SimulationSettings:
-        """``base`` with this search's horizon and tolerances (and no loose stretch)."""
+    def simulation(
+        self, base: SimulationSettings, radius: float, noise: bool = False
+    ) -> SimulationSettings:
+        """``base`` with this search's horizon, tolerances (no loose stretch) and its ball
+        narrowed to ``escape·radius`` (``radius``: the set's largest initial distance from
+        ``x_f``); ``noise``: for a noisy loop's verdict, at ``noise_ball``, not ``threshold``."""
+        ball = base.divergence_norm if self.escape is None else self.escape * radius
         return replace(
             base,
             t_final=self.t_final,
+            divergence_norm=min(base.divergence_norm, ball),
             rtol=self.rtol,
-            atol=self.atol,
+            atol=self.atol * (self.noise_ball / self.threshold if noise else 1.0),
             loose_after=max(base.loose_after, self.t_final),
         )
 
@@ -292,8 +316,10 @@ def robustness_margins(
     ``settings.count`` rows are used); ``linear``: the closed-loop equilibrium, where the
     caller has already found it (:func:`~src.evaluation.stability.linear_stability`)."""
     s = settings or RobustnessSettings()
-    sim_settings = s.simulation(simulation or SimulationSettings())
     x0 = np.asarray(x0, dtype=float)[: s.count]
+    radius = float(np.max(problem.norm(x0)))
+    sim_settings = s.simulation(simulation or SimulationSettings(), radius)
+    noisy_settings = s.simulation(simulation or SimulationSettings(), radius, noise=True)
     start, n_sim = time.perf_counter(), 0
     phases: dict[str, float] = {}
     phase_start = [time.perf_counter(), None]
@@ -332,7 +358,10 @@ def robustness_margins(
     @functools.cache
     def sampled_stable(loop: SampledLoop) -> bool:
         def scores(rows: np.ndarray) -> np.ndarray:
-            run = simulate_sampled(problem, controller, x0[rows], loop, sim_settings, rows=rows)
+            settings = noisy_settings if loop.noise > 0 else sim_settings
+            run = simulate_sampled(
+                problem, controller, x0[rows], loop, settings, rows=rows, stop_on_divergence=True
+            )
             if loop.noise > 0:
                 return run.tail_norm / s.noise_ball
             return run.final_norm / s.threshold
@@ -361,7 +390,7 @@ def robustness_margins(
     d = largest_stable(
         lambda d: sampled_stable(replace(nominal, delay=int(d))),
         0,
-        int(s.max_delay // h),
+        math.floor(s.max_delay / h * (1 + 1e-12)),  # 2.0 // 0.05 is 39.0
         s.tolerance,
         integer=True,
     )

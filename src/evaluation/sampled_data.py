@@ -183,6 +183,7 @@ def simulate_sampled(
     settle_fraction: float = 0.01,
     record: bool = False,
     rows: np.ndarray | None = None,
+    stop_on_divergence: bool = False,
 ) -> SampledSimulation:
     """Run ``controller`` on ``plant`` as a sampled-data loop from every row of ``x0``.
 
@@ -192,6 +193,9 @@ def simulate_sampled(
     ``record`` keeps the sampled states ``(t_k, x_k)`` (all initial conditions, NaN once
     stopped). ``rows``: the numbers of ``x0``'s rows in a larger set, whose noise they get
     (a subset run is then that set's run restricted to them); by default ``0 … len(x0) - 1``.
+    ``stop_on_divergence``: once a trajectory has diverged or failed, end the others at that
+    sample as :attr:`~src.evaluation.events.Status.STOPPED` (a verdict that every trajectory
+    converges is decided then).
     """
     loop = loop or SampledLoop()
     s = settings or SimulationSettings()
@@ -269,6 +273,9 @@ def simulate_sampled(
         else:
             steady = np.zeros(running.size, dtype=bool)
         stopped = ~alive | steady
+        if stop_on_divergence and not alive.all():
+            status[running[~stopped]] = Status.STOPPED
+            stopped[:] = True
         t_stop[running[stopped]] = t1
         stopped_rows = running[stopped]
         tail_norm[stopped_rows] = np.maximum(
