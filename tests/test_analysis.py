@@ -18,6 +18,8 @@ from src.analysis import (
     eigenvalue_figure,
     final_state_figure,
     margin_figures,
+    margin_markdown,
+    margin_summary,
     save_figure,
     suboptimality_figure,
     training_time_figure,
@@ -193,6 +195,39 @@ def test_a_table_mixing_protocols_is_refused():
     check_one_protocol(pd.concat([table, table.iloc[[0]]]))  # the same trial twice: one key
     for problem in ("burgers", "van_der_pol", "satellite"):
         check_one_protocol(pd.read_csv(ROOT / "experiments" / problem / "results.csv"))
+
+
+def test_margin_summary_is_over_the_stable_trials_and_its_cost_over_all():
+    table = pd.DataFrame(
+        {
+            "arch": ["u_qrnet"] * 3 + ["u_nn"] * 2 + ["qrnet"],
+            "ntraj": [8] * 6,
+            "seed": [0, 1, 2, 0, 1, 0],
+            "mc_stable": [1.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+            "margin_noise": [0.1, 0.3, 0.0, 0.0, 0.0, 0.2],
+            "margin_nu_down": [0.05, 0.05, 0.0, 0.0, 0.0, 0.07],
+            "margin_delay": [0.5, 0.7, 0.0, 0.0, 0.0, 0.6],
+            "seconds_robustness": [40.0, 60.0, 3.0, 2.0, 4.0, 1500.0],
+            "u_relative_mean_l2": [0.01] * 6,
+        }
+    )
+    summary = margin_summary(table).set_index("arch")
+    assert list(summary.columns[3:9:3]) == ["margin_delay", "margin_noise"]  # timing first
+    u = summary.loc["u_qrnet"]
+    assert (u["trials"], u["mc_stable"]) == (3, 2)
+    assert (u["margin_delay"], u["margin_delay_min"], u["margin_delay_max"]) == (0.6, 0.5, 0.7)
+    assert (u["seconds_robustness"], u["seconds_robustness_max"]) == (40.0, 60.0)  # all three
+    assert np.isnan(summary.loc["u_nn", "margin_delay"])
+    assert summary.loc["u_nn", "seconds_robustness"] == 3.0
+    rows = {
+        line.split(" | ")[0]: line for line in margin_markdown(summary.reset_index()).splitlines()
+    }
+    assert rows["| u_qrnet n8"] == (
+        "| u_qrnet n8 | 3 | 2 | 0.6 [0.5, 0.7] | 0.2 [0.1, 0.3] | 0.05 | 40 [3, 60] |"
+    )
+    assert rows["| u_nn n8"].endswith("| 0 | — | — | — | 3 [2, 4] |")
+    assert rows["| qrnet n8"].endswith("| 1500 |")
+    assert margin_summary(table.drop(columns=[c for c in table if "margin" in c])).empty
 
 
 def test_margin_figures_show_each_margin_with_lqrs_line(store):

@@ -158,6 +158,10 @@ def test_dvc_repro_runs_the_protocol_and_a_rerun_resumes(repo):
     assert {"margin_delay", "margin_mu_up", "linear_delay_margin"} <= set(margins.columns)
     assert (margins["margin_delay"] >= 0).all()
     assert (figures / "robustness" / "fig_margin_delay.png").exists()
+    table = pd.read_csv(figures / "robustness" / "margins.csv").set_index("arch")
+    assert table.loc["lqr", "margin_delay"] == margins.set_index("arch").loc["lqr", "margin_delay"]
+    assert "| lqr n3 | 1 | 1 |" in (figures / "robustness" / "margins.md").read_text()
+    assert not (figures / "margins.csv").exists()  # the protocol's trials have no margins
     # the datasets are DVC-cached outputs, recorded in dvc.lock
     lock = yaml.safe_load((repo / "dvc.lock").read_text())
     datasets = lock["stages"]["datasets@van_der_pol"]

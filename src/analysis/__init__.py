@@ -1,7 +1,13 @@
 """Aggregation over trials and the paper's figures (`sec: numerical results`), from the
 results table of the finished runs (:func:`src.tracking.results_table`)."""
 
-from src.analysis.aggregate import architecture_summary, headline_metrics, trial_statistics
+from src.analysis.aggregate import (
+    architecture_summary,
+    headline_metrics,
+    margin_markdown,
+    margin_summary,
+    trial_statistics,
+)
 from src.analysis.figures import (
     eigenvalue_figure,
     final_state_figure,
@@ -20,6 +26,8 @@ __all__ = [
     "final_state_figure",
     "headline_metrics",
     "margin_figures",
+    "margin_markdown",
+    "margin_summary",
     "missing_figure",
     "save_figure",
     "suboptimality_figure",

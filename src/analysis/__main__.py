@@ -8,7 +8,9 @@ statistics of Fig. 2), ``summary.csv`` (per architecture and size), ``metrics.js
 headline numbers, for ``dvc metrics``), the claims report ``claims.md`` / ``claims.json``
 (:mod:`src.analysis.claims`) and the PNGs ``fig1_closed_loop`` (the least stable model from
 its worst Monte Carlo initial condition, replayed; its model kept in ``fig1/``),
-``fig2_training_time``, ``fig3_eigenvalues``, ``fig4_final_state``, ``fig5_suboptimality``.
+``fig2_training_time``, ``fig3_eigenvalues``, ``fig4_final_state``, ``fig5_suboptimality``;
+where trials have robustness margins, ``margins.csv`` / ``margins.md`` (per architecture and
+size) and a ``fig_margin_<name>`` per margin.
 
 Where the store exists, all of it is logged there too, as an *analysis* run of the experiment
 (tag ``qrlab.kind = analysis``) with the headline numbers as its metrics.
@@ -33,6 +35,8 @@ from src.analysis import (
     final_state_figure,
     headline_metrics,
     margin_figures,
+    margin_markdown,
+    margin_summary,
     missing_figure,
     save_figure,
     suboptimality_figure,
@@ -144,7 +148,11 @@ def analyse(cfg: DictConfig) -> Path:
     save_figure(eigenvalue_figure(table), out / "fig3_eigenvalues.png")
     save_figure(final_state_figure(table), out / "fig4_final_state.png")
     save_figure(suboptimality_figure(table), out / "fig5_suboptimality.png")
-    for column, figure in margin_figures(table).items():  # trials with robustness margins
+    margins = margin_summary(table)
+    if not margins.empty:  # trials with robustness margins: a table and a figure per margin
+        _write_text(margins.to_csv(index=False), out / "margins.csv")
+        _write_text(_margins_page(problem, margins), out / "margins.md")
+    for column, figure in margin_figures(table).items():
         save_figure(figure, out / f"fig_{column}.png")
     _closed_loop_figure(table, tracker, records_dir, out)
     if tracker is not None:
@@ -159,6 +167,19 @@ def analyse(cfg: DictConfig) -> Path:
 
 #: What the analysis run logs of ``out_dir`` (its tables, figures, claims and Fig. 1's model).
 OUTPUTS = ("*.csv", "*.json", "*.md", "*.png")
+
+
+def _margins_page(problem: str, margins: pd.DataFrame) -> str:
+    """``margins.md``: the margins table with what its cells are."""
+    return (
+        f"# Robustness margins: {problem}\n\n"
+        "Per model and training-set size, the median [min, max] over the Monte Carlo stable "
+        "trials of each margin (`src/evaluation/robustness.py`; `_down`/`_up`: the relative "
+        "deviation of a parameter each way), the linear delay margin at the closed-loop "
+        "equilibrium, the median stabilisation time and the margins' seconds. A margin at its "
+        "search's upper end means at least that. Every value is in `results.csv`.\n\n"
+        + margin_markdown(margins)
+    )
 
 
 def _log_analysis_run(tracker: Tracker, problem: str, out: Path, headline: dict) -> None:

@@ -84,3 +84,68 @@ def headline_metrics(summary: pd.DataFrame, verdicts: Sequence[str] = ()) -> dic
     if verdicts:
         metrics["claims"] = {v: sum(x == v for x in verdicts) for v in sorted(set(verdicts))}
     return metrics
+
+
+#: The sampled loop's margins, first in :func:`margin_summary`; the parameters' follow.
+TIMING_MARGINS = ("margin_delay", "margin_period", "margin_noise")
+#: What :func:`margin_summary` reports besides the ``margin_*`` columns, over the stable
+#: trials, and the margins' cost, over every trial.
+MARGIN_COMPANIONS = ("linear_delay_margin", "stabilisation_time_median")
+MARGIN_COST = "seconds_robustness"
+
+
+def margin_summary(table: pd.DataFrame) -> pd.DataFrame:
+    """Per architecture and size, of the trials with robustness margins: how many there are
+    and how many are Monte Carlo stable, each margin's median, min and max over the stable
+    ones (an unstable model's margins are 0: its nominal loop fails) with the linear delay
+    margin and the median stabilisation time, and the margins' seconds over every trial;
+    empty when no trial has margins. Columns ``<value>``, ``<value>_min``, ``<value>_max``."""
+    margins = sorted(
+        (c for c in table.columns if c.startswith("margin_")),
+        key=lambda c: (TIMING_MARGINS.index(c) if c in TIMING_MARGINS else len(TIMING_MARGINS), c),
+    )
+    if not margins or table[margins].isna().all().all():
+        return pd.DataFrame()
+    over_stable = [*margins, *(c for c in MARGIN_COMPANIONS if c in table)]
+    rows = []
+    with_margins = table.dropna(subset=margins, how="all")
+    for (arch, ntraj), group in with_margins.groupby(["arch", "ntraj"]):
+        stable = group[group["mc_stable"] == 1.0]
+        row = {"arch": arch, "ntraj": ntraj, "trials": len(group), "mc_stable": len(stable)}
+        for column, rows_of in [(c, stable) for c in over_stable] + [(MARGIN_COST, group)]:
+            if column in rows_of:
+                values = rows_of[column]
+                row[column] = values.median()
+                row[f"{column}_min"], row[f"{column}_max"] = values.min(), values.max()
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def margin_markdown(summary: pd.DataFrame) -> str:
+    """:func:`margin_summary` as a Markdown table: median [min, max] (one value where they
+    agree to three digits; — where no trial is stable)."""
+    columns = [c for c in summary.columns if f"{c}_min" in summary.columns]
+
+    def number(value: float) -> str:
+        return f"{value:.3g}" if abs(value) < 1000 else f"{value:.0f}"
+
+    def cell(row: Any, column: str) -> str:
+        median, low, high = (row[column], row[f"{column}_min"], row[f"{column}_max"])
+        if pd.isna(median):
+            return "—"
+        if number(low) == number(high):
+            return number(median)
+        return f"{number(median)} [{number(low)}, {number(high)}]"
+
+    names = [c.removeprefix("margin_") for c in columns]
+    lines = [
+        "| model | trials | MC stable | " + " | ".join(names) + " |",
+        "|---" * (3 + len(columns)) + "|",
+    ]
+    for _, row in summary.iterrows():
+        cells = [cell(row, c) for c in columns]
+        lines.append(
+            f"| {row['arch']} n{int(row['ntraj'])} | {int(row['trials'])} | "
+            f"{int(row['mc_stable'])} | " + " | ".join(cells) + " |"
+        )
+    return "\n".join(lines) + "\n"
