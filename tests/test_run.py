@@ -166,6 +166,11 @@ def test_the_robustness_experiment_reuses_the_protocols_models():
     assert margins.escape is None  # the oscillator swings out and back: the simulation's ball
     burgers = spec_from_config(_compose("experiment=robustness_burgers", "arch=u_nn"))
     assert burgers.evaluation.robustness.escape == 2.0
+    # the group conf/eval/robustness mirrors the settings' defaults, and any run can select it
+    from src.evaluation.robustness import RobustnessSettings
+
+    anyrun = spec_from_config(_compose("problem=van_der_pol", "+eval/robustness=margins"))
+    assert anyrun.evaluation.robustness == RobustnessSettings() == margins
     assert spec.model_key() == paper.model_key() and spec.key() != paper.key()
     cfg = _compose("experiment=robustness_van_der_pol")
     assert str(runtime_from_config(cfg).records_dir).endswith("van_der_pol/robustness/trials")

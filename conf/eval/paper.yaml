@@ -14,5 +14,5 @@ simulation:
   loose_rtol: 1.0e-4    # these (its verdict and its NaN cost do not need the last digits)
   loose_atol: 1.0e-6
   max_steps: 100000
-robustness: null        # the margins of src/evaluation/robustness.py: off in the paper's
-                        # protocol, on in experiment=robustness_<problem>
+robustness: null        # the margins, off in the paper's protocol: conf/eval/robustness/ (on with
+                        # +eval/robustness=margins, as experiment=robustness_<problem> does)

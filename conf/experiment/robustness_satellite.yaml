@@ -12,23 +12,13 @@
 # e^{-0.065 t}): the sampling period and the searches' ends are ten times Burgers'.
 defaults:
   - paper_satellite
+  - /eval/robustness@eval.robustness: margins   # conf/eval/robustness/margins.yaml
 eval:
   robustness:
-    count: 20             # the Monte Carlo initial conditions the margins are found on
     period: 0.5           # the nominal sampling period h (delay and noise at this h)
     max_delay: 20.0       # the upper ends of the searches
     max_period: 20.0
-    max_noise: 0.5
-    noise_ball: 0.1       # noisy loop "stable": ultimately within this ball
-    noise_seed: 0
-    max_deviation: 1.0    # relative parameter deviation (downwards at most 0.99)
-    parameters: null      # null: the float parameters of the dynamics, and input_gain
-    tolerance: 0.05       # bisections stop at a bracket 5 % of its lower end
     t_final: 300.0        # as the Monte Carlo test's
-    escape: null          # the simulation's divergence ball
-    threshold: 1.0e-3
-    rtol: 1.0e-4          # the integrator's tolerances in these simulations
-    atol: 1.0e-6
 tracking:
   experiment: qrlab-robustness   # an MLflow experiment of its own, apart from the protocol
 paths:
