@@ -88,9 +88,9 @@ def headline_metrics(summary: pd.DataFrame, verdicts: Sequence[str] = ()) -> dic
 
 #: The sampled loop's margins, first in :func:`margin_summary`; the parameters' follow.
 TIMING_MARGINS = ("margin_delay", "margin_period", "margin_noise")
-#: What :func:`margin_summary` reports besides the ``margin_*`` columns, over the stable
-#: trials, and the margins' cost, over every trial.
+#: What :func:`margin_summary` reports besides the ``margin_*`` columns, over the stable trials.
 MARGIN_COMPANIONS = ("linear_delay_margin", "stabilisation_time_median")
+#: The margins' cost, which :func:`margin_summary` reports over every trial.
 MARGIN_COST = "seconds_robustness"
 
 
