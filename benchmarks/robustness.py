@@ -29,7 +29,7 @@ from src.data.cache import DatasetCache
 from src.data.dataset import DatasetSpec
 from src.evaluation.closed_loop import ClosedLoop, FeedbackController
 from src.evaluation.robustness import Margins, RobustnessSettings, robustness_margins
-from src.evaluation.simulate import simulate
+from src.evaluation.simulate import SimulationSettings, simulate
 from src.models import make_controller
 from src.models.io import load_controller
 from src.problems import make_problem
@@ -38,9 +38,12 @@ from src.run import spec_from_config
 from src.runtime import limited_threads, reuse_freed_memory
 
 
-def experiment_initial_conditions(problem_name: str, cache_dir: Path):
-    """The robustness settings, simulation settings and initial conditions of
-    ``experiment=robustness_<problem>``, composed as the CLI composes them."""
+def experiment_initial_conditions(
+    problem_name: str, cache_dir: Path
+) -> tuple[OptimalControlProblem, RobustnessSettings, SimulationSettings, np.ndarray, str]:
+    """The problem, robustness settings, simulation settings and initial conditions of
+    ``experiment=robustness_<problem>``, composed as the CLI composes them, and where the
+    initial conditions come from."""
     spec = spec_from_config(compose_config("config", [f"experiment=robustness_{problem_name}"]))
     ev = spec.evaluation
     problem = make_problem(problem_name)
@@ -59,13 +62,20 @@ def timed(
     controller: FeedbackController,
     x0: np.ndarray,
     settings: RobustnessSettings,
-    simulation,
+    simulation: SimulationSettings,
 ) -> Margins:
     with limited_threads(1):
         return robustness_margins(problem, controller, x0, settings, simulation)
 
 
-def report(label: str, problem, controller, x0, settings, simulation) -> None:
+def report(
+    label: str,
+    problem: OptimalControlProblem,
+    controller: FeedbackController,
+    x0: np.ndarray,
+    settings: RobustnessSettings,
+    simulation: SimulationSettings,
+) -> None:
     """Time the Monte Carlo test, the margins and (with an escape ball) the reference."""
     with limited_threads(1):
         start = time.perf_counter()
