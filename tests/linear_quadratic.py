@@ -52,45 +52,6 @@ class LinearQuadratic(OptimalControlProblem):
         return np.sqrt(np.sum(self.weights * e * e, axis=1))
 
 
-class ScalarPlant(OptimalControlProblem):
-    """``ẋ = a x + b u``, ``L = x² + u²``: delay and sampling margins in closed form."""
-
-    name = "scalar_plant"
-    n_states, n_controls = 1, 1
-
-    def __init__(self, a=1.0, b=1.0):
-        self.a, self.b = float(a), float(b)
-        self.R = np.eye(1)
-        self.x_f, self.u_f = np.zeros(1), np.zeros(1)
-
-    def config(self):
-        return {"name": self.name, "a": self.a, "b": self.b}
-
-    def dynamics(self, x, u):
-        return self.a * x + self.b * u
-
-    def jac_x(self, x, u):
-        return np.full((x.shape[0], 1, 1), self.a)
-
-    def jac_u(self, x, u):
-        return np.full((x.shape[0], 1, 1), self.b)
-
-    def state_cost(self, x):
-        return x[:, 0] ** 2
-
-    def state_cost_grad(self, x):
-        return 2 * x
-
-    def state_cost_hess(self, x):
-        return np.full((x.shape[0], 1, 1), 2.0)
-
-    def costate_curvature(self, x, u, lam):
-        return np.zeros((x.shape[0], 1, 1))
-
-    def sample_initial_conditions(self, rng, count):
-        return rng.uniform(-1, 1, size=(count, 1))
-
-
 class LinearPlant(OptimalControlProblem):
     """``ẋ = A x + B u``, ``L = |x|² + |u|²`` for any ``A``, ``B`` (a non-normal ``A`` makes a
     stable loop swing out before it settles)."""
@@ -129,6 +90,19 @@ class LinearPlant(OptimalControlProblem):
 
     def sample_initial_conditions(self, rng, count):
         return rng.uniform(-1, 1, size=(count, self.n_states))
+
+
+class ScalarPlant(LinearPlant):
+    """``ẋ = a x + b u``, ``L = x² + u²``: delay and sampling margins in closed form."""
+
+    name = "scalar_plant"
+
+    def __init__(self, a=1.0, b=1.0):
+        self.a, self.b = float(a), float(b)
+        super().__init__([[self.a]], [[self.b]])
+
+    def config(self):
+        return {"name": self.name, "a": self.a, "b": self.b}
 
 
 class LinearFeedback:
