@@ -25,7 +25,7 @@ import numpy as np
 
 from src.config import compose_config
 from src.control import solve_lqr
-from src.data.cache import DatasetCache
+from src.data.cache import DatasetCache, monte_carlo_set
 from src.data.dataset import DatasetSpec
 from src.evaluation.closed_loop import ClosedLoop, FeedbackController
 from src.evaluation.robustness import Margins, RobustnessSettings, robustness_margins
@@ -48,9 +48,10 @@ def experiment_initial_conditions(
     ev = spec.evaluation
     problem = make_problem(problem_name)
     data = DatasetSpec.monte_carlo(problem, ev.mc_seed, spec.solver, ev.mc_radius)
-    cache, count = DatasetCache(cache_dir, data), ev.robustness.count
-    if cache.dataset_path(ev.mc_count).exists():  # never solved here: that is the data's job
-        x0, where = cache.get(ev.mc_count, progress=False)[0].x0, "its Monte Carlo set"
+    count = ev.robustness.count
+    if DatasetCache(cache_dir, data).dataset_path(ev.mc_count).exists():  # never solved here
+        x0 = monte_carlo_set(cache_dir, data, ev.mc_count, progress=False).x0
+        where = "its Monte Carlo set"
     else:
         rng = np.random.default_rng(0)
         x0, where = problem.sample_at_norm(rng, count, ev.mc_radius), "drawn at its MC radius"
