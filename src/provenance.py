@@ -31,26 +31,34 @@ def _git(*args: str) -> str | None:
     return done.stdout.strip()
 
 
+#: What a run writes into the checkout and is not code: the results (records, shipped
+#: models, tables; ``experiments/``) and ``dvc repro``'s lock file. A sweep that writes a
+#: record leaves its code as clean as it found it.
+RESULTS = ("experiments", "dvc.lock")
+
+
 @functools.cache
 def code_version() -> dict[str, Any]:
     """``{"commit": <sha>, "dirty": <bool>}`` of the checkout (read once per process);
     ``None`` for both where the code is not in a git checkout. Untracked files that git does
-    not ignore count as changes: they may be code."""
+    not ignore count as changes: they may be code; changes under :data:`RESULTS` do not."""
     commit = _git("rev-parse", "HEAD")
     if not commit:
         return {"commit": None, "dirty": None}
-    status = _git("status", "--porcelain")
+    status = _git("status", "--porcelain", "--", ".", *(f":(exclude){p}" for p in RESULTS))
     return {"commit": commit, "dirty": None if status is None else bool(status)}
 
 
-@functools.cache
 def environment() -> dict[str, Any]:
-    """The processor (its model name and the instruction set torch's kernels use) and the
-    versions of the numeric libraries: what, besides code and settings, decides the last bits
-    of a float32 training run."""
+    """The processor, the instruction sets the numeric libraries compute with (pinned to
+    AVX2: :func:`src.runtime.instruction_sets_in_force`) and their versions: what, besides
+    code and settings, decides the last bits of a float32 training run. Read afresh on every
+    call: the thread count is the caller's."""
     import numpy
     import scipy
     import torch
+
+    from src.runtime import instruction_sets_in_force
 
     cpu = platform.processor() or platform.machine()
     try:
@@ -63,6 +71,7 @@ def environment() -> dict[str, Any]:
     return {
         "cpu": cpu,
         "cpu_capability": torch.backends.cpu.get_cpu_capability(),
+        "instruction_sets": instruction_sets_in_force(),
         "python": platform.python_version(),
         "torch": torch.__version__,
         "numpy": numpy.__version__,

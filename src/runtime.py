@@ -1,5 +1,17 @@
-"""Process settings the numeric hot loops depend on: their thread count and glibc's reuse of
-freed memory.
+"""Process settings the numeric results and hot loops depend on: the instruction set of every
+numeric library, their thread count and glibc's reuse of freed memory.
+
+:func:`pin_instruction_sets`: torch's CPU wheel computes with MKL (BLAS), oneDNN and its own
+vectorised kernels, and numpy/scipy with OpenBLAS; each picks its code path from the
+processor, so an AVX-512 machine rounds float32 sums differently from an AVX2 one, and 2000
+L-BFGS steps turn a last bit into another model. Every library is pinned to AVX2
+(:data:`PINNED_INSTRUCTION_SETS`), which every x86 machine this platform runs on has; the
+variables are read when each library loads or first computes, so ``import src`` sets them
+(``src/__init__.py``) before any numeric library is imported, and every child process (the
+joblib, submitit and BVP workers) inherits them. ``QRLAB_UNPINNED=1`` leaves a process's
+libraries to choose (``benchmarks/pinning.py`` measures what the pinning costs). What is in
+force is read back by :func:`instruction_sets_in_force` and recorded in every trial record
+(:func:`src.provenance.environment`).
 
 :func:`limited_threads`: the trajectory solvers factor hundreds of small matrices one after
 another and training is one full-batch loss after another; extra BLAS/OpenMP threads cannot
@@ -22,11 +34,86 @@ import contextlib
 import ctypes
 import ctypes.util
 import functools
+import logging
+import os
+import sys
 from collections.abc import Iterator
+from typing import Any
+
+log = logging.getLogger(__name__)
+
+#: The environment variables that pin each numeric library's code path to AVX2: MKL's
+#: conditional numerical reproducibility branch (``STRICT``: independent of the arrays'
+#: alignment too), ATen's vectorised kernels, oneDNN's (which torch uses for some float32
+#: matrix products) and OpenBLAS's kernels (numpy's and scipy's: the BVP solves and
+#: L-BFGS-B's vector updates; ``Haswell`` is its name for the AVX2 kernels).
+PINNED_INSTRUCTION_SETS = {
+    "MKL_CBWR": "AVX2,STRICT",
+    "ATEN_CPU_CAPABILITY": "avx2",
+    "ONEDNN_MAX_CPU_ISA": "AVX2",
+    "OPENBLAS_CORETYPE": "Haswell",
+}
+#: ``QRLAB_UNPINNED=1``: leave every library to choose its instruction set.
+UNPINNED_ENV = "QRLAB_UNPINNED"
+#: The libraries whose instruction set is fixed when they are loaded.
+_NUMERIC_MODULES = ("numpy", "scipy", "torch")
 
 _M_TRIM_THRESHOLD = -1
 _M_MMAP_THRESHOLD = -3
 _THRESHOLD = 1 << 30
+
+
+def pinning_requested() -> bool:
+    """Whether this process pins its instruction sets (``QRLAB_UNPINNED`` unset or not 1)."""
+    return os.environ.get(UNPINNED_ENV, "").strip() != "1"
+
+
+def pin_instruction_sets() -> dict[str, str]:
+    """Set :data:`PINNED_INSTRUCTION_SETS` in the process's environment (overriding any
+    other value) unless ``QRLAB_UNPINNED=1``; return what was set.
+
+    A library loaded before this call keeps the code path it chose: that is logged as a
+    warning (a notebook that imports torch before ``src``), and the record's ``environment``
+    then shows what is in force."""
+    if not pinning_requested():
+        return {}
+    late = [m for m in _NUMERIC_MODULES if m in sys.modules]
+    changed = {k: v for k, v in PINNED_INSTRUCTION_SETS.items() if os.environ.get(k) != v}
+    os.environ.update(PINNED_INSTRUCTION_SETS)
+    if late and changed:
+        log.warning(
+            "%s imported before src: their instruction sets may not be pinned to AVX2 in this "
+            "process (import src first; see src/runtime.py)",
+            ", ".join(late),
+        )
+    return dict(PINNED_INSTRUCTION_SETS)
+
+
+def instruction_sets_in_force() -> dict[str, Any]:
+    """What each numeric library computes with in this process: the pinning variables as
+    set, ATen's kernel capability, and each OpenBLAS's kernel family (threadpoolctl), with
+    ``pinned`` true when all of them are the pinned AVX2 paths."""
+    import torch
+    from threadpoolctl import threadpool_info
+
+    capability = torch.backends.cpu.get_cpu_capability()
+    libraries = threadpool_info()
+    openblas = sorted(
+        {str(i.get("architecture")) for i in libraries if i["internal_api"] == "openblas"}
+    )
+    variables = {k: os.environ.get(k) for k in PINNED_INSTRUCTION_SETS}
+    pinned = (
+        variables == PINNED_INSTRUCTION_SETS
+        and capability.lower() == "avx2"
+        and all(a.lower() == "haswell" for a in openblas)
+    )
+    return {
+        "pinned": pinned,
+        "variables": variables,
+        "aten_cpu_capability": capability,
+        "openblas_cores": openblas,
+        "torch_threads": torch.get_num_threads(),
+    }
 
 
 @functools.cache
