@@ -2,6 +2,7 @@
 the dataset and trial keys, another method's settings are not (real configs, composed from a
 copy of conf/ with one value edited)."""
 
+import json
 import shutil
 from pathlib import Path
 
@@ -66,12 +67,15 @@ def test_training_precision_and_tolerances_are_in_the_keys():
 
 def test_the_committed_protocol_records_keep_their_keys():
     """Every architecture's committed Burgers record (made before ``source_amplitude`` was a
-    parameter) is the trial its experiment composes today: an added parameter at the value
-    the problem had before it existed leaves every key as it was."""
+    parameter) is the trial its experiment composes today, at the record's iteration cap: an
+    added parameter at the value the problem had before it existed leaves every key as it
+    was."""
     records = Path(__file__).parents[1] / "experiments" / "burgers" / "trials"
     for arch in ("v_nn", "u_qrnet", "lambda_jac_qrnet"):
         path = next(records.glob(f"{arch}-burgers-n8-s1-*.json"))
+        cap = json.loads(path.read_text())["params"]["train"]["max_iter"]
         overrides = ["experiment=paper_burgers", f"arch={arch}", "ntraj=8", "seed=1"]
+        overrides.append(f"train.max_iter={cap}")
         spec = spec_from_config(compose_config("config", overrides))
         assert spec.problem["source_amplitude"] == 25.0  # conf/problem/burgers.yaml has it
         assert path.stem.endswith(spec.key())

@@ -112,7 +112,7 @@ def test_the_paper_experiment_is_the_protocol_of_the_spec():
         "mc_count": 100,
         "mc_radius": 1.2,
     }
-    assert burgers["train"] == {"max_iter": 2000, "dtype": "float32"}
+    assert burgers["train"] == {"max_iter": 30000, "dtype": "float32"}
     jac = yaml.safe_load((EXPERIMENTS / "jac_burgers.yaml").read_text())
     assert jac["defaults"] == ["paper_burgers"]
     assert jac["hydra"]["sweeper"]["params"] == {"arch": "lambda_jac_qrnet,u_jac_qrnet"}

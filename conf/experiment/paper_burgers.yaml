@@ -8,7 +8,7 @@
 defaults:
   - override /problem: burgers
 train:
-  max_iter: 2000          # L-BFGS iteration cap (README: "The iteration cap")
+  max_iter: 30000         # a safety cap only: training stops on the loss rule (protocol §3)
   dtype: float32          # training precision; models are evaluated in float64
 eval:
   test_seed: 0
@@ -18,7 +18,9 @@ eval:
   mc_radius: 1.2
 paths:
   records_dir: experiments/burgers/trials
+  models_dir: experiments/burgers/models   # the trained controllers, shipped beside their records
 progress: false
+require_clean_tree: true   # records from committed code only (=false: a development run)
 hydra:
   sweeper:
     params:

@@ -6,7 +6,7 @@
 defaults:
   - override /problem: satellite
 train:
-  max_iter: 2000
+  max_iter: 30000         # a safety cap only: training stops on the loss rule (protocol §3)
   dtype: float32
 eval:
   test_seed: 0
@@ -19,7 +19,9 @@ eval:
     t_final: 300.0        # the slowest LQR modes decay as e^{-0.065 t}: from 0.9, 140 s
 paths:
   records_dir: experiments/satellite/trials
+  models_dir: experiments/satellite/models   # the trained controllers, shipped beside their records
 progress: false
+require_clean_tree: true   # records from committed code only (=false: a development run)
 hydra:
   sweeper:
     params:

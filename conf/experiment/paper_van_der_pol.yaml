@@ -5,7 +5,7 @@
 defaults:
   - override /problem: van_der_pol
 train:
-  max_iter: 2000
+  max_iter: 30000         # a safety cap only: training stops on the loss rule (protocol §3)
   dtype: float32
 eval:
   test_seed: 0
@@ -15,7 +15,9 @@ eval:
   mc_radius: 1.2
 paths:
   records_dir: experiments/van_der_pol/trials
+  models_dir: experiments/van_der_pol/models   # the trained controllers, shipped beside their records
 progress: false
+require_clean_tree: true   # records from committed code only (=false: a development run)
 hydra:
   sweeper:
     params:

@@ -2,8 +2,9 @@
 
 The optimiser is scipy's L-BFGS-B driven by torch's loss and gradient, the optimiser the
 paper's experiments ran, so its stopping rule is scipy's: the loss change relative to
-``max(|f_k|, |f_{k+1}|, 1)`` below ``ftol`` (default ``2.2e-9``, protocol §3), or the iteration cap.
-``gtol`` defaults to a value that keeps the projected-gradient test out of the way.
+``max(|f_k|, |f_{k+1}|, 1)`` below ``ftol`` (default ``2.2e-9``, protocol §3). ``max_iter``
+(30,000, the authors' ``maxiter``) is a safety cap only; ``gtol`` defaults to a value that keeps
+the projected-gradient test out of the way.
 
 ``dtype`` is the precision of the loss and its gradient while training (the authors' own
 implementation trained float32 networks through the same scipy optimiser). Whatever it is,
@@ -46,7 +47,7 @@ class TrainSettings:
 
     config_path: ClassVar[str] = "train"
 
-    max_iter: int = 2000
+    max_iter: int = 30000
     dtype: str = "float64"
     ftol: float = 2.220446049250313e-09
     gtol: float = 1e-12
@@ -68,9 +69,11 @@ class TrainSettings:
 
 @dataclass
 class TrainResult:
-    """What a training run did: time, iterations, loss evaluations, losses, why it stopped."""
+    """What a training run did: its wall and CPU time (the training process's, all its
+    threads), iterations, loss evaluations, losses, why it stopped."""
 
     seconds: float
+    cpu_seconds: float
     iterations: int
     evaluations: int
     initial_loss: float
@@ -161,7 +164,7 @@ def _train(
     if not params:
         with torch.no_grad():
             loss = float(model.loss(**tensors))
-        return TrainResult(0.0, 0, 1, loss, loss, "no trainable parameters", True, [loss])
+        return TrainResult(0.0, 0.0, 0, 1, loss, loss, "no trainable parameters", True, [loss])
 
     history: list[float] = []
     evaluations = 0
@@ -184,7 +187,7 @@ def _train(
         bar.set_postfix(loss=f"{intermediate_result.fun:.3e}")
 
     model.train()
-    start = time.perf_counter()
+    start, cpu_start = time.perf_counter(), time.process_time()
     try:
         with limited_threads(threads) if threads is not None else contextlib.nullcontext():
             theta0 = parameters_to_vector(params).detach().cpu().numpy().astype(np.float64)
@@ -208,11 +211,12 @@ def _train(
     finally:
         bar.close()
         model.eval()
-    seconds = time.perf_counter() - start
+    seconds, cpu_seconds = time.perf_counter() - start, time.process_time() - cpu_start
     for p in params:
         p.grad = None
     return TrainResult(
         seconds=seconds,
+        cpu_seconds=cpu_seconds,
         iterations=int(result.nit),
         evaluations=evaluations,
         initial_loss=initial,
