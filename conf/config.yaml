@@ -20,6 +20,9 @@ seed: 0                 # the trial: training-set initial conditions and weight 
 threads: 1              # torch and BLAS threads of the job (a sweep runs one job per core)
 n_jobs: -1              # BVP workers when a data set has to be solved first (-1: every core)
 progress: true
+require_clean_tree: false   # refuse a checkout with uncommitted changes: the protocol
+                            # experiments (paper_*, jac_*) set it, so that their records come
+                            # from committed code; =false there for a development run
 
 hydra:
   # the joblib launcher's n_jobs defaults to -1: a worker process per core (jobs run on

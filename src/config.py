@@ -25,6 +25,7 @@ from hydra.experimental.callback import Callback
 from omegaconf import DictConfig, ListConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
+from src.provenance import code_version
 from src.settings import SettingsError, check_known, check_value, setting_error
 
 #: The configs' folder (``conf/`` of the checkout).
@@ -119,6 +120,23 @@ def _problem_and_lqr(problem_json: str) -> tuple[Any, Any]:
     params = json.loads(problem_json)
     problem = make_problem(params.pop("name"), **params)
     return problem, solve_lqr(problem)
+
+
+def check_clean_tree(params: Mapping[str, Any], name: str = "require_clean_tree") -> None:
+    """With ``params[name]`` true, refuse a checkout whose tree has uncommitted changes (or
+    that is no git checkout): a protocol's records come from committed code only."""
+    if not check_scalar(params, name, bool):
+        return
+    code = code_version()
+    if code["commit"] is None:
+        raise setting_error(name, "the code is not in a git checkout, so its commit is unknown")
+    if code["dirty"] is not False:
+        raise setting_error(
+            name,
+            f"the checkout at {code['commit'][:12]} has uncommitted changes (git status); "
+            f"commit them, or set {name}=false for a development run, whose records are "
+            "never aggregated",
+        )
 
 
 def check_jobs(params: Mapping[str, Any], name: str = "n_jobs") -> int:

@@ -32,6 +32,7 @@ from omegaconf import DictConfig
 from src.config import (
     CheckJobs,
     check_buildable,
+    check_clean_tree,
     check_jobs,
     check_paths,
     check_scalar,
@@ -61,7 +62,7 @@ SWEEP_FILE = "sweep.json"
 SOURCE = "python -m src.run"
 #: The settings of ``conf/config.yaml``: its groups and its own keys.
 GROUPS = ("problem", "arch", "solver", "train", "eval", "tracking", "paths")
-RUN_SETTINGS = ("ntraj", "seed", "threads", "n_jobs", "progress")
+RUN_SETTINGS = ("ntraj", "seed", "threads", "n_jobs", "progress", "require_clean_tree")
 #: The folders of the ``paths`` group a trial uses, and whether it writes there (a read-only
 #: cache serves a trial whose sets are all in it).
 TRIAL_PATHS = {"cache_dir": False, "models_dir": True, "records_dir": True}
@@ -93,8 +94,9 @@ def spec_from_config(cfg: DictConfig) -> TrialSpec:
 
 def check_config(cfg: DictConfig) -> TrialSpec:
     """The trial ``cfg`` describes, with everything else a job reads checked before any work:
-    no unknown top-level key, the problem and the architecture buildable from their settings,
-    the folders usable, the MLflow store readable. A refused setting is a
+    no unknown top-level key, the checkout clean where the config requires it (the protocol
+    experiments), the problem and the architecture buildable from their settings, the folders
+    usable, the MLflow store readable. A refused setting is a
     :class:`~src.settings.SettingsError` naming it."""
     params = config_dict(cfg)
     check_known(params, (*GROUPS, *RUN_SETTINGS), "top-level")
@@ -103,6 +105,7 @@ def check_config(cfg: DictConfig) -> TrialSpec:
         raise SettingsError(f"threads: must be at least 1, got {params['threads']}")
     check_jobs(params)
     check_scalar(params, "progress", bool)
+    check_clean_tree(params)
     check_paths(params, TRIAL_PATHS)
     check_buildable(spec.problem, spec.arch)
     check_store(tracking_from_config(cfg))

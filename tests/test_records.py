@@ -8,7 +8,9 @@ import pytest
 import torch
 
 from src.evaluation import EvaluationSpec
+from src.files import file_sha256
 from src.provenance import environment
+from src.runtime import limited_threads
 from src.tracking import Tracker, TrackingSettings, results_table
 from src.tracking.records import (
     RecordError,
@@ -68,7 +70,14 @@ def test_a_finished_trial_writes_its_record(recorded):
         mc = record["monte_carlo"]
         assert len(mc["worst_x0"]) == 2 and "x0" not in mc
         assert mc["final_norm"][mc["worst_index"]] == max(mc["final_norm"])
-        assert record["environment"] == environment()  # the machine: it sets float32's bits
+        with limited_threads(1):  # the trial's threads
+            assert record["environment"] == environment()  # the machine: it sets float32's bits
+        assert record["environment"]["instruction_sets"]["pinned"]
+        model = record["model"]  # the model file the record judged, by its bytes
+        assert model["file"].endswith(f"-{model['key']}.pt") and not model["reused"]
+        assert model["sha256"] == file_sha256(root / "models" / model["file"])
+        assert set(record["data"]) == {"training", "test", "monte_carlo"}
+        assert 0 < record["training"]["cpu_seconds"]
         assert record["environment"]["cpu_capability"] == torch.backends.cpu.get_cpu_capability()
 
 
@@ -136,8 +145,9 @@ def test_a_damaged_record_runs_the_trial_again(recorded, tmp_path):
     )
     assert again.status == "finished"
 
-    def results(metrics):  # the evaluation's own timings aside
-        return {k: v for k, v in metrics.items() if not k.startswith("seconds_")}
+    def results(metrics):  # the timings aside (a reused model's file carries none)
+        timings = ("seconds_", "train_seconds", "train_cpu_seconds")
+        return {k: v for k, v in metrics.items() if not k.startswith(timings)}
 
     rewritten = read_record(damaged)["metrics"]
     assert results(rewritten) == pytest.approx(results(outcomes[0].metrics), nan_ok=True)

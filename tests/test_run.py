@@ -5,6 +5,7 @@ Pol, small sets)."""
 import json
 import os
 import re
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -94,7 +95,7 @@ def test_the_default_config_is_the_paper_trial():
     spec = spec_from_config(_compose())
     assert spec.problem["name"] == "burgers" and spec.problem["n_states"] == 64
     assert spec.arch == {"name": "u_qrnet", "hidden_layers": 5, "neurons": 32}
-    assert (spec.ntraj, spec.seed, spec.train.max_iter) == (32, 0, 2000)
+    assert (spec.ntraj, spec.seed, spec.train.max_iter) == (32, 0, 30000)
     ev = spec.evaluation
     assert (ev.test_ntraj, ev.mc_count, ev.mc_radius, ev.simulation.t_final) == (400, 100, 1.2, 150)
     cfg = _compose("arch=qrnet", "ntraj=8", "seed=3", "threads=2", "progress=false")
@@ -110,7 +111,7 @@ def test_an_experiment_sets_the_protocol_and_its_whole_sweep_is_checked():
     cfg = _compose("experiment=paper_burgers", "arch=v_nn")
     spec = spec_from_config(cfg)
     assert (spec.train.max_iter, spec.train.dtype, spec.evaluation.mc_count) == (
-        2000,
+        30000,
         "float32",
         100,
     )
@@ -297,7 +298,9 @@ def test_same_seed_same_metrics_and_a_changed_evaluation_retrains_nothing(tmp_pa
     )
     assert changed.status == "finished" and changed.run_id != first.run_id
     assert tracker.client.get_run(changed.run_id).data.tags["model_reused"] == "True"
-    assert changed.metrics["train_seconds"] == first.metrics["train_seconds"]
+    for figure in ("train_iterations", "train_final_loss"):  # the same model, not trained again
+        assert changed.metrics[figure] == first.metrics[figure]
+    assert "train_seconds" not in changed.metrics  # the model file has no clock in it
     assert changed.metrics["u_relative_mean_l2"] == first.metrics["u_relative_mean_l2"]
 
 
@@ -524,3 +527,55 @@ def test_the_pre_launch_check_composes_each_job_as_hydra_does(monkeypatch):
         ["arch=u_qrnet", "+train.extra=1"],
         ["problem=burgers"],
     ]
+
+
+def test_the_protocol_experiments_refuse_a_checkout_with_uncommitted_changes(tmp_path):
+    """``require_clean_tree`` (the paper and jac experiments): a clone at a commit passes the
+    check; an edited one is refused before any work, exit 2 naming the setting, nothing
+    recorded; ``require_clean_tree=false`` lets the development run through the check."""
+    clone, root = tmp_path / "clone", Path(CONF).parent
+    files = (
+        subprocess.run(
+            ["git", "-C", str(root), "ls-files", "-z", "-co", "--exclude-standard"],
+            capture_output=True,
+            check=True,
+        )
+        .stdout.decode()
+        .split("\0")
+    )
+    for name in filter(None, files):  # the working tree as it is, committed afresh
+        if (root / name).is_file():
+            (clone / name).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(root / name, clone / name)
+    git = ["git", "-C", str(clone), "-c", "user.name=t", "-c", "user.email=t@t"]
+    subprocess.run(["git", "init", "-q", str(clone)], check=True)
+    subprocess.run([*git, "add", "-A"], check=True)
+    subprocess.run([*git, "commit", "-q", "-m", "the tree"], check=True)
+    check = [
+        sys.executable,
+        "-c",
+        "from src.config import check_clean_tree as c; "
+        "c({'require_clean_tree': True}); print('clean')",
+    ]
+    (clone / "experiments" / "van_der_pol" / "trials" / "new-record.json").write_text("{}")
+    (clone / "dvc.lock").write_text("schema: '2.0'\n")  # results, not code: still clean
+    done = subprocess.run(check, cwd=clone, env=ENV, capture_output=True, text=True)
+    assert done.returncode == 0 and done.stdout.strip() == "clean", done.stderr
+    (clone / "src" / "problems" / "burgers.py").write_text("# edited\n", encoding="utf-8")
+    command = [sys.executable, "-m", "src.run", "experiment=paper_van_der_pol"]
+    refused = subprocess.run(command, cwd=clone, env=ENV, capture_output=True, text=True)
+    assert refused.returncode == 2
+    assert refused.stderr.startswith("invalid settings: require_clean_tree:")
+    assert "uncommitted changes" in refused.stderr
+    assert not (clone / "mlflow.db").exists() and not (clone / "data").exists()
+    status = subprocess.run([*git, "status", "--porcelain"], capture_output=True, text=True)
+    changed = sorted(line[3:] for line in status.stdout.splitlines())
+    assert changed == [
+        "dvc.lock",
+        "experiments/van_der_pol/trials/new-record.json",
+        "src/problems/burgers.py",
+    ]  # nothing written by the refused run
+    allowed = subprocess.run(
+        [*check[:2], check[2].replace("True", "False")], cwd=clone, env=ENV, capture_output=True
+    )
+    assert allowed.returncode == 0

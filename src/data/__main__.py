@@ -54,9 +54,9 @@ SETTINGS = (
     "paths",
     "progress",
 )
-#: What an experiment adds (``eval`` names its test and Monte Carlo sets; ``train`` and
-#: ``tracking`` are its sweep's, not read here).
-EXPERIMENT_SETTINGS = ("eval", "train", "tracking")
+#: What an experiment adds (``eval`` names its test and Monte Carlo sets; ``train``,
+#: ``tracking`` and ``require_clean_tree`` are its sweep's, not read here).
+EXPERIMENT_SETTINGS = ("eval", "train", "tracking", "require_clean_tree")
 #: The settings an experiment decides for itself.
 SET_SETTINGS = ("split", "seed", "ntraj", "radius")
 #: The integer settings of ``eval`` that name the test and Monte Carlo sets.

@@ -4,6 +4,12 @@ A model file (``torch.save``, written atomically) holds plain data only — tens
 lists, strings and numbers — so it is read with ``weights_only=True``, and a sha256 of its
 whole content (:func:`content_digest`), checked on load: ``torch.load`` does not verify the
 zip CRCs, so a flipped byte in the tensor data would otherwise load silently.
+
+The file is a function of the trained model alone: no times, paths or dates, so a retraining
+that reproduces the model reproduces its file bit for bit (its sha256, as a trial record
+carries it). Trainable weights that are float32 values (a float32 training run) are stored
+as float32, half the bytes, and come back exactly; buffers (LQR's ``P`` and ``K``, the
+scaling) stay float64.
 """
 
 from __future__ import annotations
@@ -24,7 +30,7 @@ from src.models.scaling import Scaling
 from src.problems import problem_identity
 from src.problems.base import OptimalControlProblem
 
-FORMAT_VERSION = 2
+FORMAT_VERSION = 3
 
 
 class CorruptModelFile(ValueError):
@@ -62,21 +68,39 @@ def _plain_number(value: Any) -> Any:
     raise TypeError(f"not storable in a model file: {type(value).__name__}")
 
 
+def _stored(tensor: torch.Tensor, trainable: bool) -> torch.Tensor:
+    """A state-dict entry as stored: a trainable float64 tensor of float32 values as float32."""
+    tensor = tensor.detach().cpu().clone()
+    if trainable and tensor.dtype == torch.float64:
+        single = tensor.to(torch.float32)
+        if torch.equal(single.to(torch.float64), tensor):
+            return single
+    return tensor
+
+
 def save_controller(
-    model: Controller, path: str | Path, extra: dict[str, Any] | None = None
+    model: Controller,
+    path: str | Path,
+    extra: dict[str, Any] | None = None,
+    arrays: dict[str, np.ndarray] | None = None,
 ) -> Path:
-    """Write ``model`` (state dict, scaling, architecture, problem identity) and its
-    checksum atomically."""
+    """Write ``model`` (state dict, scaling, architecture, problem identity), ``extra``
+    (plain JSON values), ``arrays`` (float64 vectors: a loss history) and the checksum
+    atomically."""
     path = Path(path)
+    trainable = {name for name, p in model.named_parameters() if p.requires_grad}
     payload = {
         "format_version": FORMAT_VERSION,
         "arch": model.name,
         "hyperparameters": model.hyperparameters(),
         "problem": model.problem_config,
         "scaling": model.scaling.to_dict(),
-        "state_dict": {k: v.detach().cpu().clone() for k, v in model.state_dict().items()},
+        "state_dict": {k: _stored(v, k in trainable) for k, v in model.state_dict().items()},
         # plain JSON values (numpy scalars made Python numbers): what weights_only loads
         "extra": json.loads(json.dumps(extra or {}, default=_plain_number)),
+        "arrays": {
+            k: torch.as_tensor(np.asarray(v, dtype=np.float64)) for k, v in (arrays or {}).items()
+        },
     }
     payload["sha256"] = content_digest(payload)
     atomic_write(path, lambda f: torch.save(payload, f))
@@ -98,7 +122,8 @@ def load_controller(
 def load_controller_with_extra(
     path: str | Path, problem: OptimalControlProblem, arch: str | None = None
 ) -> tuple[Controller, dict[str, Any]]:
-    """:func:`load_controller` and the ``extra`` dict saved with the model."""
+    """:func:`load_controller` and the ``extra`` dict saved with the model, its ``arrays``
+    under ``extra["arrays"]`` as float64 numpy vectors."""
     path = Path(path)
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
@@ -123,5 +148,6 @@ def load_controller_with_extra(
     model = make_controller(
         payload["arch"], problem, solve_lqr(problem), scaling, **payload["hyperparameters"]
     )
-    model.load_state_dict(payload["state_dict"], strict=True)
-    return model, payload["extra"]
+    model.load_state_dict(payload["state_dict"], strict=True)  # float32 weights: exact
+    arrays = {k: v.numpy() for k, v in payload["arrays"].items()}
+    return model, {**payload["extra"], "arrays": arrays}

@@ -53,8 +53,10 @@ def record_path(directory: str | Path, name: str, key: str) -> Path:
 
 def make_record(result: Mapping[str, Any], run_id: str | None, code: Mapping[str, Any]) -> dict:
     """The record of a trial from its ``result.json`` content (:mod:`src.trial`), its run and
-    the code version it ran with (``{"commit", "dirty"}``); the machine where the result names
-    it (``environment``, :func:`src.provenance.environment`; older results do not)."""
+    the code version it ran with (``{"commit", "dirty"}``); where the result names them (older
+    results do not), the machine (``environment``, :func:`src.provenance.environment`), the
+    model file (``model``: model key, file name, its sha256) and the sha256 of each data set's
+    arrays (``data``)."""
     mc = dict(result["monte_carlo"])
     x0 = mc.pop("x0", None)
     if x0 is not None and len(mc["final_norm"]):
@@ -68,7 +70,7 @@ def make_record(result: Mapping[str, Any], run_id: str | None, code: Mapping[str
         "key": result["key"],
         "run_id": run_id,
         "code": dict(code),
-        **({"environment": result["environment"]} if "environment" in result else {}),
+        **{k: result[k] for k in ("environment", "model", "data") if k in result},
         "params": result["params"],
         "metrics": result["metrics"],
         "training": training,

@@ -7,6 +7,8 @@ import logging
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from src.control.lqr import LQR
 from src.data.dataset import Dataset
 from src.models import Controller, Scaling, make_controller
@@ -17,9 +19,12 @@ from src.trial.spec import TrialSpec
 
 log = logging.getLogger(__name__)
 
-#: What tells one training run from another of the same model key: a model retrained on
-#: another machine ends elsewhere (float32 rounding), and these figures with it.
+#: What tells one training run from another of the same model key: a model retrained with
+#: other kernels ends elsewhere (float32 rounding), and these figures with it.
 TRAINING_FINGERPRINT = ("iterations", "evaluations", "initial_loss", "final_loss")
+#: What a training record holds that the model file leaves out: the times (another run,
+#: another clock: the file would not be reproducible) and the loss history (an array there).
+NOT_IN_MODEL_FILE = ("seconds", "cpu_seconds", "loss_history")
 
 
 def is_recorded_model(extra: dict[str, Any], training: dict[str, Any]) -> bool:
@@ -39,14 +44,16 @@ def trained_model(
 ) -> tuple[Controller, dict[str, Any], Path, bool]:
     """The trial's trained controller, its training record, the model file and whether it
     was reused: from ``models_dir`` if a previous run trained it (an unreadable file is
-    reported and trained again); a new one is trained on the caller's threads."""
+    reported and trained again; a reused model's record has no times); a new one is trained
+    on the caller's threads."""
     path = Path(models_dir) / f"{spec.name}-{spec.model_key()}.pt"
     arch = dict(spec.arch)
     name = arch.pop("name")
     if path.exists():
         try:
             model, extra = load_controller_with_extra(path, problem, arch=name)
-            return model, extra["training"], path, True
+            history = extra["arrays"].get("loss_history", np.zeros(0))
+            return model, {**extra["training"], "loss_history": history.tolist()}, path, True
         except (ValueError, KeyError) as exc:  # a corrupt file included (CorruptModelFile)
             log.warning("%s: %s; training again", path, exc)
             path.unlink(missing_ok=True)
@@ -54,5 +61,7 @@ def trained_model(
     model = make_controller(name, problem, lqr, scaling, seed=spec.seed, **arch)
     result = dataclasses.asdict(train(model, train_set, spec.train, None, progress))
     result["n_points"] = train_set.n_points
-    save_controller(model, path, extra={"training": result, "spec": spec.model_identity()})
+    saved = {k: v for k, v in result.items() if k not in NOT_IN_MODEL_FILE}
+    history = {"loss_history": np.asarray(result["loss_history"], dtype=np.float64)}
+    save_controller(model, path, {"training": saved, "spec": spec.model_identity()}, history)
     return model, result, path, False

@@ -20,9 +20,10 @@ import numpy as np
 from src.control import solve_lqr
 from src.control.lqr import LQR
 from src.data.cache import fetch
-from src.data.dataset import Dataset, DatasetSpec, MonteCarloSet
+from src.data.dataset import Dataset, DatasetSpec, MonteCarloSet, digest_arrays
 from src.evaluation import EvaluationReport, evaluate
 from src.evaluation.figures import trial_figures
+from src.files import file_sha256
 from src.models import Controller
 from src.problems import make_problem
 from src.problems.base import OptimalControlProblem
@@ -203,6 +204,13 @@ def _execute(spec: TrialSpec, run: TrackedRun, runtime: TrialRuntime) -> dict[st
         "key": spec.key(),
         "params": spec.params(),
         "environment": environment(),
+        "model": {
+            "key": spec.model_key(),
+            "file": model_path.name,
+            "sha256": file_sha256(model_path),
+            "reused": reused,
+        },
+        "data": {context: digest_arrays(data.arrays()) for context, (data, _) in sets.items()},
         "metrics": metrics,
         "training": training,
         "eigenvalues": _complex_pairs(report.linear.eigenvalues),
