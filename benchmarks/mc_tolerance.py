@@ -53,7 +53,7 @@ def trained(problem, lqr, spec: str, models_dir: Path, dtype: str, cache_dir: st
     arch, ntraj, seed = spec.split(":")
     if arch == "lqr":
         return make_controller("lqr", problem, lqr)
-    path = models_dir / f"{arch}-n{ntraj}-s{seed}-{dtype}.pt"
+    path = models_dir / f"{arch}-n{ntraj}-s{seed}-{dtype}.safetensors"
     if path.exists():
         return load_controller(path, problem, arch=arch)
     train_spec = DatasetSpec(problem, "train", int(seed), solver_settings("burgers"))

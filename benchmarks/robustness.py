@@ -11,7 +11,8 @@ conditions are the experiment's, the first ``count`` of its Monte Carlo set, whe
 cache has it (else drawn at the Monte Carlo radius, seed 0)::
 
     python benchmarks/robustness.py --problem van_der_pol burgers satellite
-    python benchmarks/robustness.py --problem burgers --models data/models/u_qrnet-burgers-n8-*.pt
+    python benchmarks/robustness.py --problem burgers \
+        --models data/models/u_qrnet-burgers-n8-*.safetensors
 """
 
 from __future__ import annotations

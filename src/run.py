@@ -40,18 +40,14 @@ from src.config import (
     exit_invalid,
     hydra_cli,
 )
-from src.data.solver import solver_settings_from_dict
-from src.evaluation import EvaluationSpec
-from src.evaluation.robustness import RobustnessSettings
-from src.evaluation.simulate import SimulationSettings
 from src.files import atomic_write
 from src.progress import SweepProgress
 from src.runtime import reuse_freed_memory
-from src.settings import SettingsError, check_known, settings_from_dict
+from src.settings import SettingsError, check_known
 from src.tracking import Tracker, check_store, tracking_from_config
 from src.tracking.store import COMMAND_TAG, PARENT_TAG, SOURCE_ENV, SWEEP_TAG
-from src.training import TrainSettings
 from src.trial import TrialOutcome, TrialRuntime, TrialSpec, run_trial
+from src.trial.spec import spec_from_params
 
 log = logging.getLogger("src.run")
 
@@ -73,23 +69,7 @@ STATUSES = ("finished", "skipped", "running", "failed")
 def spec_from_config(cfg: DictConfig) -> TrialSpec:
     """The trial a config describes (its ``problem``, ``arch``, ``train``, ``solver`` and
     ``eval`` groups, ``ntraj`` and ``seed``), every setting checked by type and value."""
-    params = config_dict(cfg)
-    evaluation = dict(params["eval"])
-    simulation = settings_from_dict(SimulationSettings, evaluation.pop("simulation", {}))
-    robustness = evaluation.pop("robustness", None)
-    if robustness is not None:
-        robustness = settings_from_dict(RobustnessSettings, robustness)
-    return TrialSpec(
-        problem=params["problem"],
-        arch=params["arch"],
-        ntraj=params["ntraj"],
-        seed=params["seed"],
-        train=settings_from_dict(TrainSettings, params["train"]),
-        solver=solver_settings_from_dict(params["solver"]),
-        evaluation=settings_from_dict(
-            EvaluationSpec, {**evaluation, "simulation": simulation, "robustness": robustness}
-        ),
-    )
+    return spec_from_params(config_dict(cfg))
 
 
 def check_config(cfg: DictConfig) -> TrialSpec:

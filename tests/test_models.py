@@ -1,4 +1,4 @@
-import zipfile
+import json
 from pathlib import Path
 
 import numpy as np
@@ -171,7 +171,7 @@ def test_weights_are_seeded():
 def test_save_and_load_reproduce_predictions_bit_for_bit(arch, tmp_path, rng):
     problem = make_problem("van_der_pol")
     model = _random_model(arch, problem)
-    path = save_controller(model, tmp_path / f"{arch}.pt")
+    path = save_controller(model, tmp_path / f"{arch}.safetensors")
     loaded = load_controller(path, problem, arch=arch)
     x = problem.sample_initial_conditions(rng, 20)
     np.testing.assert_array_equal(loaded.control(x), model.control(x))
@@ -182,34 +182,38 @@ def test_save_and_load_reproduce_predictions_bit_for_bit(arch, tmp_path, rng):
 
 def test_loading_refuses_other_problems_architectures_and_garbage(tmp_path):
     problem = make_problem("van_der_pol")
-    path = save_controller(_random_model("u_qrnet", problem), tmp_path / "m.pt")
+    path = save_controller(_random_model("u_qrnet", problem), tmp_path / "m.safetensors")
     with pytest.raises(ValueError, match="saved for problem"):
         load_controller(path, make_problem("burgers", n_states=8))
     with pytest.raises(ValueError, match="saved for problem"):
         load_controller(path, make_problem("van_der_pol", mu=1.0))
     with pytest.raises(ValueError, match="holds architecture 'u_qrnet', not 'lambda_qrnet'"):
         load_controller(path, problem, arch="lambda_qrnet")
-    garbage = tmp_path / "garbage.pt"
+    garbage = tmp_path / "garbage.safetensors"
     garbage.write_bytes(path.read_bytes()[:100])
     with pytest.raises(ValueError, match="not a readable controller file"):
         load_controller(garbage, problem)
 
 
 def _tensor_data_offsets(path):
-    """Byte offsets of the stored tensors' data inside a ``torch.save`` zip file."""
-    with zipfile.ZipFile(path) as zf:
-        for info in zf.infolist():
-            if "/data/" in info.filename and info.file_size >= 64:
-                start = info.header_offset + 30 + len(info.filename) + len(info.extra)
-                yield start, info.file_size
+    """Byte offsets and sizes of the stored tensors' data inside a safetensors file (an
+    8-byte header length, the JSON header, then the data)."""
+    raw = Path(path).read_bytes()
+    length = int.from_bytes(raw[:8], "little")
+    header = json.loads(raw[8 : 8 + length])
+    for name, entry in header.items():
+        if name != "__metadata__":
+            begin, end = entry["data_offsets"]
+            if end - begin >= 8:
+                yield 8 + length + begin, end - begin
 
 
 def test_a_flipped_byte_in_a_model_file_is_detected(tmp_path):
-    """torch.load does not check the zip CRCs: without the file's checksum a flipped byte in
+    """safetensors reads the bytes as they are: without the file's checksum a flipped byte in
     a weight loads silently as another model."""
     problem = make_problem("van_der_pol")
     model = _random_model("u_qrnet", problem)
-    path = save_controller(model, tmp_path / "m.pt", extra={"training": {"seconds": 1.5}})
+    path = save_controller(model, tmp_path / "m.safetensors", extra={"training": {"seconds": 1.5}})
     original = path.read_bytes()
     offsets = list(_tensor_data_offsets(path))
     assert offsets

@@ -218,7 +218,7 @@ def test_dvc_repro_runs_the_protocol_and_a_rerun_resumes(repo):
     prediction = pd.read_csv(figures / "ultimate_bound" / "prediction.csv")
     assert sorted(prediction["seed"]) == [0, 1]  # section 5 for both trained models
     assert len(before) == 3 and len(list((figures / "trials").glob("*.json"))) == 3
-    assert len(list((figures / "fig1").glob("*.pt"))) == 1  # Fig. 1's model, kept
+    assert len(list((figures / "fig1").glob("*.safetensors"))) == 1  # Fig. 1's model, kept
 
     assert "up to date" in _dvc(repo, "status")
 

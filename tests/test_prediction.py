@@ -165,7 +165,7 @@ def test_the_command_judges_every_recorded_model(tmp_path):
     test_set, _ = fetch(tmp_path / "cache", DatasetSpec(problem, "test", 0, IndirectSettings()), 4)
     norms = problem.norm(test_set.x)
     for _, row in table.iterrows():
-        (model,) = (tmp_path / "models").glob(f"{row['name']}-*.pt")
+        (model,) = (tmp_path / "models").glob(f"{row['name']}-*.safetensors")
         errors = np.linalg.norm(
             load_controller(model, problem).control(test_set.x) - test_set.u, axis=1
         )
@@ -212,7 +212,7 @@ def test_the_command_judges_every_recorded_model(tmp_path):
     # a retraining of the first model's key (another machine's rounding) is another model:
     # its record's verdict is not about it, so it gets no row and is reported
     committed = (out / "prediction.csv").read_bytes()
-    (path,) = (tmp_path / "models").glob(f"{first}-*.pt")
+    (path,) = (tmp_path / "models").glob(f"{first}-*.safetensors")
     model, extra = load_controller_with_extra(path, problem)
     with torch.no_grad():
         for weight in model.parameters():

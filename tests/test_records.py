@@ -74,7 +74,7 @@ def test_a_finished_trial_writes_its_record(recorded):
             assert record["environment"] == environment()  # the machine: it sets float32's bits
         assert record["environment"]["instruction_sets"]["pinned"]
         model = record["model"]  # the model file the record judged, by its bytes
-        assert model["file"].endswith(f"-{model['key']}.pt") and not model["reused"]
+        assert model["file"].endswith(f"-{model['key']}.safetensors") and not model["reused"]
         assert model["sha256"] == file_sha256(root / "models" / model["file"])
         assert set(record["data"]) == {"training", "test", "monte_carlo"}
         assert 0 < record["training"]["cpu_seconds"]

@@ -308,7 +308,7 @@ def test_a_corrupt_model_file_is_trained_again(tmp_path, cache_dir, caplog):
     spec = _small_spec()
     models = tmp_path / "models"
     models.mkdir()
-    path = models / f"{spec.name}-{spec.model_key()}.pt"
+    path = models / f"{spec.name}-{spec.model_key()}.safetensors"
     path.write_bytes(b"not a model")
     outcome = run_trial(spec, _tracker(tmp_path), TrialRuntime(cache_dir, models, progress=False))
     assert outcome.status == "finished" and outcome.metrics["train_iterations"] > 0

@@ -4,7 +4,7 @@ The example is the model with the largest worst-case final norm (the least stabl
 from its worst Monte Carlo initial condition, so it shows the failure Fig. 1 illustrates when
 there is one. What the replay needs (:class:`ExampleSource`) comes from the trial's record
 (:mod:`src.tracking.records`) or its run's ``result.json``; the model from the run's
-``model/`` artifact or from a copy kept beside the figures (``<name>-<key>.pt``), which is
+``model/`` artifact or from a copy kept beside the figures (``<name>-<key>.safetensors``), which is
 how the figure is redrawn from committed results alone.
 """
 
@@ -23,7 +23,7 @@ from src.analysis.aggregate import REFERENCE_ARCH
 from src.evaluation.figures import replay_trajectory
 from src.evaluation.monte_carlo import worst_index
 from src.evaluation.simulate import SimulatedTrajectory, SimulationSettings
-from src.models.io import load_controller
+from src.models.io import MODEL_SUFFIX, load_controller
 from src.problems import make_problem
 from src.problems.base import OptimalControlProblem
 from src.tracking import Tracker
@@ -63,7 +63,7 @@ def least_stable_run(table: pd.DataFrame) -> pd.Series:
 
 def kept_model(kept_dir: str | Path, name: str, key: str) -> Path:
     """Where a replayed trial's model is kept beside the figures."""
-    return Path(kept_dir) / f"{name}-{key}.pt"
+    return Path(kept_dir) / f"{name}-{key}{MODEL_SUFFIX}"
 
 
 def example_source(
@@ -95,7 +95,7 @@ def example_source(
     if kept.exists():
         model = kept
     elif in_store:
-        models = list(Path(_download(tracker, run_id, "model", work_dir)).glob("*.pt"))
+        models = list(Path(_download(tracker, run_id, "model", work_dir)).glob(f"*{MODEL_SUFFIX}"))
         if len(models) != 1:
             raise ValueError(f"run {run_id} has {len(models)} model files, not one")
         model = models[0]
@@ -118,7 +118,7 @@ def keep_model(source: ExampleSource, kept_dir: str | Path) -> Path:
     target = kept_model(kept_dir, source.name, source.key)
     if source.model.resolve() != target.resolve():
         shutil.copyfile(source.model, target)
-    for other in kept_dir.glob("*.pt"):
+    for other in kept_dir.glob(f"*{MODEL_SUFFIX}"):
         if other != target:
             other.unlink()
     return target

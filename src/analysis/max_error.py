@@ -77,7 +77,7 @@ from src.evaluation.worst_case import search as worst_case_search
 from src.files import atomic_write
 from src.keys import digest
 from src.models import ARCHITECTURES
-from src.models.io import load_controller_with_extra
+from src.models.io import MODEL_SUFFIX, load_controller_with_extra
 from src.problems import make_problem
 from src.runtime import reuse_freed_memory
 from src.settings import SettingsError, check_known, check_value, setting_error
@@ -179,10 +179,10 @@ def _test_set_of(record: Mapping[str, Any]) -> dict[str, Any]:
 def _model_file(
     record: Mapping[str, Any], models_dir: Path, tracker: Tracker | None, work: Path
 ) -> Path | None:
-    """The trained model of ``record``: ``<models_dir>/<name>-<model key>.pt`` (the model
+    """The trained model of ``record``: ``<models_dir>/<name>-<model key>.safetensors`` (the model
     key is the digest of the trial's params less its evaluation), else its run's artifact."""
     identity = {k: v for k, v in record["params"].items() if k != "eval"}
-    path = models_dir / f"{record['name']}-{digest(identity)}.pt"
+    path = models_dir / f"{record['name']}-{digest(identity)}{MODEL_SUFFIX}"
     if path.exists():
         return path
     run_id = record.get("run_id")
@@ -192,7 +192,7 @@ def _model_file(
         folder = tracker.client.download_artifacts(run_id, "model", str(work / record["key"]))
     except Exception:  # the store's errors vary by backend; all mean "not there"
         return None
-    files = list(Path(folder).glob("*.pt"))
+    files = list(Path(folder).glob(f"*{MODEL_SUFFIX}"))
     return files[0] if len(files) == 1 else None
 
 

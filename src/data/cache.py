@@ -81,6 +81,11 @@ class DatasetCache:
                 return self._assemble_read_only(ntraj), path
         return dataset, path
 
+    def cached(self, ntraj: int) -> Dataset | None:
+        """The assembled set of the first ``ntraj`` trajectories if the cache holds it
+        (verified), ``None`` otherwise; nothing is solved."""
+        return self._load_assembled(self.dataset_path(int(ntraj)), int(ntraj))
+
     def _assemble_read_only(self, ntraj: int) -> Dataset:
         """The set from the trajectories of a cache this process cannot write to, assembled in
         memory; a clear error if any is missing (it cannot be solved into that cache)."""

@@ -1,15 +1,16 @@
 """Saving and loading controllers: one file that rebuilds the model without its data.
 
-A model file (``torch.save``, written atomically) holds plain data only — tensors, dicts,
-lists, strings and numbers — so it is read with ``weights_only=True``, and a sha256 of its
-whole content (:func:`content_digest`), checked on load: ``torch.load`` does not verify the
-zip CRCs, so a flipped byte in the tensor data would otherwise load silently.
+A model file is a safetensors file (written atomically): the state dict and any arrays (a
+loss history) as tensors, and the rest — architecture, hyperparameters, problem, scaling and
+the caller's ``extra`` — as one JSON string in its metadata, with a sha256 of the whole
+content (:func:`content_digest`), checked on load: safetensors reads the bytes as they are,
+so a flipped byte in the tensor data would otherwise load silently. Loading runs no pickle.
 
-The file is a function of the trained model alone: no times, paths or dates, so a retraining
-that reproduces the model reproduces its file bit for bit (its sha256, as a trial record
-carries it). Trainable weights that are float32 values (a float32 training run) are stored
-as float32, half the bytes, and come back exactly; buffers (LQR's ``P`` and ``K``, the
-scaling) stay float64.
+The file is a function of the trained model alone: no times, paths, dates or random ids (as
+``torch.save`` writes), so a retraining that reproduces the model reproduces its file bit for
+bit (its sha256, as a trial record carries it). Trainable weights that are float32 values (a
+float32 training run) are stored as float32, half the bytes, and come back exactly; buffers
+(LQR's ``P`` and ``K``) stay float64.
 """
 
 from __future__ import annotations
@@ -21,6 +22,8 @@ from typing import Any
 
 import numpy as np
 import torch
+from safetensors import SafetensorError, safe_open
+from safetensors.torch import save as safetensors_bytes
 
 from src.control.lqr import solve_lqr
 from src.files import atomic_write
@@ -31,6 +34,10 @@ from src.problems import problem_identity
 from src.problems.base import OptimalControlProblem
 
 FORMAT_VERSION = 3
+#: The model files' suffix.
+MODEL_SUFFIX = ".safetensors"
+#: The metadata entry holding everything but the tensors.
+_HEADER = "qrlab"
 
 
 class CorruptModelFile(ValueError):
@@ -96,15 +103,33 @@ def save_controller(
         "problem": model.problem_config,
         "scaling": model.scaling.to_dict(),
         "state_dict": {k: _stored(v, k in trainable) for k, v in model.state_dict().items()},
-        # plain JSON values (numpy scalars made Python numbers): what weights_only loads
+        # plain JSON values (numpy scalars made Python numbers)
         "extra": json.loads(json.dumps(extra or {}, default=_plain_number)),
         "arrays": {
             k: torch.as_tensor(np.asarray(v, dtype=np.float64)) for k, v in (arrays or {}).items()
         },
     }
     payload["sha256"] = content_digest(payload)
-    atomic_write(path, lambda f: torch.save(payload, f))
+    tensors = {f"state_dict/{k}": v.contiguous() for k, v in payload["state_dict"].items()}
+    tensors.update({f"arrays/{k}": v.contiguous() for k, v in payload["arrays"].items()})
+    rest = {k: v for k, v in payload.items() if k not in ("state_dict", "arrays")}
+    data = safetensors_bytes(tensors, metadata={_HEADER: json.dumps(rest, sort_keys=True)})
+    atomic_write(path, lambda f: f.write(data))
     return path
+
+
+def _read(path: Path) -> dict[str, Any]:
+    """A model file's payload as :func:`save_controller` built it."""
+    with safe_open(str(path), framework="pt") as f:
+        rest = json.loads((f.metadata() or {})[_HEADER])
+        tensors = {k: f.get_tensor(k) for k in f.keys()}
+    if not isinstance(rest, dict):
+        raise ValueError("its metadata is not a controller's")
+    groups: dict[str, dict[str, torch.Tensor]] = {"state_dict": {}, "arrays": {}}
+    for name, tensor in tensors.items():
+        group, _, key = name.partition("/")
+        groups[group][key] = tensor
+    return {**rest, **groups}
 
 
 def load_controller(
@@ -126,8 +151,8 @@ def load_controller_with_extra(
     under ``extra["arrays"]`` as float64 numpy vectors."""
     path = Path(path)
     try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:
+        payload = _read(path)
+    except (OSError, SafetensorError, KeyError, ValueError, TypeError) as exc:
         raise CorruptModelFile(f"{path} is not a readable controller file: {exc}") from exc
     if not isinstance(payload, dict) or payload.get("format_version") != FORMAT_VERSION:
         raise CorruptModelFile(f"{path} is not a controller file of format {FORMAT_VERSION}")

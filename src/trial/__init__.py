@@ -9,18 +9,23 @@ and the network's weights ("ten trials each with different random initial
 conditions (and weight initialisations)", protocol §2).
 
 ``spec.py``: the spec and its keys; ``model_store.py``: trained models by model key;
-``pipeline.py``: :func:`run_trial`, the run itself.
+``pipeline.py``: :func:`run_trial`, the run itself; ``shipped.py``: the release's trained
+controllers by trial (:func:`load_shipped`).
 """
 
 from src.trial.model_store import trained_model
 from src.trial.pipeline import TrialOutcome, TrialRuntime, run_trial
+from src.trial.shipped import Shipped, load_shipped, reevaluate
 from src.trial.spec import TRIAL_VERSION, TrialSpec
 
 __all__ = [
     "TRIAL_VERSION",
+    "Shipped",
     "TrialOutcome",
     "TrialRuntime",
     "TrialSpec",
+    "load_shipped",
+    "reevaluate",
     "run_trial",
     "trained_model",
 ]

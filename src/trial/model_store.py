@@ -12,7 +12,7 @@ import numpy as np
 from src.control.lqr import LQR
 from src.data.dataset import Dataset
 from src.models import Controller, Scaling, make_controller
-from src.models.io import load_controller_with_extra, save_controller
+from src.models.io import MODEL_SUFFIX, load_controller_with_extra, save_controller
 from src.problems.base import OptimalControlProblem
 from src.training import train
 from src.trial.spec import TrialSpec
@@ -46,7 +46,7 @@ def trained_model(
     was reused: from ``models_dir`` if a previous run trained it (an unreadable file is
     reported and trained again; a reused model's record has no times); a new one is trained
     on the caller's threads."""
-    path = Path(models_dir) / f"{spec.name}-{spec.model_key()}.pt"
+    path = Path(models_dir) / f"{spec.name}-{spec.model_key()}{MODEL_SUFFIX}"
     arch = dict(spec.arch)
     name = arch.pop("name")
     if path.exists():

@@ -14,11 +14,13 @@ from typing import Any
 import numpy as np
 
 from src.data.indirect import IndirectSettings
-from src.data.solver import SolverSettings
+from src.data.solver import SolverSettings, solver_settings_from_dict
+from src.evaluation.robustness import RobustnessSettings
+from src.evaluation.simulate import SimulationSettings
 from src.evaluation.suite import EvaluationSpec
 from src.keys import digest
 from src.problems import problem_identity
-from src.settings import SettingsError
+from src.settings import SettingsError, settings_from_dict
 from src.training import TrainSettings
 
 #: Bump when what a trial computes changes (a code change that changes its metrics included):
@@ -96,3 +98,25 @@ class TrialSpec:
         and their command-line overrides are (``eval.simulation.f_tol``). The identity, and
         so the key, names the evaluation ``evaluation``: renaming it would change every key."""
         return {**self.model_identity(), "eval": self.evaluation_identity()}
+
+
+def spec_from_params(params: dict[str, Any]) -> TrialSpec:
+    """The trial of plain settings named as the config's groups (``problem``, ``arch``,
+    ``train``, ``solver``, ``eval``, ``ntraj``, ``seed``: a composed config, or a record's
+    ``params``), every setting checked by type and value."""
+    evaluation = dict(params["eval"])
+    simulation = settings_from_dict(SimulationSettings, evaluation.pop("simulation", {}))
+    robustness = evaluation.pop("robustness", None)
+    if robustness is not None:
+        robustness = settings_from_dict(RobustnessSettings, robustness)
+    return TrialSpec(
+        problem=params["problem"],
+        arch=params["arch"],
+        ntraj=params["ntraj"],
+        seed=params["seed"],
+        train=settings_from_dict(TrainSettings, params["train"]),
+        solver=solver_settings_from_dict(params["solver"]),
+        evaluation=settings_from_dict(
+            EvaluationSpec, {**evaluation, "simulation": simulation, "robustness": robustness}
+        ),
+    )

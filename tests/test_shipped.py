@@ -1,0 +1,142 @@
+"""The release's controllers: model files beside their records, one call to load one, the
+record's figures of merit recomputed from it, and model files that are the model's alone."""
+
+from __future__ import annotations
+
+import hashlib
+
+import numpy as np
+import pytest
+import torch
+from safetensors import safe_open
+
+from src.data.cache import monte_carlo_set
+from src.data.dataset import DatasetSpec
+from src.evaluation import EvaluationSpec
+from src.files import file_sha256
+from src.models.io import CorruptModelFile, load_controller_with_extra, save_controller
+from src.problems import make_problem
+from src.runtime import limited_threads
+from src.tracking import Tracker, TrackingSettings
+from src.training import TrainSettings
+from src.trial import TrialRuntime, TrialSpec, load_shipped, reevaluate, run_trial
+from src.trial.shipped import save_monte_carlo, shipped_monte_carlo
+
+EVALUATION = EvaluationSpec(test_ntraj=4, mc_count=5)
+
+
+def _spec(arch: str = "u_qrnet", seed: int = 0) -> TrialSpec:
+    return TrialSpec(
+        problem={"name": "van_der_pol"},
+        arch={"name": arch, "hidden_layers": 2, "neurons": 8},
+        ntraj=3,
+        seed=seed,
+        train=TrainSettings(max_iter=30, dtype="float32"),
+        evaluation=EVALUATION,
+    )
+
+
+@pytest.fixture(scope="module")
+def release(tmp_path_factory):
+    """A release of two trials as the protocol experiments write it: records in
+    ``<root>/van_der_pol/trials``, models in ``<root>/van_der_pol/models``, and the Monte Carlo
+    set shipped beside the models."""
+    root = tmp_path_factory.mktemp("experiments")
+    cache = tmp_path_factory.mktemp("cache")
+    tracker = Tracker(TrackingSettings(f"sqlite:///{root / 'mlflow.db'}"))
+    folder = root / "van_der_pol"
+    runtime = TrialRuntime(cache, folder / "models", records_dir=folder / "trials", progress=False)
+    for arch in ("u_qrnet", "v_nn"):
+        assert run_trial(_spec(arch), tracker, runtime).status == "finished"
+    problem = make_problem("van_der_pol")
+    mc_spec = DatasetSpec.monte_carlo(problem, EVALUATION.mc_seed, _spec().solver, 1.2)
+    save_monte_carlo(folder / "models", monte_carlo_set(cache, mc_spec, 5, progress=False))
+    return root, cache
+
+
+def test_one_call_loads_the_shipped_controller_and_gives_the_records_figures_back(release):
+    root, cache = release
+    for arch in ("u_qrnet", "v_nn"):
+        shipped = load_shipped("van_der_pol", arch, ntraj=3, seed=0, root=root)
+        assert shipped.spec.key() == shipped.record["key"]
+        assert shipped.controller.x_f.dtype == torch.float64
+        again = reevaluate(shipped, root=root, cache_dir=cache)
+        assert {"max_real_eigenvalue", "worst_final_norm", "u_relative_mean_l2"} <= set(again)
+        for metric, (recorded, recomputed) in again.items():  # the same model, the same bits
+            assert recomputed == recorded or (np.isnan(recorded) and np.isnan(recomputed)), metric
+        # without the test set in a cache, the test error is left out, the rest recomputed
+        assert "u_relative_mean_l2" not in reevaluate(shipped, root=root)
+
+
+def test_a_model_file_that_is_not_the_records_is_refused(release, tmp_path):
+    root, _ = release
+    shipped = load_shipped("van_der_pol", "u_qrnet", ntraj=3, seed=0, root=root)
+    other = load_shipped("van_der_pol", "v_nn", ntraj=3, seed=0, root=root)
+    original = shipped.path.read_bytes()
+    try:
+        shipped.path.write_bytes(other.path.read_bytes())
+        with pytest.raises(CorruptModelFile, match="not the model file its record judged"):
+            load_shipped("van_der_pol", "u_qrnet", ntraj=3, seed=0, root=root)
+    finally:
+        shipped.path.write_bytes(original)
+    with pytest.raises(LookupError, match="no record of trial u_qrnet-van_der_pol-n3-s7"):
+        load_shipped("van_der_pol", "u_qrnet", ntraj=3, seed=7, root=root)
+
+
+def test_the_shipped_monte_carlo_set_is_verified(release):
+    root, _ = release
+    folder = root / "van_der_pol" / "models"
+    mc = shipped_monte_carlo(folder)
+    assert mc.x0.shape == (5, 2) and mc.V0.shape == (5,)
+    shipped = load_shipped("van_der_pol", "u_qrnet", ntraj=3, seed=0, root=root)
+    worst = shipped.record["monte_carlo"]["worst_index"]
+    assert mc.x0[worst].tolist() == shipped.record["monte_carlo"]["worst_x0"]
+
+
+def test_a_model_file_is_a_function_of_the_model_and_float32_weights_stay_float32(
+    release, tmp_path
+):
+    """Saved twice, the same bytes (no clock, no path in it); trained in float32, its weights
+    are stored as float32 and come back exactly; the buffers (LQR's P) stay float64."""
+    root, _ = release
+    shipped = load_shipped("van_der_pol", "u_qrnet", ntraj=3, seed=0, root=root)
+    model, extra = load_controller_with_extra(shipped.path, shipped.problem)
+    first = save_controller(model, tmp_path / "a.safetensors", {"training": extra["training"]})
+    second = save_controller(model, tmp_path / "b.safetensors", {"training": extra["training"]})
+    assert file_sha256(first) == file_sha256(second)
+    with safe_open(str(shipped.path), framework="pt") as f:
+        dtypes = {k.removeprefix("state_dict/"): f.get_slice(k).get_dtype() for k in f.keys()}
+    trainable = {n for n, p in model.named_parameters() if p.requires_grad}
+    assert trainable and all(dtypes[n] == "F32" for n in trainable)
+    assert any(d == "F64" for n, d in dtypes.items() if n not in trainable)
+    for name, value in model.state_dict().items():
+        assert torch.equal(value, shipped.controller.state_dict()[name])
+    # a float64 weight that is not a float32 value is kept in float64, exactly
+    with torch.no_grad():
+        next(model.parameters()).add_(1e-12)
+    exact = save_controller(model, tmp_path / "c.safetensors")
+    back, _ = load_controller_with_extra(exact, shipped.problem)
+    assert all(
+        torch.equal(a, b) for a, b in zip(model.parameters(), back.parameters(), strict=True)
+    )
+    digest = hashlib.sha256(exact.read_bytes()).hexdigest()
+    assert digest == file_sha256(exact)
+
+
+def test_retraining_a_shipped_trial_gives_its_model_file_bit_for_bit(release, tmp_path):
+    """What a fresh clone does to check the release: the same trial trained again (another
+    process's clock, another folder) writes the same bytes as the shipped file."""
+    from src.control import solve_lqr
+    from src.data.cache import fetch
+    from src.trial import trained_model
+
+    root, cache = release
+    shipped = load_shipped("van_der_pol", "u_qrnet", ntraj=3, seed=0, root=root)
+    spec = shipped.spec
+    train_set, _ = fetch(cache, DatasetSpec(shipped.problem, "train", 0, spec.solver), 3)
+    with limited_threads(1):  # a trial's threads: torch's reductions split by thread count
+        _, training, path, reused = trained_model(
+            spec, shipped.problem, solve_lqr(shipped.problem), train_set, tmp_path
+        )
+    assert not reused and training["seconds"] > 0
+    assert file_sha256(path) == shipped.record["model"]["sha256"]
