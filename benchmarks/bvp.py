@@ -12,6 +12,11 @@ tol 1e-4) in the same run. The reference costs of ``tests/data/optimal_costs.jso
 
 from __future__ import annotations
 
+# first: pins the numeric libraries' instruction sets before they load (src/runtime.py)
+import src  # noqa: F401
+
+# isort: split
+
 import argparse
 import json
 import time

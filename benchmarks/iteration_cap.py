@@ -20,6 +20,11 @@ median ratio of the errors (higher cap over the cap). The cap is the smallest
 
 from __future__ import annotations
 
+# first: pins the numeric libraries' instruction sets before they load (src/runtime.py)
+import src  # noqa: F401
+
+# isort: split
+
 import argparse
 import os
 

@@ -17,6 +17,11 @@ scales its time by ``100/k`` for the ratio (said so in the output).
 
 from __future__ import annotations
 
+# first: pins the numeric libraries' instruction sets before they load (src/runtime.py)
+import src  # noqa: F401
+
+# isort: split
+
 import argparse
 import time
 

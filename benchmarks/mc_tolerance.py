@@ -22,6 +22,11 @@ final norms to 1e-2).
 
 from __future__ import annotations
 
+# first: pins the numeric libraries' instruction sets before they load (src/runtime.py)
+import src  # noqa: F401
+
+# isort: split
+
 import argparse
 import dataclasses
 import time

@@ -27,6 +27,11 @@ or 1).
 
 from __future__ import annotations
 
+# first: pins the numeric libraries' instruction sets before they load (src/runtime.py)
+import src  # noqa: F401
+
+# isort: split
+
 import argparse
 import os
 

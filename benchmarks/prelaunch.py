@@ -11,6 +11,11 @@ shared one (on all of them). A temporary SQLite store stands for the sweep's.
 
 from __future__ import annotations
 
+# first: pins the numeric libraries' instruction sets before they load (src/runtime.py)
+import src  # noqa: F401
+
+# isort: split
+
 import argparse
 import os
 import tempfile

@@ -26,6 +26,11 @@ core, to compare them side by side.
 
 from __future__ import annotations
 
+# first: pins the numeric libraries' instruction sets before they load (src/runtime.py)
+import src  # noqa: F401
+
+# isort: split
+
 import argparse
 import os
 import tempfile

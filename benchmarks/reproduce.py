@@ -14,6 +14,11 @@ iterations carry those differences to a different model (README, "Reproducibilit
 
 from __future__ import annotations
 
+# first: pins the numeric libraries' instruction sets before they load (src/runtime.py)
+import src  # noqa: F401
+
+# isort: split
+
 import argparse
 
 import numpy as np

@@ -17,6 +17,11 @@ cache has it (else drawn at the Monte Carlo radius, seed 0)::
 
 from __future__ import annotations
 
+# first: pins the numeric libraries' instruction sets before they load (src/runtime.py)
+import src  # noqa: F401
+
+# isort: split
+
 import argparse
 import dataclasses
 import time

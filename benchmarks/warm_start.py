@@ -12,6 +12,11 @@ relative difference of ``V(x0)`` (the same optimum either way)::
 
 from __future__ import annotations
 
+# first: pins the numeric libraries' instruction sets before they load (src/runtime.py)
+import src  # noqa: F401
+
+# isort: split
+
 import argparse
 import time
 

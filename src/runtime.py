@@ -9,7 +9,7 @@ L-BFGS steps turn a last bit into another model. Every library is pinned to AVX2
 variables are read when each library loads or first computes, so ``import src`` sets them
 (``src/__init__.py``) before any numeric library is imported, and every child process (the
 joblib, submitit and BVP workers) inherits them. ``QRLAB_UNPINNED=1`` leaves a process's
-libraries to choose (``benchmarks/pinning.py`` measures what the pinning costs). What is in
+libraries to choose (``benchmarks/train.py --pinning`` measures what the pinning costs). What is in
 force is read back by :func:`instruction_sets_in_force` and recorded in every trial record
 (:func:`src.provenance.environment`).
 
