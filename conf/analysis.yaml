@@ -12,8 +12,9 @@ claims:                 # the claims check's thresholds (src/analysis/claims.py,
   min_trials: 10        # a size counts once every architecture of a claim has this many trials
   zero_factor: 10.0     # "zero up to integration tolerance": at most this × LQR's final norm
   well_above: 10.0      # QRnet's steady states "well above": this × λ-/u-QRnet's, at least
-  qrnet_failure_fraction: 0.1   # "all but about 2 of 50"
-  alpha: 0.05           # the tests' level (Fisher, Spearman)
+  qrnet_paper_failures: 2.0     # "all but about 2 of 50": the paper's QRnet failures per 50
+  qrnet_failure_tolerance: 1.0  # ours per 50 within this of the paper's
+  alpha: 0.05           # the tests' level (Fisher, Spearman, Mann-Whitney)
   eigenvalue_tol: 1.0e-6        # the jac variants' eigenvalue against LQR's, relative
 paths:
   records_dir: ${out_dir}/trials   # the trial records to read (null: the store only)

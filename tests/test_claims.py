@@ -20,7 +20,10 @@ from src.analysis.claims import (
 )
 from src.settings import SettingsError
 
-SETTINGS = ClaimSettings(min_trials=3)
+#: Three seeds: QRnet's "about 2 of 50" cannot be met by 6 models, so the synthetic tables
+#: expect none failing (:func:`test_qrnet_mostly_stable_tells_none_from_two_from_ten` checks
+#: the paper's figure on 50).
+SETTINGS = ClaimSettings(min_trials=3, qrnet_paper_failures=0.0)
 SIZES = (8, 128)
 SEEDS = (0, 1, 2)
 
@@ -159,6 +162,13 @@ FAILING = {
         mc_stable=0.0,
     ),
     "sqrnet_no_more_reliable": lambda t: _set(t, _arch("sqrnet"), mc_stable=1.0),
+    "sqrnet_worse_than_qrnet": lambda t: _set(t, _arch("sqrnet"), mc_stable=1.0),
+    "more_data_better_model": lambda t: t.assign(u_relative_mean_l2=0.07 - t["u_relative_mean_l2"]),
+    "stability_without_sacrificing_optimality": lambda t: _set(
+        t,
+        _arch("lambda_qrnet", "u_qrnet"),
+        mean_percent_extra_cost=10.0,
+    ),
     "stable_networks_beat_lqr": lambda t: _set(t, _arch("lqr"), mean_percent_extra_cost=0.5),
     "extra_cost_falls_with_error": lambda t: t.assign(
         mean_percent_extra_cost=10 - t["mean_percent_extra_cost"]
@@ -219,8 +229,11 @@ def test_only_complete_sizes_are_used():
 
 def test_the_figures_behind_a_verdict():
     claims = {c.name: c for c in check_claims(paper_like(), SETTINGS)}
-    ratio = claims["output_models_train_faster"].figures["median_time_ratio"]
+    per_size = claims["output_models_train_faster"].figures["per_size"]
+    ratio = {size: figures["median_ratio"] for size, figures in per_size.items()}
     assert ratio == {"8": pytest.approx(40 / 20), "128": pytest.approx(400 / 200)}
+    # 9 value and 12 λ/u models, every value model slower
+    assert per_size["8"]["p_value"] < 1e-3
     steady = claims["qrnet_nonzero_steady_states"].figures
     assert steady["ratio"] == pytest.approx(3e-4 / 6e-6)
     failing = claims["accurate_plain_networks_fail"].figures["failing_monte_carlo"]
@@ -258,3 +271,51 @@ def test_the_papers_test_set_is_named_only_for_its_problem():
     assert any("the paper's: 66,060" in note for note in burgers)
     satellite = protocol_notes(table.assign(problem="satellite"))
     assert not any("66,060" in note for note in satellite)
+
+
+def _qrnet_failing(failures: int) -> pd.DataFrame:
+    """Ten seeds of QRnet at five sizes, ``failures`` of the 50 failing the Monte Carlo test."""
+    rows = [
+        _row("qrnet", n, seed, locally_stable=1.0, mc_stable=1.0)
+        for n in (8, 16, 32, 64, 128)
+        for seed in range(10)
+    ]
+    table = pd.DataFrame(rows)
+    table.loc[table.index[:failures], "mc_stable"] = 0.0
+    return table
+
+
+def test_qrnet_mostly_stable_tells_none_from_two_from_ten():
+    """The paper's "all but about 2 of 50", on 50 models with the default thresholds."""
+    from src.analysis.claims import qrnet_mostly_stable
+
+    settings = ClaimSettings()
+    outcome = {k: qrnet_mostly_stable(_qrnet_failing(k), settings) for k in (0, 1, 2, 3, 10)}
+    assert {k: c.verdict for k, c in outcome.items()} == {
+        0: Verdict.FAILS,
+        1: Verdict.HOLDS,
+        2: Verdict.HOLDS,
+        3: Verdict.HOLDS,
+        10: Verdict.FAILS,
+    }
+    assert outcome[0].figures["against_the_paper"] == "fewer"
+    assert outcome[10].figures["against_the_paper"] == "more"
+    assert outcome[2].paper == "about 2 of 50 fail the Monte Carlo test"
+    assert outcome[2].ours == "2 of 50 fail"
+
+
+def test_the_training_time_claim_reads_cpu_time_where_records_have_it():
+    """Wall time says the value models are slower; their CPU time says they are not: CPU
+    time decides (the machine's other work inflates wall clocks)."""
+    table = paper_like()
+    assert _verdicts(table)["output_models_train_faster"] == Verdict.HOLDS
+    value = table["arch"].isin(["v_nn", "qrnet", "sqrnet"])
+    cpu = table.assign(train_cpu_seconds=np.where(value, 1.0, table["train_seconds"]))
+    claim = {c.name: c for c in check_claims(cpu, SETTINGS)}["output_models_train_faster"]
+    assert claim.verdict == Verdict.FAILS and claim.figures["clock"] == "CPU"
+
+
+def test_the_report_puts_the_papers_figure_beside_ours():
+    report = claims_markdown(check_claims(paper_like(), SETTINGS))
+    assert "| claim | where | the paper | ours | verdict |" in report
+    assert "significantly worse than QRnet | sQRnet 0% Monte Carlo stable, QRnet 100%" in report

@@ -6,6 +6,7 @@ from src.analysis.aggregate import (
     headline_metrics,
     margin_markdown,
     margin_summary,
+    training_clock,
     trial_statistics,
 )
 from src.analysis.figures import (
@@ -31,6 +32,7 @@ __all__ = [
     "missing_figure",
     "save_figure",
     "suboptimality_figure",
+    "training_clock",
     "training_time_figure",
     "trial_statistics",
 ]

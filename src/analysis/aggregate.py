@@ -34,6 +34,14 @@ def trial_statistics(
     return stats.reset_index()
 
 
+def training_clock(table: pd.DataFrame) -> str:
+    """The column training time is read from: the training process's CPU seconds where every
+    trained model has them (the release's records), its wall seconds otherwise."""
+    trained = table[table["arch"] != REFERENCE_ARCH]
+    cpu = "train_cpu_seconds"
+    return cpu if cpu in trained and trained[cpu].notna().all() else "train_seconds"
+
+
 def architecture_summary(table: pd.DataFrame) -> pd.DataFrame:
     """Per architecture and size: trials, median relative test error and training time, the
     fractions locally and Monte Carlo stable, and the median of the mean percent extra cost
@@ -47,7 +55,7 @@ def architecture_summary(table: pd.DataFrame) -> pd.DataFrame:
                 "ntraj": ntraj,
                 "trials": len(group),
                 "median_relative_error": group["u_relative_mean_l2"].median(),
-                "median_train_seconds": group["train_seconds"].median(),
+                "median_train_seconds": group[training_clock(table)].median(),
                 "fraction_locally_stable": group["locally_stable"].mean(),
                 "fraction_mc_stable": group["mc_stable"].mean(),
                 "median_mean_extra_cost_stable": (

@@ -15,12 +15,25 @@ Definitions and thresholds (:class:`ClaimSettings`), stated here rather than hid
   norm is what the steady-state rule alone leaves).
 - "QRnet's steady states are non-zero (well above)": the median worst final norm of the stable
   QRnet models at least ``well_above`` × the median of the stable λ-/u-QRnet models'.
-- "all but about 2 of 50": a fraction of QRnet models failing the Monte Carlo test of at most
-  ``qrnet_failure_fraction``.
+- "all but about 2 of 50": the number of QRnet models failing the Monte Carlo test, scaled to
+  50 models, within ``qrnet_failure_tolerance`` of the paper's ``qrnet_paper_failures`` (2):
+  none failing is not what the paper saw, and neither is ten.
 - "as likely" / "no more reliable": Fisher's exact test on the counts of stable models finds no
-  difference at level ``alpha`` (two-sided for "as likely", one-sided for "no more").
+  difference at level ``alpha`` (two-sided for "as likely", one-sided for "no more");
+  "significantly worse": the one-sided test finds a difference below ``alpha``.
 - "falls with test error": Spearman's rank correlation of test error and extra cost over the
-  stable models is positive with p-value below ``alpha``.
+  stable models is positive with p-value below ``alpha``; "more data gives a better model":
+  every architecture's test error falls with the training-set size (Spearman, negative, p
+  below ``alpha``).
+- "train faster": at every size, the value models' training CPU times are greater than the
+  λ/u models' (one-sided Mann-Whitney U test below ``alpha``); CPU time, not wall time, so
+  that other work on the machine does not decide it (wall time where a record has none).
+- "without sacrificing optimality": where plain networks have stable models, the stable
+  λ-/u-QRnet models' mean extra cost is not greater than theirs (one-sided Mann-Whitney, no
+  difference at ``alpha``).
+
+Each claim carries the paper's own figure where the paper gives one (:attr:`Claim.paper`),
+and the report puts it beside ours.
 """
 
 from __future__ import annotations
@@ -64,7 +77,8 @@ class ClaimSettings:
     min_trials: int = 10
     zero_factor: float = 10.0
     well_above: float = 10.0
-    qrnet_failure_fraction: float = 0.1
+    qrnet_paper_failures: float = 2.0
+    qrnet_failure_tolerance: float = 1.0
     alpha: float = 0.05
     eigenvalue_tol: float = 1e-6
 
@@ -73,8 +87,9 @@ class ClaimSettings:
         require(self.min_trials >= 1, self, "min_trials", "must be at least 1")
         for name in ("zero_factor", "well_above", "eigenvalue_tol"):
             require(getattr(self, name) > 0, self, name, "must be positive")
-        for name in ("qrnet_failure_fraction", "alpha"):
-            require(0 < getattr(self, name) < 1, self, name, "must lie in (0, 1)")
+        for name in ("qrnet_paper_failures", "qrnet_failure_tolerance"):
+            require(0 <= getattr(self, name) <= 50, self, name, "must lie in [0, 50]")
+        require(0 < self.alpha < 1, self, "alpha", "must lie in (0, 1)")
 
 
 @dataclass(frozen=True)
@@ -86,6 +101,8 @@ class Claim:
     statement: str
     verdict: Verdict
     figures: dict[str, Any] = field(default_factory=dict)
+    paper: str = ""
+    ours: str = ""
 
     def to_dict(self) -> dict[str, Any]:
         return {**asdict(self), "verdict": self.verdict.value}
@@ -150,18 +167,31 @@ def qrnet_mostly_stable(table: pd.DataFrame, s: ClaimSettings) -> Claim:
     """QRnet: every model locally stable; Monte Carlo stable in all but about 2 of 50."""
     name, section = "qrnet_mostly_stable", "sec: numerical semi-global stability"
     statement = (
-        "every QRnet model is locally stable, and all but about 2 of its 50 are Monte Carlo "
-        f"stable (at most {s.qrnet_failure_fraction:.0%} failing)"
+        "every QRnet model is locally stable, and all but about "
+        f"{s.qrnet_paper_failures:g} of 50 are Monte Carlo stable (failures per 50 models "
+        f"within {s.qrnet_failure_tolerance:g} of {s.qrnet_paper_failures:g})"
     )
+    paper = f"about {s.qrnet_paper_failures:g} of 50 fail the Monte Carlo test"
     sizes = complete_sizes(table, ("qrnet",), s.min_trials)
     if not sizes:
         return _undecided(name, section, statement, "no size with all QRnet trials")
     rows = _of(table, ("qrnet",), sizes)
     local, total = _counts(rows, "locally_stable")
     mc, _ = _counts(rows, "mc_stable")
-    holds = local == total and (total - mc) <= s.qrnet_failure_fraction * total
-    figures = {"sizes": sizes, "models": total, "locally_stable": local, "mc_failures": total - mc}
-    return Claim(name, section, statement, _verdict(holds), figures)
+    per_50 = 50 * (total - mc) / total
+    close = abs(per_50 - s.qrnet_paper_failures) <= s.qrnet_failure_tolerance
+    figures = {
+        "sizes": sizes,
+        "models": total,
+        "locally_stable": local,
+        "mc_failures": total - mc,
+        "mc_failures_per_50": per_50,
+        "against_the_paper": "as many"
+        if close
+        else ("fewer" if per_50 < s.qrnet_paper_failures else "more"),
+    }
+    ours = f"{total - mc} of {total} fail"
+    return Claim(name, section, statement, _verdict(local == total and close), figures, paper, ours)
 
 
 def qrnet_nonzero_steady_states(table: pd.DataFrame, s: ClaimSettings) -> Claim:
@@ -303,7 +333,35 @@ def sqrnet_no_more_reliable(table: pd.DataFrame, s: ClaimSettings) -> Claim:
     )
     test = _fisher(sqrnet, plain, "mc_stable", "greater")
     figures = {"sizes": sizes, "against": plain["arch"].iloc[0], **test}
-    return Claim(name, section, statement, _verdict(test["p_value"] >= s.alpha), figures)
+    ours = _fractions_text(test["fractions"], ("sQRnet", str(figures["against"])))
+    paper = "no better than a plain network"
+    holds = test["p_value"] >= s.alpha
+    return Claim(name, section, statement, _verdict(holds), figures, paper, ours)
+
+
+def sqrnet_worse_than_qrnet(table: pd.DataFrame, s: ClaimSettings) -> Claim:
+    """sQRnet is significantly worse than QRnet (`sec: QRnet`)."""
+    name, section = "sqrnet_worse_than_qrnet", "sec: QRnet"
+    statement = (
+        "sQRnet's closed loop is significantly worse than QRnet's: its fraction Monte Carlo "
+        f"stable is lower (one-sided Fisher, p < {s.alpha:g})"
+    )
+    sizes = complete_sizes(table, ("sqrnet", "qrnet"), s.min_trials)
+    if not sizes:
+        return _undecided(name, section, statement, "no size with all sQRnet and QRnet trials")
+    sqrnet, qrnet = (_of(table, (a,), sizes) for a in ("sqrnet", "qrnet"))
+    test = _fisher(sqrnet, qrnet, "mc_stable", "less")
+    figures = {"sizes": sizes, **test}
+    ours = _fractions_text(test["fractions"], ("sQRnet", "QRnet"))
+    paper = "significantly worse than QRnet"
+    holds = test["p_value"] < s.alpha
+    return Claim(name, section, statement, _verdict(holds), figures, paper, ours)
+
+
+def _fractions_text(fractions: Sequence[float], names: Sequence[str]) -> str:
+    return ", ".join(
+        f"{n} {f:.0%} Monte Carlo stable" for n, f in zip(names, fractions, strict=True)
+    )
 
 
 def _stable_trained(table: pd.DataFrame, s: ClaimSettings) -> tuple[pd.DataFrame, list[int]]:
@@ -353,23 +411,95 @@ def extra_cost_falls_with_error(table: pd.DataFrame, s: ClaimSettings) -> Claim:
     return Claim(name, section, statement, _verdict(bool(rho > 0 and p < s.alpha)), figures)
 
 
+def _training_time(rows: pd.DataFrame) -> pd.Series:
+    """Training CPU seconds, or wall seconds where a record has no CPU time (older records)."""
+    if "train_cpu_seconds" not in rows:
+        return rows["train_seconds"]
+    return rows["train_cpu_seconds"].fillna(rows["train_seconds"])
+
+
 def output_models_train_faster(table: pd.DataFrame, s: ClaimSettings) -> Claim:
-    """Models of λ or u train faster than value models: the ratio of median times per size."""
+    """Models of λ or u train faster than value models, significantly at every size."""
     name, section = "output_models_train_faster", "sec: burgers description"
     statement = (
-        "models that output λ or u train faster than value models (V-NN, QRnet, sQRnet): the "
-        "median training time of the value models is above the λ/u models' at every size"
+        "models that output λ or u train faster than value models (V-NN, QRnet, sQRnet): at "
+        "every size the value models' training CPU times are greater (one-sided Mann-Whitney, "
+        f"p < {s.alpha:g})"
     )
     sizes = complete_sizes(table, (*VALUE_MODELS, *OUTPUT_MODELS), s.min_trials)
     if not sizes:
         return _undecided(name, section, statement, "no size with all trials")
-    ratios = {}
+    per_size = {}
     for ntraj in sizes:
-        value = _of(table, VALUE_MODELS, [ntraj])["train_seconds"].median()
-        output = _of(table, OUTPUT_MODELS, [ntraj])["train_seconds"].median()
-        ratios[str(ntraj)] = float(value / output)
-    holds = all(r > 1 for r in ratios.values())
-    return Claim(name, section, statement, _verdict(holds), {"median_time_ratio": ratios})
+        value = _training_time(_of(table, VALUE_MODELS, [ntraj])).dropna()
+        output = _training_time(_of(table, OUTPUT_MODELS, [ntraj])).dropna()
+        p = stats.mannwhitneyu(value, output, alternative="greater").pvalue
+        per_size[str(ntraj)] = {
+            "median_ratio": float(value.median() / output.median()),
+            "p_value": float(p),
+        }
+    holds = all(v["p_value"] < s.alpha for v in per_size.values())
+    clock = (
+        "CPU"
+        if "train_cpu_seconds" in table and table["train_cpu_seconds"].notna().all()
+        else "wall"
+    )
+    figures = {"clock": clock, "per_size": per_size}
+    ours = ", ".join(f"n{k}: ×{v['median_ratio']:.2f}" for k, v in per_size.items())
+    paper = "significantly faster (Fig. 2)"
+    return Claim(name, section, statement, _verdict(holds), figures, paper, ours)
+
+
+def stability_without_sacrificing_optimality(table: pd.DataFrame, s: ClaimSettings) -> Claim:
+    """λ-/u-QRnet improve stability without sacrificing optimality (`sec: conclusion`)."""
+    name, section = "stability_without_sacrificing_optimality", "sec: conclusion"
+    statement = (
+        "λ-QRnet and u-QRnet improve stability without sacrificing optimality: where plain "
+        "networks (V-NN, u-NN) have stable models, the stable λ-/u-QRnet models' mean extra "
+        f"cost is not greater than theirs (one-sided Mann-Whitney, {s.alpha:g})"
+    )
+    archs = (*EQUILIBRIUM_NETWORKS, *PLAIN_NETWORKS)
+    sizes = complete_sizes(table, archs, s.min_trials)
+    rows = _of(table, archs, sizes)
+    rows = rows[_stable(rows)].dropna(subset=["mean_percent_extra_cost"])
+    plain_sizes = sorted(set(rows.loc[rows["arch"].isin(PLAIN_NETWORKS), "ntraj"]))
+    rows = rows[rows["ntraj"].isin(plain_sizes)]
+    structured = rows.loc[rows["arch"].isin(EQUILIBRIUM_NETWORKS), "mean_percent_extra_cost"]
+    plain = rows.loc[rows["arch"].isin(PLAIN_NETWORKS), "mean_percent_extra_cost"]
+    if len(structured) < 2 or len(plain) < 2:
+        return _undecided(name, section, statement, "fewer than two stable models of a kind")
+    p = float(stats.mannwhitneyu(structured, plain, alternative="greater").pvalue)
+    figures = {
+        "sizes": [int(n) for n in plain_sizes],
+        "stable_models": [len(structured), len(plain)],
+        "median_mean_percent_extra_cost": [float(structured.median()), float(plain.median())],
+        "p_value": p,
+    }
+    ours = f"median extra cost {structured.median():.2f} % against {plain.median():.2f} %"
+    paper = "stability improved without sacrificing optimality"
+    return Claim(name, section, statement, _verdict(p >= s.alpha), figures, paper, ours)
+
+
+def more_data_better_model(table: pd.DataFrame, s: ClaimSettings) -> Claim:
+    """More data gives a more accurate model (`sec: numerical results`)."""
+    name, section = "more_data_better_model", "sec: numerical results"
+    statement = (
+        "more data gives a better model: every architecture's test error falls with the "
+        f"training-set size (Spearman, negative, p < {s.alpha:g})"
+    )
+    sizes = complete_sizes(table, PAPER_ARCHS, s.min_trials)
+    if len(sizes) < 2:
+        return _undecided(name, section, statement, "fewer than two complete sizes")
+    per_arch = {}
+    for arch in PAPER_ARCHS:
+        rows = _of(table, (arch,), sizes).dropna(subset=[ERROR])
+        rho, p = stats.spearmanr(rows["ntraj"], rows[ERROR])
+        per_arch[arch] = {"rho": float(rho), "p_value": float(p)}
+    holds = all(v["rho"] < 0 and v["p_value"] < s.alpha for v in per_arch.values())
+    figures = {"sizes": sizes, "per_arch": per_arch}
+    ours = "ρ " + ", ".join(f"{a} {v['rho']:.2f}" for a, v in per_arch.items())
+    paper = "test error falls with more data (Figs. 3-4)"
+    return Claim(name, section, statement, _verdict(holds), figures, paper, ours)
 
 
 def jac_networks_match_lqr(table: pd.DataFrame, s: ClaimSettings) -> Claim:
@@ -400,8 +530,11 @@ CHECKS: tuple[Callable[[pd.DataFrame, ClaimSettings], Claim], ...] = (
     accurate_plain_networks_fail,
     u_nn_as_unstable_as_v_nn,
     sqrnet_no_more_reliable,
+    sqrnet_worse_than_qrnet,
     stable_networks_beat_lqr,
     extra_cost_falls_with_error,
+    more_data_better_model,
+    stability_without_sacrificing_optimality,
     output_models_train_faster,
     jac_networks_match_lqr,
 )
@@ -426,8 +559,11 @@ def _figure_text(value: Any) -> str:
 def claims_markdown(claims: Sequence[Claim], notes: Sequence[str] = ()) -> str:
     """The report: a table of verdicts, then each claim with its figures; ``notes`` (where
     the protocol departs from the paper's) after the table."""
-    lines = ["# The paper's claims, checked", "", "| claim | paper | verdict |", "|---|---|---|"]
-    lines += [f"| {c.name} | {c.section} | **{c.verdict.value}** |" for c in claims]
+    lines = ["# The paper's claims, checked", ""]
+    lines += ["| claim | where | the paper | ours | verdict |", "|---|---|---|---|---|"]
+    lines += [
+        f"| {c.name} | {c.section} | {c.paper} | {c.ours} | **{c.verdict.value}** |" for c in claims
+    ]
     if notes:
         lines += ["", "## Where this protocol departs from the paper's", ""]
         lines += [f"- {n}" for n in notes]
@@ -454,6 +590,8 @@ def claims_json(claims: Sequence[Claim]) -> str:
     return json.dumps([clean(c.to_dict()) for c in claims], indent=2)
 
 
+#: The authors' L-BFGS ``maxiter``: a safety cap, below which a cap is a departure.
+SAFETY_CAP = 30_000
 #: The paper's test set (`sec: burgers description`): 400 Burgers trajectories.
 PAPER_TEST_POINTS = 66_060
 
@@ -471,14 +609,19 @@ def protocol_notes(table: pd.DataFrame) -> list[str]:
     if "max_iter" in trained and trained["max_iter"].notna().any():
         cap = int(trained["max_iter"].max())
         at_cap = int((trained["train_iterations"] >= trained["max_iter"]).sum())
-        notes.append(
-            f"L-BFGS stops after at most {cap} iterations ({at_cap} of {len(trained)} models "
-            "stopped there); the paper's stops on the relative change of the loss, so the "
-            "training times (output_models_train_faster) are those of capped runs, and a "
-            "plain network that fails under the cap may pass when trained on to the loss "
-            "rule (plain_networks_need_data, accurate_plain_networks_fail; README "
-            '"The iteration cap")'
-        )
+        if cap < SAFETY_CAP:
+            notes.append(
+                f"L-BFGS stops after at most {cap} iterations ({at_cap} of {len(trained)} "
+                "models stopped there); the paper's stops on the relative change of the loss, "
+                "so the training times (output_models_train_faster) are those of capped runs, "
+                "and a plain network that fails under the cap may pass when trained on to the "
+                "loss rule (plain_networks_need_data, accurate_plain_networks_fail)"
+            )
+        elif at_cap:
+            notes.append(
+                f"L-BFGS stops on the relative change of the loss, as the paper's does, but "
+                f"{at_cap} of {len(trained)} models reached the safety cap of {cap} iterations"
+            )
     burgers = "problem" in table and set(table["problem"]) == {"burgers"}
     if burgers and "n_test_points" in table and table["n_test_points"].notna().any():
         points = ", ".join(f"{int(p):,}" for p in sorted(set(table["n_test_points"].dropna())))

@@ -56,10 +56,10 @@ def _models(table: pd.DataFrame) -> pd.DataFrame:
     return table[table["arch"] != REFERENCE_ARCH]
 
 
-def training_time_figure(stats: pd.DataFrame) -> Figure:
+def training_time_figure(stats: pd.DataFrame, clock: str = "train_seconds") -> Figure:
     """Fig. 2: training time per architecture and training-set size; bar = median over the
     trials, error bar = 25th–75th percentiles, triangles = min and max (``stats`` from
-    ``trial_statistics(table, "train_seconds")``)."""
+    ``trial_statistics(table, clock)``, ``clock`` the CPU or the wall seconds)."""
     stats = stats[stats["arch"] != REFERENCE_ARCH]
     styles = arch_styles(stats["arch"])
     archs = list(styles)
@@ -85,7 +85,7 @@ def training_time_figure(stats: pd.DataFrame) -> Figure:
         ax.scatter(x, s["max"], marker="^", color="black", s=12, zorder=3)
     ax.set_xticks(np.arange(len(sizes)), [str(n) for n in sizes])
     ax.set_xlabel("number of training trajectories")
-    ax.set_ylabel("training time [s]")
+    ax.set_ylabel("training CPU time [s]" if "cpu" in clock else "training time [s]")
     ax.set_yscale("log")
     ax.legend(fontsize="small", ncols=2)
     return fig
