@@ -12,7 +12,7 @@ record names the file and its sha256). One call gives a trained controller back:
 solving: the linearisation and the Monte Carlo test from the Monte Carlo set shipped beside
 the models (``models/monte_carlo.npz``: its initial conditions and optimal costs), the test
 error where the test set is in a data cache (``python -m src.data experiment=paper_<problem>``
-solves it).
+solves it); ``python -m src.trial.reevaluate`` does both from the command line.
 """
 
 from __future__ import annotations
@@ -155,3 +155,21 @@ def reevaluate(
             again.update(accuracy(shipped.controller, test).to_dict())
     metrics = record["metrics"]
     return {k: (float(metrics[k]), float(v)) for k, v in again.items() if k in metrics}
+
+
+def ship_monte_carlo(problem: str, cache_dir: str | Path, root: str | Path = EXPERIMENTS) -> Path:
+    """Write ``<root>/<problem>/models/monte_carlo.npz`` from the data cache: the Monte Carlo
+    set the problem's records were tested on (read from the first record's settings; solved
+    where the cache lacks it)."""
+    from src.data.cache import monte_carlo_set
+
+    records = sorted((Path(root) / problem / "trials").glob("*.json"))
+    if not records:
+        raise LookupError(f"no records of {problem} in {root}")
+    spec = spec_of_record(read_record(records[0]))
+    params = dict(spec.problem)
+    plant = make_problem(params.pop("name"), **params)
+    ev = spec.evaluation
+    mc_spec = DatasetSpec.monte_carlo(plant, ev.mc_seed, spec.solver, ev.mc_radius)
+    mc = monte_carlo_set(cache_dir, mc_spec, ev.mc_count, progress=False)
+    return save_monte_carlo(Path(root) / problem / "models", mc)
