@@ -36,6 +36,7 @@ from src.models.io import CorruptModelFile, load_controller
 from src.problems import make_problem
 from src.problems.base import OptimalControlProblem
 from src.provenance import REPOSITORY
+from src.runtime import limited_threads
 from src.tracking.records import read_record
 from src.trial.spec import TrialSpec, spec_from_params
 
@@ -136,8 +137,10 @@ def reevaluate(
     worst = record["monte_carlo"].get("worst_index")
     if worst is not None and not np.array_equal(mc.x0[worst], record["monte_carlo"]["worst_x0"]):
         raise ValueError("the shipped Monte Carlo set is not the one the record was tested on")
-    lin = linear_stability(shipped.problem, shipped.controller)
-    sim = simulate(ClosedLoop.feedback(shipped.problem, shipped.controller), mc.x0, ev.simulation)
+    with limited_threads(1):  # a trial's threads: the record's bits
+        lin = linear_stability(shipped.problem, shipped.controller)
+        loop = ClosedLoop.feedback(shipped.problem, shipped.controller)
+        sim = simulate(loop, mc.x0, ev.simulation)
     stability = monte_carlo_stability(sim)
     optimality = monte_carlo_optimality(sim, mc.V0, stability.stable)
     again = {
@@ -152,7 +155,8 @@ def reevaluate(
         if test is not None:
             if digest_arrays(test.arrays()) != record.get("data", {}).get("test"):
                 raise ValueError(f"{cache_dir}: its test set is not the one the record names")
-            again.update(accuracy(shipped.controller, test).to_dict())
+            with limited_threads(1):
+                again.update(accuracy(shipped.controller, test).to_dict())
     metrics = record["metrics"]
     return {k: (float(metrics[k]), float(v)) for k, v in again.items() if k in metrics}
 
