@@ -7,9 +7,12 @@ change of the error and the extra cost::
 
     python benchmarks/reproduce.py experiments/burgers/reproduced/trials experiments/burgers/trials
 
-float32 training is bitwise reproducible on one machine (the same process twice gives the same
-loss to the last bit), but another processor's kernels round differently, and 2000 L-BFGS
-iterations carry those differences to a different model (README, "Reproducibility").
+Where both records name their model file (the release's), ``bits`` says whether the two
+model files are the same bytes (their sha256), and ``data`` whether the training sets were
+(their arrays' sha256). With the instruction sets pinned (src/runtime.py) a retraining on
+any x86 machine should give the same bits; unpinned, another processor's kernels round
+float32 sums differently and L-BFGS carries that to another model (README,
+"Reproducibility").
 """
 
 from __future__ import annotations
@@ -28,6 +31,12 @@ from src.tracking.records import read_records
 VERDICTS = ("locally_stable", "mc_stable")
 
 
+def _same(new: dict, old: dict, entry: str, field: str) -> str:
+    """``same`` / ``diff`` of a record entry's field in both records, ``-`` where one lacks it."""
+    a, b = (r.get(entry, {}).get(field) for r in (new, old))
+    return "-" if a is None or b is None else ("same" if a == b else "diff")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("rerun", help="records folder of the rerun")
@@ -39,9 +48,9 @@ def main() -> None:
         raise SystemExit("no trial key is in both folders")
     print(
         f"{'trial':30s} {'error':>15s} {'loc.':>5s} {'MC':>5s} {'extra cost %':>15s} "
-        f"{'iterations':>11s} {'seconds':>9s}"
+        f"{'iterations':>11s} {'seconds':>9s}  bits  data"
     )
-    changes, differing = {"error": [], "extra cost": []}, []
+    changes, differing, bits = {"error": [], "extra cost": []}, [], []
     for new, old in sorted(pairs, key=lambda p: p[0]["name"]):
         a, b = new["metrics"], old["metrics"]
         print(
@@ -50,8 +59,10 @@ def main() -> None:
             f"{a['mc_stable']:.0f}/{b['mc_stable']:.0f}  "
             f"{a['mean_percent_extra_cost']:7.3f} {b['mean_percent_extra_cost']:7.3f} "
             f"{a['train_iterations']:5.0f}/{b['train_iterations']:<5.0f} "
-            f"{a['train_seconds']:4.0f}/{b['train_seconds']:<4.0f}"
+            f"{a['train_seconds']:4.0f}/{b['train_seconds']:<4.0f}  "
+            f"{_same(new, old, 'model', 'sha256'):4s}  {_same(new, old, 'data', 'training')}"
         )
+        bits.append(_same(new, old, "model", "sha256"))
         differing += [f"{new['name']} {v}" for v in VERDICTS if a[v] != b[v]]
         for label, metric in (
             ("error", "u_relative_mean_l2"),
@@ -68,6 +79,8 @@ def main() -> None:
             f"relative change of the {label}: median {np.median(values):.1%}, "
             f"largest {np.max(values):.1%} ({len(values)} trials)"
         )
+    if any(b != "-" for b in bits):
+        print(f"model files the same bytes: {bits.count('same')} of {len(bits)}")
     machines = {str(r.get("environment")) for r, _ in pairs}
     print(f"rerun's machine: {', '.join(sorted(machines))}")
 

@@ -55,8 +55,6 @@ PINNED_INSTRUCTION_SETS = {
 }
 #: ``QRLAB_UNPINNED=1``: leave every library to choose its instruction set.
 UNPINNED_ENV = "QRLAB_UNPINNED"
-#: The libraries whose instruction set is fixed when they are loaded.
-_NUMERIC_MODULES = ("numpy", "scipy", "torch")
 
 _M_TRIM_THRESHOLD = -1
 _M_MMAP_THRESHOLD = -3
@@ -72,21 +70,32 @@ def pin_instruction_sets() -> dict[str, str]:
     """Set :data:`PINNED_INSTRUCTION_SETS` in the process's environment (overriding any
     other value) unless ``QRLAB_UNPINNED=1``; return what was set.
 
-    A library loaded before this call keeps the code path it chose: that is logged as a
-    warning (a notebook that imports torch before ``src``), and the record's ``environment``
-    then shows what is in force."""
+    ATen, MKL and oneDNN read their variables on first use, OpenBLAS when numpy loads: numpy
+    imported before ``src`` (a notebook's first line) keeps the kernels OpenBLAS chose, which
+    is warned about where they are not the pinned ones; the record's ``environment`` shows
+    what is in force either way."""
     if not pinning_requested():
         return {}
-    late = [m for m in _NUMERIC_MODULES if m in sys.modules]
-    changed = {k: v for k, v in PINNED_INSTRUCTION_SETS.items() if os.environ.get(k) != v}
     os.environ.update(PINNED_INSTRUCTION_SETS)
-    if late and changed:
-        log.warning(
-            "%s imported before src: their instruction sets may not be pinned to AVX2 in this "
-            "process (import src first; see src/runtime.py)",
-            ", ".join(late),
-        )
+    if "numpy" in sys.modules:
+        cores = _openblas_cores()
+        if any(core.lower() != "haswell" for core in cores):
+            log.warning(
+                "numpy was imported before src: OpenBLAS computes with its %s kernels, not "
+                "the pinned AVX2 ones (import src first; see src/runtime.py)",
+                ", ".join(cores),
+            )
     return dict(PINNED_INSTRUCTION_SETS)
+
+
+def _openblas_cores() -> list[str]:
+    """The kernel family of each OpenBLAS loaded in the process (threadpoolctl)."""
+    from threadpoolctl import threadpool_info
+
+    libraries = threadpool_info()
+    return sorted(
+        {str(i.get("architecture")) for i in libraries if i["internal_api"] == "openblas"}
+    )
 
 
 def instruction_sets_in_force() -> dict[str, Any]:
@@ -94,13 +103,9 @@ def instruction_sets_in_force() -> dict[str, Any]:
     set, ATen's kernel capability, and each OpenBLAS's kernel family (threadpoolctl), with
     ``pinned`` true when all of them are the pinned AVX2 paths."""
     import torch
-    from threadpoolctl import threadpool_info
 
     capability = torch.backends.cpu.get_cpu_capability()
-    libraries = threadpool_info()
-    openblas = sorted(
-        {str(i.get("architecture")) for i in libraries if i["internal_api"] == "openblas"}
-    )
+    openblas = _openblas_cores()
     variables = {k: os.environ.get(k) for k in PINNED_INSTRUCTION_SETS}
     pinned = (
         variables == PINNED_INSTRUCTION_SETS

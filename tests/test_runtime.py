@@ -60,11 +60,14 @@ def test_the_variables_act_and_the_opt_out_is_recorded():
 
 def test_a_library_loaded_before_src_is_reported():
     """OpenBLAS picks its kernels when numpy loads: numpy imported first keeps another core
-    type, which is warned about and recorded (ATen reads its variable later, on first use)."""
+    type, which is warned about and recorded (ATen reads its variable later, on first use);
+    numpy loaded first with the pinned kernels anyway is no cause for a warning."""
     late = _in_a_fresh_python("import numpy; " + PRINT_IN_FORCE, OPENBLAS_CORETYPE="Sandybridge")
-    assert "imported before src" in late["stderr"]
+    assert "numpy was imported before src" in late["stderr"]
     assert late["stdout"]["openblas_cores"] == ["Sandybridge"]
     assert not late["stdout"]["pinned"]
+    harmless = _in_a_fresh_python("import numpy; " + PRINT_IN_FORCE, OPENBLAS_CORETYPE="Haswell")
+    assert "imported before src" not in harmless["stderr"] and harmless["stdout"]["pinned"]
 
 
 def test_joblib_and_submitit_workers_compute_pinned(tmp_path):

@@ -6,7 +6,7 @@ record names the file and its sha256). One call gives a trained controller back:
 
     from src.trial import load_shipped
     shipped = load_shipped("burgers", "u_qrnet", ntraj=32, seed=0)
-    shipped.controller(x)        # u(x), x of shape (batch, 64), float64 tensors
+    shipped.controller.control(x)   # u(x): numpy, x of shape (batch, 64)
 
 :func:`reevaluate` puts it through the record's closed-loop tests again, without training or
 solving: the linearisation and the Monte Carlo test from the Monte Carlo set shipped beside
