@@ -66,11 +66,11 @@ def test_training_precision_and_tolerances_are_in_the_keys():
 
 
 def test_the_committed_protocol_records_keep_their_keys():
-    """Every architecture's committed Burgers record (made before ``source_amplitude`` was a
-    parameter) is the trial its experiment composes today, at the record's iteration cap: an
-    added parameter at the value the problem had before it existed leaves every key as it
-    was."""
-    records = Path(__file__).parents[1] / "experiments" / "burgers" / "trials"
+    """Burgers records made before ``source_amplitude`` was a parameter (three of the
+    protocol's capped run, kept in ``tests/data/legacy_records`` from commit ``17b064d``) are
+    the trials their experiment composes today, at the records' iteration cap: an added
+    parameter at the value the problem had before it existed leaves every key as it was."""
+    records = Path(__file__).parent / "data" / "legacy_records"
     for arch in ("v_nn", "u_qrnet", "lambda_jac_qrnet"):
         path = next(records.glob(f"{arch}-burgers-n8-s1-*.json"))
         cap = json.loads(path.read_text())["params"]["train"]["max_iter"]
