@@ -140,3 +140,33 @@ def test_retraining_a_shipped_trial_gives_its_model_file_bit_for_bit(release, tm
         )
     assert not reused and training["seconds"] > 0
     assert file_sha256(path) == shipped.record["model"]["sha256"]
+
+
+def test_the_command_line_check_and_the_pyfunc_model(release, tmp_path, capsys):
+    """``python -m src.trial.reevaluate``: the record's figures recomputed, and the shipped
+    controller as an MLflow pyfunc model that computes its u(x)."""
+    import mlflow
+
+    import src.trial.reevaluate as cli
+
+    root, cache = release
+    cli.main(
+        [
+            "van_der_pol",
+            "u_qrnet",
+            "3",
+            "0",
+            "--cache-dir",
+            str(cache),
+            "--pyfunc",
+            str(tmp_path / "pyfunc"),
+            "--root",
+            str(root),
+        ]
+    )
+    out = capsys.readouterr().out
+    assert "max_real_eigenvalue" in out and "differs" not in out and out.count("same") >= 5
+    shipped = load_shipped("van_der_pol", "u_qrnet", ntraj=3, seed=0, root=root)
+    x = shipped_monte_carlo(root / "van_der_pol" / "models").x0
+    u = mlflow.pyfunc.load_model(str(tmp_path / "pyfunc")).predict(x)
+    np.testing.assert_allclose(np.asarray(u), shipped.controller.control(x), rtol=1e-12)

@@ -3,6 +3,10 @@ release trial loaded from its shipped model file (:func:`src.trial.load_shipped`
 figures of merit printed beside the ones recomputed from it (:func:`src.trial.reevaluate`; the
 test error where ``--cache-dir`` holds the test set). No training, no BVP solve.
 
+``--pyfunc DIR`` also writes the controller as an MLflow pyfunc model into the new folder DIR
+(``mlflow.pyfunc.load_model(DIR).predict(x)`` is ``u(x)``, without qrlab's code; the input
+example is the shipped Monte Carlo set's first three initial conditions).
+
 ``python -m src.trial.reevaluate --ship-monte-carlo <problem> --cache-dir DIR`` writes the
 problem's Monte Carlo set beside its models (``models/monte_carlo.npz``), which the
 re-evaluation reads.
@@ -12,8 +16,15 @@ from __future__ import annotations
 
 import argparse
 import time
+from pathlib import Path
 
-from src.trial.shipped import load_shipped, reevaluate, ship_monte_carlo
+from src.trial.shipped import (
+    EXPERIMENTS,
+    load_shipped,
+    reevaluate,
+    ship_monte_carlo,
+    shipped_monte_carlo,
+)
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -23,22 +34,30 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("trial", nargs="*", help="problem arch ntraj seed")
     parser.add_argument("--cache-dir", default=None, help="a data cache holding the test set")
     parser.add_argument("--ship-monte-carlo", metavar="PROBLEM")
+    parser.add_argument("--pyfunc", metavar="DIR", help="save it as an MLflow pyfunc model")
+    parser.add_argument("--root", default=str(EXPERIMENTS), help="the release's experiments/")
     args = parser.parse_args(argv)
     if args.ship_monte_carlo:
-        print(ship_monte_carlo(args.ship_monte_carlo, args.cache_dir or "data/cache"))
+        print(ship_monte_carlo(args.ship_monte_carlo, args.cache_dir or "data/cache", args.root))
         return
     if len(args.trial) != 4:
         parser.error("give problem, arch, ntraj and seed")
     problem, arch, ntraj, seed = args.trial
     start = time.perf_counter()
-    shipped = load_shipped(problem, arch, int(ntraj), int(seed))
-    again = reevaluate(shipped, cache_dir=args.cache_dir)
+    shipped = load_shipped(problem, arch, int(ntraj), int(seed), args.root)
+    again = reevaluate(shipped, args.root, cache_dir=args.cache_dir)
     commit = shipped.record["code"]["commit"][:12]
     print(f"{shipped.record['name']} ({shipped.path.name}, commit {commit})")
     for metric, (recorded, recomputed) in again.items():
         same = "same" if recorded == recomputed else f"differs by {recomputed - recorded:+.3g}"
         print(f"  {metric:28s} recorded {recorded:<12.6g} recomputed {recomputed:<12.6g} {same}")
     print(f"  {time.perf_counter() - start:.1f} s, no training")
+    if args.pyfunc:
+        from src.tracking.controller_model import save_controller_model
+
+        example = shipped_monte_carlo(Path(args.root) / problem / "models").x0[:3]
+        saved = save_controller_model(shipped.controller, args.pyfunc, example)
+        print(f"  MLflow pyfunc model: {saved}")
 
 
 if __name__ == "__main__":
