@@ -166,7 +166,7 @@ FAILING = {
     "more_data_better_model": lambda t: t.assign(u_relative_mean_l2=0.07 - t["u_relative_mean_l2"]),
     "stability_without_sacrificing_optimality": lambda t: _set(
         t,
-        _arch("lambda_qrnet", "u_qrnet"),
+        _arch("qrnet", "lambda_qrnet", "u_qrnet"),
         mean_percent_extra_cost=10.0,
     ),
     "stable_networks_beat_lqr": lambda t: _set(t, _arch("lqr"), mean_percent_extra_cost=0.5),

@@ -29,8 +29,8 @@ Definitions and thresholds (:class:`ClaimSettings`), stated here rather than hid
   λ/u models' (one-sided Mann-Whitney U test below ``alpha``); CPU time, not wall time, so
   that other work on the machine does not decide it (wall time where a record has none).
 - "without sacrificing optimality": where plain networks have stable models, the stable
-  λ-/u-QRnet models' mean extra cost is not greater than theirs (one-sided Mann-Whitney, no
-  difference at ``alpha``).
+  QRnet, λ-QRnet and u-QRnet models' mean extra cost is not greater than theirs (one-sided
+  Mann-Whitney, no difference at ``alpha``).
 
 Each claim carries the paper's own figure where the paper gives one (:attr:`Claim.paper`),
 and the report puts it beside ours.
@@ -451,20 +451,21 @@ def output_models_train_faster(table: pd.DataFrame, s: ClaimSettings) -> Claim:
 
 
 def stability_without_sacrificing_optimality(table: pd.DataFrame, s: ClaimSettings) -> Claim:
-    """λ-/u-QRnet improve stability without sacrificing optimality (`sec: conclusion`)."""
-    name, section = "stability_without_sacrificing_optimality", "sec: conclusion"
+    """QRnet, λ-QRnet and u-QRnet improve stability without sacrificing optimality."""
+    name, section = "stability_without_sacrificing_optimality", "sec: numerical suboptimality"
     statement = (
-        "λ-QRnet and u-QRnet improve stability without sacrificing optimality: where plain "
-        "networks (V-NN, u-NN) have stable models, the stable λ-/u-QRnet models' mean extra "
-        f"cost is not greater than theirs (one-sided Mann-Whitney, {s.alpha:g})"
+        "QRnet, λ-QRnet and u-QRnet improve stability without sacrificing optimality: where "
+        "plain networks (V-NN, u-NN) have stable models, the stable QRnet-family models' mean "
+        f"extra cost is not greater than theirs (one-sided Mann-Whitney, {s.alpha:g})"
     )
-    archs = (*EQUILIBRIUM_NETWORKS, *PLAIN_NETWORKS)
+    structured_archs = ("qrnet", *EQUILIBRIUM_NETWORKS)
+    archs = (*structured_archs, *PLAIN_NETWORKS)
     sizes = complete_sizes(table, archs, s.min_trials)
     rows = _of(table, archs, sizes)
     rows = rows[_stable(rows)].dropna(subset=["mean_percent_extra_cost"])
     plain_sizes = sorted(set(rows.loc[rows["arch"].isin(PLAIN_NETWORKS), "ntraj"]))
     rows = rows[rows["ntraj"].isin(plain_sizes)]
-    structured = rows.loc[rows["arch"].isin(EQUILIBRIUM_NETWORKS), "mean_percent_extra_cost"]
+    structured = rows.loc[rows["arch"].isin(structured_archs), "mean_percent_extra_cost"]
     plain = rows.loc[rows["arch"].isin(PLAIN_NETWORKS), "mean_percent_extra_cost"]
     if len(structured) < 2 or len(plain) < 2:
         return _undecided(name, section, statement, "fewer than two stable models of a kind")
