@@ -319,3 +319,14 @@ def test_the_report_puts_the_papers_figure_beside_ours():
     report = claims_markdown(check_claims(paper_like(), SETTINGS))
     assert "| claim | where | the paper | ours | verdict |" in report
     assert "significantly worse than QRnet | sQRnet 0% Monte Carlo stable, QRnet 100%" in report
+
+
+def test_the_report_says_how_training_stopped():
+    """Capped runs are a departure from the paper's rule; runs to the rule say how many
+    reached the safety cap."""
+    table = paper_like().assign(train_iterations=2000.0)
+    capped = protocol_notes(table.assign(max_iter=2000.0))
+    assert any("stops after at most 2000 iterations" in n for n in capped)
+    rule = protocol_notes(table.assign(max_iter=30000.0))
+    trained = int((table["arch"] != "lqr").sum())
+    assert any(f"0 of {trained} models reached the safety cap of 30000" in n for n in rule)

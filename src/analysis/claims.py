@@ -618,9 +618,9 @@ def protocol_notes(table: pd.DataFrame) -> list[str]:
                 "and a plain network that fails under the cap may pass when trained on to the "
                 "loss rule (plain_networks_need_data, accurate_plain_networks_fail)"
             )
-        elif at_cap:
+        else:
             notes.append(
-                f"L-BFGS stops on the relative change of the loss, as the paper's does, but "
+                "L-BFGS stops on the relative change of the loss, as the paper's does: "
                 f"{at_cap} of {len(trained)} models reached the safety cap of {cap} iterations"
             )
     burgers = "problem" in table and set(table["problem"]) == {"burgers"}
