@@ -65,3 +65,16 @@ def test_the_empirical_f_and_the_probability_of_the_proposition(uniform_errors):
     inconclusive = ultimate_bound_test(sample, delta_plus=0.5)
     assert not inconclusive.conclusive and inconclusive.probability == 0.0
     assert inconclusive.ratio == pytest.approx(sample.max() / 0.5)
+
+
+@pytest.mark.parametrize("problem", ["burgers", "van_der_pol", "satellite"])
+def test_every_section_5_experiment_composes_with_known_settings(problem):
+    """``python -m src.analysis.max_error experiment=ultimate_bound_<problem>``: what the
+    experiment brings from its sweep is known to the CLI, and its settings are valid."""
+    from src.analysis.max_error import EXPERIMENT_SETTINGS, SETTINGS, _settings
+    from src.config import compose_config, config_dict
+    from src.settings import check_known
+
+    params = config_dict(compose_config("max_error", [f"experiment=ultimate_bound_{problem}"]))
+    check_known(params, (*SETTINGS, *EXPERIMENT_SETTINGS), "top-level")
+    assert _settings(params)["radii"]

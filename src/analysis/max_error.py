@@ -94,7 +94,7 @@ SEARCH_SETTINGS = ("budget", "seeds", "sizes", "model_seed", "archs", "radius")
 SEARCH_METHOD = ("budget", "seeds", "radius")
 #: The sweep's settings an experiment brings beside its problem and records folder, not read
 #: here: the records name the problem's parameters, the solver and the test set.
-EXPERIMENT_SETTINGS = ("eval", "train", "progress", "n_jobs", "threads")
+EXPERIMENT_SETTINGS = ("eval", "train", "progress", "n_jobs", "threads", "require_clean_tree")
 #: The Monte Carlo columns of a record copied into the prediction table.
 VERDICT = ("mc_stable", "worst_final_norm", "locally_stable", "u_relative_mean_l2")
 
