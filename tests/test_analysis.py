@@ -404,3 +404,25 @@ def test_experiments_are_aggregated_from_committed_code_only(tmp_path):
     with pytest.raises(SettingsError, match=r"paths.records_dir: 1 records .* v_nn-burgers"):
         check_committed_records(records, inside)
     check_committed_records(records, tmp_path / "elsewhere")  # a development aggregation
+
+
+def test_the_training_clock_is_cpu_then_wall_then_none():
+    from src.analysis import architecture_summary, training_clock
+
+    rows = pd.DataFrame(
+        {
+            "arch": ["u_qrnet", "lqr"],
+            "ntraj": [8, 8],
+            "train_seconds": [2.0, 0.0],
+            "train_cpu_seconds": [1.5, np.nan],  # LQR is not trained: not asked for
+            "u_relative_mean_l2": [0.1, 0.2],
+            "locally_stable": [1.0, 1.0],
+            "mc_stable": [1.0, 1.0],
+            "mean_percent_extra_cost": [1.0, 8.0],
+        }
+    )
+    assert training_clock(rows) == "train_cpu_seconds"
+    assert training_clock(rows.assign(train_cpu_seconds=np.nan)) == "train_seconds"
+    reused = rows.drop(columns=["train_seconds", "train_cpu_seconds"])
+    assert training_clock(reused) is None
+    assert architecture_summary(reused)["median_train_seconds"].isna().all()

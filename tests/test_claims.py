@@ -330,3 +330,10 @@ def test_the_report_says_how_training_stopped():
     rule = protocol_notes(table.assign(max_iter=30000.0))
     trained = int((table["arch"] != "lqr").sum())
     assert any(f"0 of {trained} models reached the safety cap of 30000" in n for n in rule)
+
+
+def test_reused_models_without_training_times_decide_nothing_about_speed():
+    """The robustness experiments reuse the protocol's models: their records carry no
+    training time, and the speed claim is left undecided, not an error."""
+    table = paper_like().drop(columns=["train_seconds"])
+    assert _verdicts(table)["output_models_train_faster"] == Verdict.UNDECIDED

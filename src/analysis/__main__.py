@@ -156,7 +156,7 @@ def analyse(cfg: DictConfig) -> Path:
         raise SettingsError(f"problem: no finished trials of {problem!r} in {where}")
     check_one_protocol(table)
     clock = training_clock(table)
-    stats = trial_statistics(table, clock)
+    stats = trial_statistics(table, clock) if clock else pd.DataFrame()
     summary = architecture_summary(table)
     claims = check_claims(table, claim_settings)
     _write_text(table.to_csv(index=False), out / "results.csv")
@@ -166,7 +166,12 @@ def analyse(cfg: DictConfig) -> Path:
     _write_text(claims_json(claims), out / "claims.json")
     headline = headline_metrics(summary, [c.verdict.name.lower() for c in claims])
     _write_text(json.dumps(headline, indent=2), out / "metrics.json")
-    save_figure(training_time_figure(stats, clock), out / "fig2_training_time.png")
+    fig2 = (
+        training_time_figure(stats, clock)
+        if clock
+        else missing_figure("Fig. 2: no training times", "every model was reused, not trained")
+    )
+    save_figure(fig2, out / "fig2_training_time.png")
     save_figure(eigenvalue_figure(table), out / "fig3_eigenvalues.png")
     save_figure(final_state_figure(table), out / "fig4_final_state.png")
     save_figure(suboptimality_figure(table), out / "fig5_suboptimality.png")

@@ -34,19 +34,23 @@ def trial_statistics(
     return stats.reset_index()
 
 
-def training_clock(table: pd.DataFrame) -> str:
+def training_clock(table: pd.DataFrame) -> str | None:
     """The column training time is read from: the training process's CPU seconds where every
-    trained model has them (the release's records), its wall seconds otherwise."""
+    trained model has them (the release's records), its wall seconds otherwise; ``None``
+    where no trial has a training time (every model reused from an earlier trial, as the
+    robustness experiments reuse the protocol's)."""
     trained = table[table["arch"] != REFERENCE_ARCH]
-    cpu = "train_cpu_seconds"
-    return cpu if cpu in trained and trained[cpu].notna().all() else "train_seconds"
+    cpu, wall = "train_cpu_seconds", "train_seconds"
+    if cpu in trained and len(trained) and trained[cpu].notna().all():
+        return cpu
+    return wall if wall in trained and trained[wall].notna().any() else None
 
 
 def architecture_summary(table: pd.DataFrame) -> pd.DataFrame:
     """Per architecture and size: trials, median relative test error and training time, the
     fractions locally and Monte Carlo stable, and the median of the mean percent extra cost
     over the stable models."""
-    rows = []
+    rows, clock = [], training_clock(table)
     for (arch, ntraj), group in table.groupby(["arch", "ntraj"]):
         stable = group[group["mc_stable"] == 1.0]
         rows.append(
@@ -55,7 +59,7 @@ def architecture_summary(table: pd.DataFrame) -> pd.DataFrame:
                 "ntraj": ntraj,
                 "trials": len(group),
                 "median_relative_error": group["u_relative_mean_l2"].median(),
-                "median_train_seconds": group[training_clock(table)].median(),
+                "median_train_seconds": np.nan if clock is None else group[clock].median(),
                 "fraction_locally_stable": group["locally_stable"].mean(),
                 "fraction_mc_stable": group["mc_stable"].mean(),
                 "median_mean_extra_cost_stable": (

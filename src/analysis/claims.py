@@ -412,10 +412,11 @@ def extra_cost_falls_with_error(table: pd.DataFrame, s: ClaimSettings) -> Claim:
 
 
 def _training_time(rows: pd.DataFrame) -> pd.Series:
-    """Training CPU seconds, or wall seconds where a record has no CPU time (older records)."""
-    if "train_cpu_seconds" not in rows:
-        return rows["train_seconds"]
-    return rows["train_cpu_seconds"].fillna(rows["train_seconds"])
+    """Training CPU seconds, or wall seconds where a record has no CPU time (older records);
+    none where a model was reused, not trained."""
+    nothing = pd.Series(np.nan, index=rows.index)
+    wall = rows["train_seconds"] if "train_seconds" in rows else nothing
+    return rows["train_cpu_seconds"].fillna(wall) if "train_cpu_seconds" in rows else wall
 
 
 def output_models_train_faster(table: pd.DataFrame, s: ClaimSettings) -> Claim:
@@ -433,6 +434,8 @@ def output_models_train_faster(table: pd.DataFrame, s: ClaimSettings) -> Claim:
     for ntraj in sizes:
         value = _training_time(_of(table, VALUE_MODELS, [ntraj])).dropna()
         output = _training_time(_of(table, OUTPUT_MODELS, [ntraj])).dropna()
+        if value.empty or output.empty:
+            return _undecided(name, section, statement, f"no training times at {ntraj}")
         p = stats.mannwhitneyu(value, output, alternative="greater").pvalue
         per_size[str(ntraj)] = {
             "median_ratio": float(value.median() / output.median()),
