@@ -3,15 +3,15 @@ numeric library, their thread count and glibc's reuse of freed memory.
 
 :func:`pin_instruction_sets`: torch's CPU wheel computes with MKL (BLAS), oneDNN and its own
 vectorised kernels, and numpy/scipy with OpenBLAS; each picks its code path from the
-processor, so an AVX-512 machine rounds float32 sums differently from an AVX2 one, and 2000
-L-BFGS steps turn a last bit into another model. Every library is pinned to AVX2
-(:data:`PINNED_INSTRUCTION_SETS`), which every x86 machine this platform runs on has; the
+processor, so an AVX-512 machine rounds float32 sums differently from an AVX2 one, and
+thousands of L-BFGS steps turn a last bit into another model. Every library is pinned to AVX2
+(:data:`PINNED_INSTRUCTION_SETS`), which every x86 machine this platform runs on has. The
 variables are read when each library loads or first computes, so ``import src`` sets them
 (``src/__init__.py``) before any numeric library is imported, and every child process (the
 joblib, submitit and BVP workers) inherits them. ``QRLAB_UNPINNED=1`` leaves a process's
-libraries to choose (``benchmarks/train.py --pinning`` measures what the pinning costs). What is in
-force is read back by :func:`instruction_sets_in_force` and recorded in every trial record
-(:func:`src.provenance.environment`).
+libraries to choose (``benchmarks/train.py --pinning`` measures what the pinning costs).
+:func:`instruction_sets_in_force` reads back what is in force; every trial record keeps it
+(:func:`src.provenance.environment`; docs/reproducibility.md).
 
 :func:`limited_threads`: the trajectory solvers factor hundreds of small matrices one after
 another and training is one full-batch loss after another; extra BLAS/OpenMP threads cannot
