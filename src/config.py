@@ -134,8 +134,7 @@ def check_clean_tree(params: Mapping[str, Any], name: str = "require_clean_tree"
         raise setting_error(
             name,
             f"the checkout at {code['commit'][:12]} has uncommitted changes (git status); "
-            f"commit them, or set {name}=false for a development run, whose records are "
-            "never aggregated",
+            f"commit them, or set {name}=false for a development run (its records say dirty)",
         )
 
 

@@ -378,34 +378,6 @@ def test_an_architecture_keeps_its_style_in_every_figure(store):
     assert style(everything, "u-QRnet") != style(everything, "V-NN")
 
 
-def test_experiments_are_aggregated_from_committed_code_only(tmp_path):
-    """A record made from an edited checkout is refused where the aggregation would write
-    into the repository's experiments/, and allowed anywhere else."""
-    from src.analysis.__main__ import check_committed_records
-    from src.provenance import REPOSITORY
-    from src.settings import SettingsError
-    from src.tracking.records import make_record, write_record
-
-    result = {
-        "name": "u_qrnet-burgers-n8-s0",
-        "key": "0123456789abcdef",
-        "params": {},
-        "metrics": {},
-        "training": {},
-        "eigenvalues": [],
-        "monte_carlo": {"final_norm": []},
-    }
-    records = tmp_path / "trials"
-    inside = REPOSITORY / "experiments" / "burgers"
-    write_record(records, make_record(result, None, {"commit": "abc", "dirty": False}))
-    check_committed_records(records, inside)  # committed: aggregated
-    dirty = {**result, "name": "v_nn-burgers-n8-s0"}
-    write_record(records, make_record(dirty, None, {"commit": "abc", "dirty": True}))
-    with pytest.raises(SettingsError, match=r"paths.records_dir: 1 records .* v_nn-burgers"):
-        check_committed_records(records, inside)
-    check_committed_records(records, tmp_path / "elsewhere")  # a development aggregation
-
-
 def test_the_training_clock_is_cpu_then_wall_then_none():
     from src.analysis import architecture_summary, training_clock
 

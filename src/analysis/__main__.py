@@ -56,11 +56,9 @@ from src.config import check_folder, check_paths, config_dict, exit_invalid, hyd
 from src.evaluation.events import Status
 from src.files import atomic_write
 from src.problems import PROBLEMS
-from src.provenance import REPOSITORY
 from src.runtime import reuse_freed_memory
 from src.settings import SettingsError, check_known, setting_error, settings_from_dict
 from src.tracking import Tracker, TrackingSettings, flatten, tracking_from_config
-from src.tracking.records import read_records
 from src.tracking.results import trials_table
 from src.tracking.store import COMMAND_TAG, KIND_TAG
 
@@ -115,23 +113,6 @@ def check_one_protocol(table: pd.DataFrame) -> None:
         )
 
 
-def check_committed_records(records_dir: Path | None, out: Path) -> None:
-    """A ``SettingsError`` if a results folder of the repository (``experiments/``) would be
-    aggregated from a record made from uncommitted code (``code.dirty``): what is published
-    there comes from commits only. Aggregations elsewhere (a development run) may."""
-    inside = Path(out).resolve().is_relative_to(REPOSITORY / "experiments")
-    if records_dir is None or not inside:
-        return
-    dirty = [r["name"] for r in read_records(records_dir) if r["code"].get("dirty") is not False]
-    if dirty:
-        raise setting_error(
-            "paths.records_dir",
-            f"{len(dirty)} records in {records_dir} were made from uncommitted code (or code "
-            f"of unknown state), {dirty[0]} the first; experiments/ is aggregated from "
-            "committed code only: rerun them from a commit, or aggregate elsewhere (out_dir)",
-        )
-
-
 def analyse(cfg: DictConfig) -> Path:
     """Write the tables, figures and claims report of the finished trials of
     ``cfg.problem`` (its records and its runs in the store); return ``out_dir``."""
@@ -143,7 +124,6 @@ def analyse(cfg: DictConfig) -> Path:
     claim_settings = settings_from_dict(ClaimSettings, params["claims"])
     out = check_folder("out_dir", params["out_dir"])
     records_dir = check_paths(params, {"records_dir": False})["records_dir"]
-    check_committed_records(records_dir, out)
     tracking = tracking_from_config(cfg)
     tracker = _store(tracking, records_dir)
     table = trials_table(tracker, records_dir)

@@ -93,8 +93,11 @@ def save_controller(
 ) -> Path:
     """Write ``model`` (state dict, scaling, architecture, problem identity), ``extra``
     (plain JSON values), ``arrays`` (float64 vectors: a loss history) and the checksum
-    atomically."""
+    atomically. ``extra["arrays"]`` (what :func:`load_controller_with_extra` gives back) is
+    taken as ``arrays``: a loaded model saves again as it was."""
     path = Path(path)
+    extra = dict(extra or {})
+    arrays = {**extra.pop("arrays", {}), **(arrays or {})}
     trainable = {name for name, p in model.named_parameters() if p.requires_grad}
     payload = {
         "format_version": FORMAT_VERSION,
@@ -104,10 +107,8 @@ def save_controller(
         "scaling": model.scaling.to_dict(),
         "state_dict": {k: _stored(v, k in trainable) for k, v in model.state_dict().items()},
         # plain JSON values (numpy scalars made Python numbers)
-        "extra": json.loads(json.dumps(extra or {}, default=_plain_number)),
-        "arrays": {
-            k: torch.as_tensor(np.asarray(v, dtype=np.float64)) for k, v in (arrays or {}).items()
-        },
+        "extra": json.loads(json.dumps(extra, default=_plain_number)),
+        "arrays": {k: torch.as_tensor(np.asarray(v, dtype=np.float64)) for k, v in arrays.items()},
     }
     payload["sha256"] = content_digest(payload)
     tensors = {f"state_dict/{k}": v.contiguous() for k, v in payload["state_dict"].items()}
