@@ -115,10 +115,9 @@ def _check_buildable(problem_json: str, arch_json: str) -> None:
 @functools.cache
 def _problem_and_lqr(problem_json: str) -> tuple[Any, Any]:
     from src.control import solve_lqr
-    from src.problems import make_problem
+    from src.problems import problem_from_config
 
-    params = json.loads(problem_json)
-    problem = make_problem(params.pop("name"), **params)
+    problem = problem_from_config(json.loads(problem_json))
     return problem, solve_lqr(problem)
 
 

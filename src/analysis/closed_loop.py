@@ -24,7 +24,7 @@ from src.evaluation.figures import replay_trajectory
 from src.evaluation.monte_carlo import worst_index
 from src.evaluation.simulate import SimulatedTrajectory, SimulationSettings
 from src.models.io import MODEL_SUFFIX, load_controller
-from src.problems import make_problem
+from src.problems import problem_from_config
 from src.problems.base import OptimalControlProblem
 from src.tracking import Tracker
 from src.tracking.records import find_record
@@ -126,8 +126,7 @@ def keep_model(source: ExampleSource, kept_dir: str | Path) -> Path:
 
 def replay(source: ExampleSource) -> ClosedLoopExample:
     """Simulate ``source``'s model from its worst Monte Carlo IC, recording the trajectory."""
-    problem_params = dict(source.params["problem"])
-    problem = make_problem(problem_params.pop("name"), **problem_params)
+    problem = problem_from_config(source.params["problem"])
     controller = load_controller(source.model, problem)
     evaluation = source.params.get("eval") or source.params["evaluation"]  # older records
     settings = SimulationSettings(**evaluation["simulation"])

@@ -78,7 +78,7 @@ from src.files import atomic_write
 from src.keys import digest
 from src.models import ARCHITECTURES
 from src.models.io import MODEL_SUFFIX, load_controller_with_extra
-from src.problems import make_problem
+from src.problems import problem_from_config
 from src.runtime import reuse_freed_memory
 from src.settings import SettingsError, check_known, check_value, setting_error
 from src.tracking import TrackedRun, Tracker, tracking_from_config
@@ -230,8 +230,7 @@ def analyse(cfg: DictConfig) -> Path:
     tracker = None if path is not None and not path.exists() else Tracker(tracking, create=False)
 
     named = _test_set_of(records[0])
-    problem_params = dict(named["problem"])
-    problem = make_problem(problem_params.pop("name"), **problem_params)
+    problem = problem_from_config(named["problem"])
     solver = solver_settings_from_dict(named["solver"])
     lqr = solve_lqr(problem)
 

@@ -36,7 +36,7 @@ from src.config import (
 from src.data.cache import DatasetCache
 from src.data.dataset import MONTE_CARLO_SPLIT, DatasetSpec
 from src.data.solver import solver_settings_from_dict
-from src.problems import make_problem
+from src.problems import problem_from_config
 from src.runtime import reuse_freed_memory
 from src.settings import SettingsError, check_known, check_value
 
@@ -70,8 +70,7 @@ def check_config(cfg: DictConfig) -> list[tuple[DatasetCache, int]]:
     hydra_node = _hydra_node(cfg)
     experiment = hydra_node.runtime.choices.get("experiment")
     check_known(params, (*SETTINGS, *(EXPERIMENT_SETTINGS if experiment else ())), "top-level")
-    problem_params = dict(params["problem"])
-    problem = make_problem(problem_params.pop("name"), **problem_params)
+    problem = problem_from_config(params["problem"])
     settings = solver_settings_from_dict(params["solver"])
     check_scalar(params, "progress", bool)
     check_jobs(params)

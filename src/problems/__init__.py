@@ -37,6 +37,13 @@ def problem_identity(config: Mapping[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in config.items() if not (k in implicit and v == implicit[k])}
 
 
+def problem_from_config(config: Mapping[str, Any]) -> OptimalControlProblem:
+    """:func:`make_problem` of a problem's settings as the ``problem`` group (and every
+    record and key) holds them: ``{"name": …, **params}``."""
+    params = dict(config)
+    return make_problem(params.pop("name"), **params)
+
+
 def make_problem(name: str, **params: Any) -> OptimalControlProblem:
     """Build the problem registered as ``name`` with constructor ``params``, checked by name
     and type first; a bad parameter is a :class:`~src.settings.SettingsError` naming it
@@ -55,4 +62,4 @@ def make_problem(name: str, **params: Any) -> OptimalControlProblem:
         raise SettingsError(f"problem.{exc}") from exc
 
 
-__all__ = ["PROBLEMS", "OptimalControlProblem", "make_problem", "problem_identity"]
+__all__ = ["PROBLEMS", "OptimalControlProblem", "make_problem", "problem_from_config", "problem_identity"]

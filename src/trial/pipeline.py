@@ -25,7 +25,7 @@ from src.evaluation import EvaluationReport, evaluate
 from src.evaluation.figures import trial_figures
 from src.files import file_sha256
 from src.models import Controller
-from src.problems import make_problem
+from src.problems import problem_from_config
 from src.problems.base import OptimalControlProblem
 from src.provenance import code_version, environment
 from src.runtime import limited_threads
@@ -155,8 +155,7 @@ def _execute(spec: TrialSpec, run: TrackedRun, runtime: TrialRuntime) -> dict[st
     """Data, training, the closed-loop tests and what ``run`` logs of them; the trial's
     result (``result.json``: params, metrics, training summary, eigenvalues, Monte Carlo)."""
     run.log_params(spec.params())
-    problem_params = dict(spec.problem)
-    problem = make_problem(problem_params.pop("name"), **problem_params)
+    problem = problem_from_config(spec.problem)
     lqr = solve_lqr(problem)
     ev = spec.evaluation
 

@@ -33,7 +33,7 @@ from src.evaluation.stability import linear_stability
 from src.files import atomic_write, file_sha256
 from src.models.base import Controller
 from src.models.io import CorruptModelFile, load_controller
-from src.problems import make_problem
+from src.problems import problem_from_config
 from src.problems.base import OptimalControlProblem
 from src.provenance import REPOSITORY
 from src.runtime import limited_threads
@@ -93,8 +93,7 @@ def load_shipped(
     if file_sha256(path) != record["model"]["sha256"]:
         raise CorruptModelFile(f"{path}: not the model file its record judged (sha256)")
     spec = spec_of_record(record)
-    params = dict(spec.problem)
-    plant = make_problem(params.pop("name"), **params)
+    plant = problem_from_config(spec.problem)
     controller = load_controller(path, plant, arch=arch)
     return Shipped(controller, record, plant, spec, path)
 
@@ -171,8 +170,7 @@ def ship_monte_carlo(problem: str, cache_dir: str | Path, root: str | Path = EXP
     if not records:
         raise LookupError(f"no records of {problem} in {root}")
     spec = spec_of_record(read_record(records[0]))
-    params = dict(spec.problem)
-    plant = make_problem(params.pop("name"), **params)
+    plant = problem_from_config(spec.problem)
     ev = spec.evaluation
     mc_spec = DatasetSpec.monte_carlo(plant, ev.mc_seed, spec.solver, ev.mc_radius)
     mc = monte_carlo_set(cache_dir, mc_spec, ev.mc_count, progress=False)
