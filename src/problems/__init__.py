@@ -62,4 +62,10 @@ def make_problem(name: str, **params: Any) -> OptimalControlProblem:
         raise SettingsError(f"problem.{exc}") from exc
 
 
-__all__ = ["PROBLEMS", "OptimalControlProblem", "make_problem", "problem_from_config", "problem_identity"]
+__all__ = [
+    "PROBLEMS",
+    "OptimalControlProblem",
+    "make_problem",
+    "problem_from_config",
+    "problem_identity",
+]
