@@ -8,6 +8,8 @@ defaults:
   - _self_
 
 out_dir: experiments/${problem.name}
+allow_edited_code: false   # true: aggregate trials computed from edited or uncommitted code too
+                           # (development; the claims report counts them)
 claims:                 # the claims check's thresholds (src/analysis/claims.py, ClaimSettings)
   min_trials: 10        # a size counts once every architecture of a claim has this many trials
   zero_factor: 10.0     # "zero up to integration tolerance": at most this × LQR's final norm

@@ -2,8 +2,8 @@
 uncommitted changes (recorded in every MLflow run and dataset sidecar), and the machine (in
 every trial record and run). Keys leave both out, see ``TRIAL_VERSION`` in
 :mod:`src.trial.spec` and ``FORMAT_VERSION`` in :mod:`src.data.dataset`: float32 training is
-bitwise reproducible on one machine, not across processors, whose kernels round differently
-(README, "Reproducibility")."""
+bitwise reproducible across x86 processors only with their kernels pinned to one instruction
+set (:mod:`src.runtime`, docs/reproducibility.md)."""
 
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ from typing import Any
 REPOSITORY = Path(__file__).resolve().parents[1]
 
 
-def _git(*args: str) -> str | None:
+def _git(*args: str, strip: bool = True) -> str | None:
     try:
         done = subprocess.run(
             ["git", "-C", str(REPOSITORY), *args],
@@ -28,7 +28,7 @@ def _git(*args: str) -> str | None:
         )
     except (OSError, subprocess.SubprocessError):
         return None
-    return done.stdout.strip()
+    return done.stdout.strip() if strip else done.stdout
 
 
 #: What a run writes into the checkout and is not code: the results (records, shipped
@@ -36,17 +36,52 @@ def _git(*args: str) -> str | None:
 #: record leaves its code as clean as it found it.
 RESULTS = ("experiments", "dvc.lock")
 
+#: What is settings, not code: every value a trial reads from these is in its record's
+#: params, so a record made with only these edited is still described by its commit and its
+#: params (``dvc exp run -S`` edits them).
+SETTINGS = ("conf", "params.yaml")
+
+#: The edited paths a code version lists at most (the count says how many there were).
+MAX_LISTED = 20
+
 
 @functools.cache
 def code_version() -> dict[str, Any]:
-    """``{"commit": <sha>, "dirty": <bool>}`` of the checkout (read once per process);
-    ``None`` for both where the code is not in a git checkout. Untracked files that git does
-    not ignore count as changes: they may be code; changes under :data:`RESULTS` do not."""
+    """``{"commit": <sha>, "dirty": <bool>, "edited": [<path>, …]}`` of the checkout (read
+    once per process): the commit, whether the tree had uncommitted changes and the first
+    :data:`MAX_LISTED` of the paths changed (``"… and <n> more"`` after them); ``None`` for
+    commit and dirty, and no list, where the code is not in a git checkout. Untracked files
+    that git does not ignore count as changes: they may be code; changes under
+    :data:`RESULTS` do not."""
     commit = _git("rev-parse", "HEAD")
     if not commit:
-        return {"commit": None, "dirty": None}
-    status = _git("status", "--porcelain", "--", ".", *(f":(exclude){p}" for p in RESULTS))
-    return {"commit": commit, "dirty": None if status is None else bool(status)}
+        return {"commit": None, "dirty": None, "edited": []}
+    excluded = (f":(exclude){p}" for p in RESULTS)
+    status = _git("status", "--porcelain", "-z", "--no-renames", "--", ".", *excluded, strip=False)
+    if status is None:
+        return {"commit": commit, "dirty": None, "edited": []}
+    paths = sorted(entry[3:] for entry in status.split("\0") if entry)  # "XY path"
+    listed = paths[:MAX_LISTED]
+    if len(paths) > MAX_LISTED:
+        listed.append(f"… and {len(paths) - MAX_LISTED} more")
+    return {"commit": commit, "dirty": bool(paths), "edited": listed}
+
+
+def code_state(code: Any) -> str:
+    """What a result's code version (:func:`code_version`, as recorded) says of its code:
+    ``"clean"`` (a commit, nothing edited), ``"settings"`` (a commit with only
+    :data:`SETTINGS` edited), ``"edited"`` (code edited, or edits an older record does not
+    list) or ``"uncommitted"`` (no commit known)."""
+    code = code if isinstance(code, dict) else {}
+    if not code.get("commit") or code.get("dirty") is None:
+        return "uncommitted"
+    if code["dirty"] is False:
+        return "clean"
+    edited = code.get("edited") or []
+    settings = all(
+        any(path == s or path.startswith(s.rstrip("/") + "/") for s in SETTINGS) for path in edited
+    )
+    return "settings" if edited and settings else "edited"
 
 
 def environment() -> dict[str, Any]:

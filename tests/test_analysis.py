@@ -26,10 +26,17 @@ from src.analysis import (
     trial_statistics,
 )
 from src.analysis.__main__ import check_one_protocol, problem_trials
-from src.analysis.closed_loop import example_source, keep_model, least_stable_run, replay
+from src.analysis.closed_loop import (
+    example_run,
+    example_source,
+    keep_model,
+    least_stable_run,
+    replay,
+)
 from src.settings import SettingsError
 from src.tracking import Tracker, TrackingSettings, results_table
 from src.tracking.records import export_records
+from src.tracking.store import COMMIT_TAG, DIRTY_TAG, EDITED_TAG
 from src.trial import TrialRuntime, run_trial
 
 ARCHS, SIZES, SEEDS = ("v_nn", "u_qrnet"), (8, 16), (0, 1, 2, 3)
@@ -51,12 +58,16 @@ def _metrics(arch, ntraj, seed):
     }
 
 
-def _fill(tracker):
+#: The code version the made-up runs say they ran with (whatever the checkout's state).
+CLEAN = {COMMIT_TAG: "c0ffee" * 6 + "c0ff", DIRTY_TAG: "False"}
+
+
+def _fill(tracker, tags=CLEAN):
     """Runs of every (arch, size, seed), an LQR run, a failed run and a superseded run."""
     specs = [(a, n, s) for a in ARCHS for n in SIZES for s in SEEDS] + [("lqr", 8, 0)]
     for arch, ntraj, seed in specs:
         key = f"{arch}-{ntraj}-{seed}"
-        with tracker.start(key, key) as run:
+        with tracker.start(key, key, tags) as run:
             run.log_params(
                 {
                     "arch": {"name": arch},
@@ -152,9 +163,20 @@ def test_figures_show_one_marker_per_model_and_the_reference_lines(store, tmp_pa
     final = final_state_figure(table)
     assert points(final) == n_models and dashed(final) == [1e-3]
     assert final.axes[0].get_yscale() == "log"
-    cost = suboptimality_figure(table)
+    cost = suboptimality_figure(table)  # the paper's two panels: by data, by test error
     assert points(cost) == n_models - len(SIZES)  # the unstable v_nn of seed 0 is left out
     assert dashed(cost) == [8.0]  # LQR's extra cost
+    by_data, by_error = cost.axes
+    stable = table[(table["mc_stable"] == 1.0) & (table["arch"] != "lqr")]
+    for ax in (by_data, by_error):
+        xy = np.concatenate([c.get_offsets() for c in ax.collections])
+        assert sorted(xy[:, 1]) == sorted(stable["mean_percent_extra_cost"])
+        assert [ln.get_ydata()[0] for ln in ax.lines] == [8.0]
+    sizes = np.concatenate([c.get_offsets() for c in by_data.collections])[:, 0]
+    np.testing.assert_allclose(np.sort(sizes), np.sort(stable["ntraj"]), rtol=0.1)
+    assert not np.isin(sizes, stable["ntraj"]).all()  # the architectures' markers apart
+    errors = np.concatenate([c.get_offsets() for c in by_error.collections])[:, 0]
+    assert sorted(errors) == sorted(stable["u_relative_mean_l2"])
 
     path = save_figure(cost, tmp_path / "fig5.png")
     image = imread(path)
@@ -303,6 +325,97 @@ def test_the_cli_writes_tables_and_figures(store, tmp_path):
     assert not (tmp_path / "bad").exists()
 
 
+@pytest.mark.slow
+def test_trials_from_edited_code_are_aggregated_only_when_allowed(tmp_path):
+    """Trials from edited code are refused, exit 2 naming ``allow_edited_code``, nothing
+    written; settings edits are not code edits; allowed, the claims report counts them."""
+    tracker = Tracker(TrackingSettings(f"sqlite:///{tmp_path}/mlflow.db", "qrlab"))
+    _fill(tracker)
+    settings_only = {**CLEAN, DIRTY_TAG: "True", EDITED_TAG: "conf/experiment/x.yaml"}
+    with tracker.start("u_qrnet-32-0", "u_qrnet-32-0", settings_only) as run:
+        run.log_params({"arch": {"name": "u_qrnet"}, "problem": {"name": "burgers"}})
+        run.log_params({"ntraj": 32, "seed": 0})
+        run.log_metrics(_metrics("u_qrnet", 32, 0))
+    table = results_table(tracker)
+    assert set(table["code"]) == {"clean", "settings"}
+    env = {**os.environ, "MLFLOW_DISABLE_TELEMETRY": "true"}
+    command = [sys.executable, "-m", "src.analysis", f"tracking.uri=sqlite:///{tmp_path}/mlflow.db"]
+
+    def analysis(out, *more):
+        return subprocess.run(
+            [*command, f"out_dir={out}", *more],
+            cwd=tmp_path,
+            env=env,
+            capture_output=True,
+            text=True,
+        )
+
+    done = analysis(tmp_path / "settings")
+    assert done.returncode == 0, done.stderr[-2000:]
+    claims = (tmp_path / "settings" / "claims.md").read_text()
+    assert "Trials: 18 from commit c0ffeec0ffee, 1 with settings edited" in claims
+    edited = {**CLEAN, DIRTY_TAG: "True", EDITED_TAG: "conf/a.yaml\nsrc/models/qrnet.py"}
+    with tracker.start("u_qrnet-32-1", "u_qrnet-32-1", edited) as run:
+        run.log_params({"arch": {"name": "u_qrnet"}, "problem": {"name": "burgers"}})
+        run.log_params({"ntraj": 32, "seed": 1})
+        run.log_metrics(_metrics("u_qrnet", 32, 1))
+    refused = analysis(tmp_path / "refused")
+    assert refused.returncode == 2
+    assert refused.stderr.startswith("invalid settings: allow_edited_code: 1 of 19 trials")
+    assert "u_qrnet-32-1 the first (c0ffeec0ffee with edits)" in refused.stderr
+    assert not (tmp_path / "refused").exists()
+    assert len(tracker.runs_of_kind("analysis")) == 1  # the first aggregation's only
+    allowed = analysis(tmp_path / "allowed", "allow_edited_code=true")
+    assert allowed.returncode == 0, allowed.stderr[-2000:]
+    claims = (tmp_path / "allowed" / "claims.md").read_text()
+    assert (
+        "Trials: 19 from commit c0ffeec0ffee, 1 with settings edited (their params say how), "
+        "1 from edited code." in claims
+    )
+    bad = analysis(tmp_path / "bad", "allow_edited_code=maybe")
+    assert bad.returncode == 2 and "allow_edited_code" in bad.stderr
+
+
+def test_fig1_shows_the_most_accurate_failing_plain_network():
+    """The paper's Fig. 1: a V-NN or u-NN (no LQR term) that fails the Monte Carlo test, the
+    most accurate such; without one, the least stable model of any kind."""
+    rows = [
+        ("u_qrnet", 0.0, 1e-4, 50.0),  # the least stable, but it has an LQR term
+        ("v_nn", 0.0, 3e-2, 5.0),
+        ("u_nn", 0.0, 1e-2, 2.0),  # the most accurate failing plain network
+        ("u_nn", 1.0, 1e-3, 1e-6),  # more accurate, but stable
+        ("lqr", 1.0, 0.5, 1e-7),
+    ]
+    table = pd.DataFrame(
+        rows, columns=["arch", "mc_stable", "u_relative_mean_l2", "worst_final_norm"]
+    )
+    assert example_run(table).name == 2
+    assert example_run(table[table["arch"] != "u_nn"]).name == 1
+    assert example_run(table[~table["arch"].isin(["u_nn", "v_nn"])]).name == 0
+    assert example_run(table.drop(columns="mc_stable")).name == 0
+
+
+def test_the_closed_loop_figure_draws_the_optimal_trajectory_beside_it():
+    t = np.linspace(0.0, 2.0, 7)
+    x = np.outer(np.exp(-t), np.arange(1.0, 5.0))
+    u = np.stack([np.sin(t)], axis=1)
+    t_opt = np.linspace(0.0, 3.0, 5)
+    x_opt, u_opt = np.outer(np.exp(-2 * t_opt), np.ones(4)), np.cos(t_opt)[:, None]
+    nodes = np.cos(np.pi * np.arange(1, 5) / 5)
+    fig = closed_loop_figure(t, x, u, nodes, optimal=(t_opt, x_opt, u_opt), norm=None)
+    top, norms, controls, _ = fig.axes
+    assert top.collections  # the heat map
+    feedback, optimal = norms.lines
+    np.testing.assert_allclose(feedback.get_ydata(), np.linalg.norm(x, axis=1))
+    np.testing.assert_allclose(optimal.get_xdata(), t_opt)
+    np.testing.assert_allclose(optimal.get_ydata(), 2.0 * np.exp(-2 * t_opt))
+    assert norms.get_yscale() == "log" and norms.get_ylabel() == "‖x(t)‖"
+    assert [line.get_label() for line in controls.lines] == ["u1, feedback", "u1, optimal"]
+    np.testing.assert_allclose(controls.lines[1].get_ydata(), u_opt[:, 0])
+    weighted = closed_loop_figure(t, x, u, optimal=(t_opt, x_opt, u_opt), norm=lambda s: s[:, 0])
+    np.testing.assert_allclose(weighted.axes[1].lines[0].get_ydata(), x[:, 0])
+
+
 def test_the_closed_loop_figure_draws_the_state_over_space_and_time():
     t = np.linspace(0.0, 2.0, 7)
     x = np.outer(np.exp(-t), np.arange(1.0, 5.0))  # 4 states
@@ -344,6 +457,12 @@ def test_replaying_a_run_reproduces_its_worst_monte_carlo_trajectory(tmp_path):
     replayed = example.problem.norm(example.trajectory.x[-1])[0]
     assert replayed == pytest.approx(final_norms[example.index], rel=1e-8)
     np.testing.assert_allclose(example.trajectory.x[0], result["monte_carlo"]["x0"][example.index])
+    # beside it the optimal open loop from the same IC: the Monte Carlo set's optimal cost
+    optimal = example.optimal
+    np.testing.assert_array_equal(optimal.x[0], example.trajectory.x[0])
+    assert optimal.V[0] == pytest.approx(result["monte_carlo"]["V0"][example.index], rel=1e-6)
+    assert example.problem.norm(optimal.x[-1])[0] < 1e-2 * example.problem.norm(optimal.x[:1])[0]
+    assert replay(source, optimal=False).optimal is None
     # its record and the kept model replay it without the store
     kept = keep_model(source, tmp_path / "kept")
     assert [p.name for p in (tmp_path / "kept").iterdir()] == [kept.name]

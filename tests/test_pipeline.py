@@ -86,6 +86,8 @@ def repo(tmp_path):
     _run(tmp_path, "git", "config", "user.name", "test")
     _dvc(tmp_path, "init", "-q")
     _dvc(tmp_path, "config", "core.analytics", "false")
+    _run(tmp_path, "git", "add", "-A")  # the results come from committed code
+    _run(tmp_path, "git", "commit", "-q", "-m", "the pipeline")
     return tmp_path
 
 
@@ -215,6 +217,9 @@ def test_dvc_repro_runs_the_protocol_and_a_rerun_resumes(repo):
     assert tracker.client.get_run(first["u_qrnet-van_der_pol-n3-s0"]).info.status == "FINISHED"
     assert {r.info.run_name: r.info.run_id for r in tracker.runs()}.items() >= first.items()
     before = pd.read_csv(figures / "results.csv")
+    # the experiment's trial ran with a setting edited: aggregated, and said so
+    assert sorted(before["code"]) == ["clean", "clean", "settings"]
+    assert "Trials: 3 from commits " in (figures / "claims.md").read_text()
     prediction = pd.read_csv(figures / "ultimate_bound" / "prediction.csv")
     assert sorted(prediction["seed"]) == [0, 1]  # section 5 for both trained models
     assert len(before) == 3 and len(list((figures / "trials").glob("*.json"))) == 3

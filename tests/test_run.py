@@ -561,7 +561,25 @@ def test_the_protocol_experiments_refuse_a_checkout_with_uncommitted_changes(tmp
     (clone / "dvc.lock").write_text("schema: '2.0'\n")  # results, not code: still clean
     done = subprocess.run(check, cwd=clone, env=ENV, capture_output=True, text=True)
     assert done.returncode == 0 and done.stdout.strip() == "clean", done.stderr
+    state = [
+        sys.executable,
+        "-c",
+        "import json; from src.provenance import code_state as s, code_version as v; "
+        "print(json.dumps([v()['edited'], s(v())]))",
+    ]
+
+    def code_state():
+        done = subprocess.run(state, cwd=clone, env=ENV, capture_output=True, text=True)
+        assert done.returncode == 0, done.stderr
+        return json.loads(done.stdout)
+
+    assert code_state() == [[], "clean"]
+    (clone / "conf" / "train" / "lbfgs.yaml").write_text("max_iter: 3\n")  # settings only
+    assert code_state() == [["conf/train/lbfgs.yaml"], "settings"]
+    (clone / "conf" / "train" / "lbfgs.yaml").unlink()
+    subprocess.run([*git, "checkout", "--", "conf"], check=True)
     (clone / "src" / "problems" / "burgers.py").write_text("# edited\n", encoding="utf-8")
+    assert code_state() == [["src/problems/burgers.py"], "edited"]
     command = [sys.executable, "-m", "src.run", "experiment=paper_van_der_pol"]
     refused = subprocess.run(command, cwd=clone, env=ENV, capture_output=True, text=True)
     assert refused.returncode == 2

@@ -49,10 +49,18 @@ from src.analysis.claims import (
     check_claims,
     claims_json,
     claims_markdown,
+    code_note,
     protocol_notes,
 )
-from src.analysis.closed_loop import example_source, keep_model, least_stable_run, replay
-from src.config import check_folder, check_paths, config_dict, exit_invalid, hydra_cli
+from src.analysis.closed_loop import example_run, example_source, keep_model, replay
+from src.config import (
+    check_folder,
+    check_paths,
+    check_scalar,
+    config_dict,
+    exit_invalid,
+    hydra_cli,
+)
 from src.evaluation.events import Status
 from src.files import atomic_write
 from src.problems import PROBLEMS
@@ -71,7 +79,7 @@ def _write_text(text: str, path: Path) -> None:
 
 
 #: The settings of ``conf/analysis.yaml``.
-SETTINGS = ("problem", "tracking", "paths", "out_dir", "claims")
+SETTINGS = ("problem", "tracking", "paths", "out_dir", "claims", "allow_edited_code")
 
 
 def _store(tracking: TrackingSettings, records_dir: Path | None) -> Tracker | None:
@@ -113,6 +121,23 @@ def check_one_protocol(table: pd.DataFrame) -> None:
         )
 
 
+def check_committed_code(table: pd.DataFrame, allowed: bool) -> None:
+    """A ``SettingsError`` unless every trial of ``table`` was computed from committed code
+    (``code`` clean, or only settings edited: :func:`src.provenance.code_state`), or
+    ``allowed`` (a development aggregation; its claims report counts the trials that were
+    not): the results in ``experiments/`` come from a commit anyone can check out."""
+    edited = table[table["code"].isin(["edited", "uncommitted"])]
+    if allowed or edited.empty:
+        return
+    first = edited.iloc[0]
+    where = f"{first['commit'][:12]} with edits" if first["code"] == "edited" else "no commit"
+    raise SettingsError(
+        f"allow_edited_code: {len(edited)} of {len(table)} trials were computed from edited "
+        f"or uncommitted code, {first['name']} the first ({where}); rerun them from a commit, "
+        "or set allow_edited_code=true for a development aggregation (its report says so)"
+    )
+
+
 def analyse(cfg: DictConfig) -> Path:
     """Write the tables, figures and claims report of the finished trials of
     ``cfg.problem`` (its records and its runs in the store); return ``out_dir``."""
@@ -122,6 +147,7 @@ def analyse(cfg: DictConfig) -> Path:
     if problem not in PROBLEMS:
         raise setting_error("problem.name", f"unknown problem {problem!r}")
     claim_settings = settings_from_dict(ClaimSettings, params["claims"])
+    allow_edited = check_scalar(params, "allow_edited_code", bool)
     out = check_folder("out_dir", params["out_dir"])
     records_dir = check_paths(params, {"records_dir": False})["records_dir"]
     tracking = tracking_from_config(cfg)
@@ -135,6 +161,7 @@ def analyse(cfg: DictConfig) -> Path:
         )
         raise SettingsError(f"problem: no finished trials of {problem!r} in {where}")
     check_one_protocol(table)
+    check_committed_code(table, allow_edited)
     clock = training_clock(table)
     stats = trial_statistics(table, clock) if clock else pd.DataFrame()
     summary = architecture_summary(table)
@@ -142,7 +169,8 @@ def analyse(cfg: DictConfig) -> Path:
     _write_text(table.to_csv(index=False), out / "results.csv")
     _write_text(stats.to_csv(index=False), out / "training_time.csv")
     _write_text(summary.to_csv(index=False), out / "summary.csv")
-    _write_text(claims_markdown(claims, protocol_notes(table)), out / "claims.md")
+    report = claims_markdown(claims, protocol_notes(table), code_note(table))
+    _write_text(report, out / "claims.md")
     _write_text(claims_json(claims), out / "claims.json")
     headline = headline_metrics(summary, [c.verdict.name.lower() for c in claims])
     _write_text(json.dumps(headline, indent=2), out / "metrics.json")
@@ -207,11 +235,12 @@ def _log_analysis_run(tracker: Tracker, problem: str, out: Path, headline: dict)
 def _closed_loop_figure(
     table: pd.DataFrame, tracker: Tracker | None, records_dir: Path | None, out: Path
 ) -> None:
-    """Fig. 1: the least stable model replayed; its model kept under ``out/fig1``."""
+    """Fig. 1: the example model (:func:`src.analysis.closed_loop.example_run`) replayed
+    beside the optimal open-loop trajectory; its model kept under ``out/fig1``."""
     kept_dir = out / "fig1"
     try:
         with tempfile.TemporaryDirectory() as work:
-            source = example_source(least_stable_run(table), tracker, records_dir, kept_dir, work)
+            source = example_source(example_run(table), tracker, records_dir, kept_dir, work)
             example = replay(source)
             keep_model(source, kept_dir)
     except ValueError as exc:
@@ -219,15 +248,23 @@ def _closed_loop_figure(
         figure = missing_figure("Fig. 1: no closed-loop example", str(exc))
         save_figure(figure, out / "fig1_closed_loop.png")  # not an older run's
         return
-    trajectory = example.trajectory
+    trajectory, problem = example.trajectory, example.problem
     status = {Status.CONVERGED: "steady state"}.get(example.status, example.status)
     title = (
         f"{example.name}, Monte Carlo IC {example.index} ({status}, "
-        f"final norm {float(example.problem.norm(trajectory.x[-1])[0]):.2e})"
+        f"final norm {float(problem.norm(trajectory.x[-1])[0]):.2e})"
     )
-    nodes = getattr(example.problem, "xi", None)
-    names = example.problem.state_names
-    figure = closed_loop_figure(trajectory.t, trajectory.x, trajectory.u, nodes, title, names)
+    optimal = example.optimal
+    figure = closed_loop_figure(
+        trajectory.t,
+        trajectory.x,
+        trajectory.u,
+        getattr(problem, "xi", None),
+        title,
+        problem.state_names,
+        optimal=None if optimal is None else (optimal.t, optimal.x, optimal.u),
+        norm=problem.norm,
+    )
     save_figure(figure, out / "fig1_closed_loop.png")
 
 

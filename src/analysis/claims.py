@@ -560,10 +560,15 @@ def _figure_text(value: Any) -> str:
     return str(value)
 
 
-def claims_markdown(claims: Sequence[Claim], notes: Sequence[str] = ()) -> str:
-    """The report: a table of verdicts, then each claim with its figures; ``notes`` (where
-    the protocol departs from the paper's) after the table."""
+def claims_markdown(
+    claims: Sequence[Claim], notes: Sequence[str] = (), source: str | None = None
+) -> str:
+    """The report: where its trials come from (``source``: :func:`code_note`), a table of
+    verdicts, then each claim with its figures; ``notes`` (where the protocol departs from
+    the paper's) after the table."""
     lines = ["# The paper's claims, checked", ""]
+    if source:
+        lines += [f"Trials: {source}.", ""]
     lines += ["| claim | where | the paper | ours | verdict |", "|---|---|---|---|---|"]
     lines += [
         f"| {c.name} | {c.section} | {c.paper} | {c.ours} | **{c.verdict.value}** |" for c in claims
@@ -634,3 +639,24 @@ def protocol_notes(table: pd.DataFrame) -> list[str]:
             f"{PAPER_TEST_POINTS:,}): the BVP solver's meshes differ"
         )
     return notes
+
+
+def code_note(table: pd.DataFrame) -> str:
+    """Which commits the trials of ``table`` come from, and how many from edited code
+    (its ``code`` column: :func:`src.provenance.code_state`)."""
+    commits = sorted({c[:12] for c in table["commit"].dropna()})
+    shown = ", ".join(commits[:3]) + (f" and {len(commits) - 3} more" if len(commits) > 3 else "")
+    states = table["code"].value_counts()
+    parts = [
+        f"{states[state]} {label}"
+        for state, label in (
+            ("settings", "with settings edited (their params say how)"),
+            ("edited", "from edited code"),
+            ("uncommitted", "from no known commit"),
+        )
+        if state in states
+    ]
+    source = f"commit{'s' if len(commits) != 1 else ''} {shown}" if commits else "no commit"
+    if not parts:
+        return f"{len(table)}, all from {source} with a clean tree"
+    return f"{len(table)} from {source}, " + ", ".join(parts)

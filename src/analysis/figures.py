@@ -147,19 +147,44 @@ def final_state_figure(table: pd.DataFrame, threshold: float = 1e-3) -> Figure:
 
 
 def suboptimality_figure(table: pd.DataFrame) -> Figure:
-    """Fig. 5: mean percent extra cost of the Monte Carlo-stable models vs the relative test
-    error (log y); the dashed line is LQR's (the median over its runs)."""
-    stable = table[table["mc_stable"] == 1.0]
+    """Fig. 5, as the paper's two panels: the mean percent extra cost of the Monte Carlo
+    stable models (log y) against the BVP data they were trained on (left: training
+    trajectories, each architecture's markers a little apart) and against the relative test
+    error (right: the correlation the paper reads off it); the dashed line is LQR's (the median
+    over its runs)."""
+    stable = _models(table[table["mc_stable"] == 1.0])
     lqr = table.loc[table["arch"] == REFERENCE_ARCH, "mean_percent_extra_cost"]
     line = float(lqr.median()) if len(lqr) else None
-    return _scatter(
-        stable,
-        "mean_percent_extra_cost",
-        "mean percent extra cost, 100 (J - V) / V",
-        line,
-        True,
-        "LQR",
-    )
+    fig = Figure(figsize=(11, 4.5), layout="constrained")
+    by_data, by_error = fig.subplots(1, 2, sharey=True)
+    styles = arch_styles(stable["arch"])
+    spread = np.linspace(-0.12, 0.12, max(len(styles), 1))
+    for (arch, style), offset in zip(styles.items(), spread, strict=True):
+        rows = stable[stable["arch"] == arch]
+        look = {"marker": style["marker"], "color": style["color"], "alpha": 0.8, "s": 22}
+        by_data.scatter(
+            rows["ntraj"] * 2.0**offset,
+            rows["mean_percent_extra_cost"],
+            label=style["label"],
+            **look,
+        )
+        by_error.scatter(rows[ERROR_AXIS], rows["mean_percent_extra_cost"], **look)
+    sizes = sorted(set(stable["ntraj"].dropna().astype(int)))
+    by_data.set_xscale("log", base=2)
+    if sizes:
+        by_data.set_xticks(sizes, [str(n) for n in sizes])
+        by_data.minorticks_off()
+    by_data.set_xlabel("training trajectories (BVP solutions)")
+    by_data.set_ylabel("mean percent extra cost, 100 (J - V) / V")
+    by_error.set_xscale("log")
+    by_error.set_xlabel(ERROR_LABEL)
+    for ax in (by_data, by_error):
+        ax.set_yscale("log")
+        if line is not None and np.isfinite(line):
+            ax.axhline(line, color="black", linestyle="--", linewidth=1, label="LQR")
+    if styles or line is not None:
+        by_data.legend(fontsize="small")
+    return fig
 
 
 #: The axis labels of the robustness margins (src/evaluation/robustness.py); a parameter's

@@ -8,7 +8,7 @@ sweep workers and tests without a display.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 from matplotlib.figure import Figure
@@ -50,13 +50,19 @@ def closed_loop_figure(
     nodes: np.ndarray | None = None,
     title: str = "",
     state_names: Sequence[str] | None = None,
+    optimal: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+    norm: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> Figure:
     """Fig. 1: a closed-loop simulation — the state ``x`` ``(T, n)`` over time as a heat map
     over the spatial ``nodes`` of a discretised PDE (zero boundary values added at ±1), or
     its components against time without nodes (named ``state_names``, else ``x1 … xn``) —
-    and the control ``u`` ``(T, m)`` below."""
-    fig = Figure(figsize=(8, 6), layout="constrained")
-    top, bottom = fig.subplots(2, 1, sharex=True, height_ratios=[2, 1])
+    and the control ``u`` ``(T, m)`` below. With ``optimal``, the optimal open-loop
+    trajectory ``(t, x, u)`` from the same initial condition is drawn beside it: the state's
+    ``norm`` (default: Euclidean) of both over time, and both controls."""
+    fig = Figure(figsize=(8, 8 if optimal is not None else 6), layout="constrained")
+    ratios = [2, 1, 1] if optimal is not None else [2, 1]
+    axes = fig.subplots(len(ratios), 1, sharex=True, height_ratios=ratios)
+    top, bottom = axes[0], axes[-1]
     if nodes is not None:
         xi = np.concatenate([[1.0], nodes, [-1.0]])
         X = np.pad(x, ((0, 0), (1, 1)))
@@ -70,11 +76,23 @@ def closed_loop_figure(
             top.plot(t, x[:, j], label=name)
         top.set_ylabel("state")
         top.legend(fontsize="small")
-    for k in range(u.shape[1]):
-        bottom.plot(t, u[:, k], label=f"u{k + 1}")
+    if optimal is not None:
+        t_opt, x_opt, u_opt = optimal
+        size = norm or (lambda states: np.linalg.norm(states, axis=-1))
+        axes[1].semilogy(t, size(x), color="C3", label="feedback controller")
+        axes[1].semilogy(t_opt, size(x_opt), color="black", ls="--", label="optimal (open loop)")
+        axes[1].set_ylabel("‖x(t) − x_f‖" if norm else "‖x(t)‖")
+        axes[1].legend(fontsize="small")
+        for k in range(u.shape[1]):
+            bottom.plot(t, u[:, k], color=f"C{3 + k}", label=f"u{k + 1}, feedback")
+            color = "black" if u.shape[1] == 1 else f"C{3 + k}"
+            bottom.plot(t_opt, u_opt[:, k], color=color, ls="--", label=f"u{k + 1}, optimal")
+    else:
+        for k in range(u.shape[1]):
+            bottom.plot(t, u[:, k], label=f"u{k + 1}")
     bottom.set_xlabel("t")
     bottom.set_ylabel("control")
-    bottom.legend(fontsize="small")
+    bottom.legend(fontsize="small", ncols=2 if optimal is not None else 1)
     if title:
         top.set_title(title)
     return fig

@@ -53,10 +53,10 @@ def record_path(directory: str | Path, name: str, key: str) -> Path:
 
 def make_record(result: Mapping[str, Any], run_id: str | None, code: Mapping[str, Any]) -> dict:
     """The record of a trial from its ``result.json`` content (:mod:`src.trial`), its run and
-    the code version it ran with (``{"commit", "dirty"}``); where the result names them (older
-    results do not), the machine (``environment``, :func:`src.provenance.environment`), the
-    model file (``model``: model key, file name, its sha256) and the sha256 of each data set's
-    arrays (``data``)."""
+    the code version it ran with (:func:`src.provenance.code_version`); where the result
+    names them (older results do not), the machine (``environment``,
+    :func:`src.provenance.environment`), the model file (``model``: model key, file name, its
+    sha256) and the sha256 of each data set's arrays (``data``)."""
     mc = dict(result["monte_carlo"])
     x0 = mc.pop("x0", None)
     if x0 is not None and len(mc["final_norm"]):
@@ -128,6 +128,19 @@ def read_records(directory: str | Path) -> list[dict[str, Any]]:
     return [read_record(p) for p in sorted(directory.glob("*.json"))]
 
 
+def run_code_version(tags: Mapping[str, str]) -> dict[str, Any]:
+    """The code version (:func:`src.provenance.code_version`) a run's tags record."""
+    from src.tracking.store import COMMIT_TAG, DIRTY_TAG, EDITED_TAG
+
+    dirty = tags.get(DIRTY_TAG)
+    edited = tags.get(EDITED_TAG)
+    return {
+        "commit": tags.get(COMMIT_TAG),
+        "dirty": dirty == "True" if dirty in ("True", "False") else None,
+        "edited": edited.splitlines() if edited else [],
+    }
+
+
 def export_records(tracker: Any, directory: str | Path) -> list[Path]:
     """Write the record of every finished run of ``tracker`` that has none under
     ``directory`` (from the run's ``result.json`` artifact); return the files written."""
@@ -135,7 +148,7 @@ def export_records(tracker: Any, directory: str | Path) -> list[Path]:
 
     from mlflow.entities import RunStatus
 
-    from src.tracking.store import COMMIT_TAG, DIRTY_TAG, TRIAL_KEY_TAG
+    from src.tracking.store import TRIAL_KEY_TAG
 
     written, seen = [], set()
     for run in tracker.runs(status=RunStatus.to_string(RunStatus.FINISHED)):  # newest first
@@ -148,10 +161,6 @@ def export_records(tracker: Any, directory: str | Path) -> list[Path]:
         with tempfile.TemporaryDirectory() as tmp:
             path = tracker.client.download_artifacts(run.info.run_id, "result.json", tmp)
             result = json.loads(Path(path).read_text())
-        dirty = run.data.tags.get(DIRTY_TAG)
-        code = {
-            "commit": run.data.tags.get(COMMIT_TAG),
-            "dirty": dirty == "True" if dirty else None,
-        }
+        code = run_code_version(run.data.tags)
         written.append(write_record(directory, make_record(result, run.info.run_id, code)))
     return written

@@ -10,7 +10,8 @@ from typing import Any
 import pandas as pd
 from mlflow.entities import RunStatus
 
-from src.tracking.records import read_records
+from src.provenance import code_state
+from src.tracking.records import read_records, run_code_version
 from src.tracking.store import TRIAL_KEY_TAG, Tracker, TrackingSettings, flatten, run_metrics
 
 #: Params read into typed columns of a results table (the rest stay in the record or run).
@@ -32,11 +33,24 @@ ANALYSIS_SEPARATOR = "/"
 
 
 def table_row(
-    run_id: str | None, name: str, key: str, params: Mapping[str, Any], metrics: Mapping
+    run_id: str | None,
+    name: str,
+    key: str,
+    params: Mapping[str, Any],
+    metrics: Mapping,
+    code: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """A results-table row: identity, the typed :data:`PARAM_COLUMNS` (``None`` where a
-    param is missing) and the metrics."""
-    row: dict[str, Any] = {"run_id": run_id, "name": name, "key": key}
+    """A results-table row: identity, the commit and state of the code it was computed with
+    (``commit``, ``code``: :func:`src.provenance.code_state`), the typed
+    :data:`PARAM_COLUMNS` (``None`` where a param is missing) and the metrics."""
+    code = dict(code or {})
+    row: dict[str, Any] = {
+        "run_id": run_id,
+        "name": name,
+        "key": key,
+        "commit": code.get("commit"),
+        "code": code_state(code),
+    }
     flat = flatten(params)
     for param, (column, kind) in PARAM_COLUMNS.items():
         value = flat.get(param)
@@ -47,15 +61,18 @@ def table_row(
 
 def records_table(records: Iterable[Mapping[str, Any]]) -> pd.DataFrame:
     """One row per record (the columns of :func:`src.tracking.results_table`)."""
-    rows = [table_row(r["run_id"], r["name"], r["key"], r["params"], r["metrics"]) for r in records]
+    rows = [
+        table_row(r["run_id"], r["name"], r["key"], r["params"], r["metrics"], r.get("code"))
+        for r in records
+    ]
     return pd.DataFrame(rows)
 
 
 def results_table(tracker: Tracker) -> pd.DataFrame:
     """One row per trial with a finished run (the newest, if a trial has several): ``run_id``,
-    ``name``, ``key``, ``arch``, ``problem``, ``ntraj``, ``seed``, ``dtype`` (the training
-    precision), ``max_iter`` (the iteration cap; ``None`` where a run lacks the param) and
-    every scalar metric (an infinite one read back as infinite)."""
+    ``name``, ``key``, ``commit``, ``code``, ``arch``, ``problem``, ``ntraj``, ``seed``,
+    ``dtype`` (the training precision), ``max_iter`` (the iteration cap; ``None`` where a run
+    lacks the param) and every scalar metric (an infinite one read back as infinite)."""
     rows = []
     seen = set()
     for run in tracker.runs(status=RunStatus.to_string(RunStatus.FINISHED)):  # newest first
@@ -68,7 +85,10 @@ def results_table(tracker: Tracker) -> pd.DataFrame:
             for k, v in run_metrics(run).items()
             if k not in SERIES and ANALYSIS_SEPARATOR not in k
         }
-        rows.append(table_row(run.info.run_id, run.info.run_name, key, run.data.params, metrics))
+        code = run_code_version(run.data.tags)
+        rows.append(
+            table_row(run.info.run_id, run.info.run_name, key, run.data.params, metrics, code)
+        )
     table = pd.DataFrame(rows)
     if table.empty:
         return table

@@ -70,6 +70,8 @@ EXPERIMENT_KIND_TAG = "mlflow.experimentKind"
 EXPERIMENT_KIND = "custom_model_development"
 #: Whether the checkout had uncommitted changes (``True``/``False``; absent outside git).
 DIRTY_TAG = "qrlab.git_dirty"
+#: The paths it had changed (:func:`src.provenance.code_version`), one per line.
+EDITED_TAG = "qrlab.git_edited"
 #: Where a run's process lives: ``<host>:<pid>:<start>`` (its start time in clock ticks since
 #: boot, so that a reused pid is told apart).
 PROCESS_TAG = "qrlab.process"
@@ -488,6 +490,8 @@ def standard_tags() -> dict[str, str]:
     }
     if code["commit"]:
         tags.update({COMMIT_TAG: code["commit"], DIRTY_TAG: str(code["dirty"])})
+        if code["edited"]:
+            tags[EDITED_TAG] = "\n".join(code["edited"])
     return tags
 
 
