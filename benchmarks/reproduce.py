@@ -11,8 +11,7 @@ Where both records name their model file (the release's), ``bits`` says whether 
 model files are the same bytes (their sha256), and ``data`` whether the training sets were
 (their arrays' sha256). With the instruction sets pinned (src/runtime.py) a retraining on
 any x86 machine should give the same bits; unpinned, another processor's kernels round
-float32 sums differently and L-BFGS carries that to another model (README,
-"Reproducibility").
+float32 sums differently and L-BFGS carries that to another model (docs/reproducibility.md).
 """
 
 from __future__ import annotations

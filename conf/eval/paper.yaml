@@ -8,7 +8,7 @@ simulation:
   t_final: 150.0        # stop at t = 150 …
   f_tol: 1.0e-5         # … or once ‖f(x, û(x))‖₂ < f_tol
   divergence_norm: 100.0
-  rtol: 1.0e-5          # integrator tolerances: the convergence study of the README
+  rtol: 1.0e-5          # integrator tolerances: the convergence study of docs/closed-loop-tests.md
   atol: 1.0e-7
   loose_after: 60.0     # a trajectory not settled by t = 60 goes on to t_final at
   loose_rtol: 1.0e-4    # these (its verdict and its NaN cost do not need the last digits)

@@ -14,7 +14,7 @@ nodes as an ``h³`` error model asks for. The cost-to-go ``V`` is the Simpson qu
 ``L`` that the same collocation applies to ``V̇ = -L``.
 
 This module is numpy, with torch's LAPACK (MKL) for the per-interval factorisations (faster
-than scipy's OpenBLAS at these sizes and less disturbed by a busy second core; the README's
+than scipy's OpenBLAS at these sizes and less disturbed by a busy second core; docs/data.md's
 solver decisions). It knows the problem only through two callables (the Jacobian may come in the
 block form :class:`HamiltonianBlocks`, which makes the Newton matrices cheaper to build).
 """

@@ -21,7 +21,7 @@ trajectory may leave the simulators' divergence ball, which ``escape`` (where se
 ``escape`` times the set's initial distance ``max ‖x0 - x_f‖``: on Burgers a loop past a
 margin does not blow up but oscillates far from ``x_f`` to the horizon, at the small steps
 a large state needs, while every loop that converges stays within its initial distance (the
-README's "Robustness margins"); an oscillator such as Van der Pol swings out and back, and
+docs/robustness.md); an oscillator such as Van der Pol swings out and back, and
 keeps the simulators' ball. A verdict is the whole set's: a sampled run ends at the first
 trajectory that leaves, and the initial condition that failed the latest failing verdict is
 simulated first, alone: where it fails again (the usual case past a margin) the other rows

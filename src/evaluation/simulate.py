@@ -38,7 +38,7 @@ class SimulationSettings:
     ``rtol``, ``atol`` hold until ``t = loose_after``; a trajectory still running then has
     not reached its steady state in the time every stable controller needs, and continues to
     ``t_final`` at ``loose_rtol``, ``loose_atol`` (``loose_after >= t_final``: never). The
-    defaults come from the convergence study of the README ("Closed-loop tests").
+    defaults come from the convergence study of docs/closed-loop-tests.md.
     ``max_steps`` counts per stretch of one tolerance.
     """
 

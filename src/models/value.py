@@ -52,7 +52,7 @@ class ValueModel(NetworkController):
 
     #: How ``∇N`` is formed in training and in evaluation. The loss's parameter gradient is
     #: cheaper by autograd's double backward than through the written-out chain rule, a
-    #: prediction cheaper without building a graph (README, "Controllers and training").
+    #: prediction cheaper without building a graph (docs/training.md).
     training_input_gradient: InputGradient = InputGradient.AUTOGRAD
     evaluation_input_gradient: InputGradient = InputGradient.CHAIN_RULE
 

@@ -43,7 +43,7 @@ class TrainSettings:
 
     From Python the default precision is float64, the exact arithmetic; the platform's config
     (``conf/train/lbfgs.yaml``, what ``src.run``, the sweeps and the experiments use) trains in
-    float32, the default the precision panel decided (README, "Training precision")."""
+    float32, the default the precision panel decided (experiments/burgers/precision/README.md)."""
 
     config_path: ClassVar[str] = "train"
 
