@@ -132,3 +132,62 @@ def test_unknown_problem_and_bad_parameters_are_clear_errors():
     with pytest.raises(ValueError, match=r"problem\.u_max: must be positive"):
         make_problem("van_der_pol", u_max=0)
     assert set(PROBLEMS) >= {"burgers", "van_der_pol"}
+
+
+#: The derivatives a problem may leave to the base class's central differences.
+DEFAULTED = ("jac_x", "jac_u", "state_cost_grad", "state_cost_hess", "costate_curvature")
+
+
+@pytest.mark.parametrize(("name", "params"), CASES)
+def test_the_default_derivatives_agree_with_each_problems_closed_forms(name, params, rng):
+    from src.problems.base import OptimalControlProblem as Base
+
+    p = make_problem(name, **params)
+    x, u, lam = _points(p, rng)
+    first = {"jac_x": (x, u), "jac_u": (x, u), "state_cost_grad": (x,)}
+    for method, args in first.items():
+        closed, default = getattr(p, method)(*args), getattr(Base, method)(p, *args)
+        scale = np.abs(closed).max()
+        np.testing.assert_allclose(default, closed, rtol=0, atol=1e-8 * max(scale, 1.0))
+    second = {"state_cost_hess": (x,), "costate_curvature": (x, u, lam)}
+    for method, args in second.items():
+        closed, default = getattr(p, method)(*args), getattr(Base, method)(p, *args)
+        scale = np.abs(closed).max()
+        np.testing.assert_allclose(default, closed, rtol=0, atol=1e-6 * max(scale, 1.0))
+
+
+def test_a_problem_of_dynamics_and_cost_alone_solves_the_same_bvps(rng):
+    """Van der Pol given only ``f`` and ``q`` (every derivative from the defaults): the same
+    optimal costs from the same initial conditions as with its closed forms."""
+    from src.control import solve_lqr
+    from src.data.indirect import IndirectSettings
+    from src.data.solver import make_solver
+    from src.problems.base import OptimalControlProblem
+    from src.problems.van_der_pol import VanDerPol
+
+    closed = VanDerPol()
+
+    class DynamicsAndCost(OptimalControlProblem):
+        name, n_states, n_controls = "van_der_pol", closed.n_states, closed.n_controls
+        x_f, u_f, R, u_min, u_max = closed.x_f, closed.u_f, closed.R, closed.u_min, closed.u_max
+
+        def dynamics(self, x, u):
+            return closed.dynamics(x, u)
+
+        def state_cost(self, x):
+            return closed.state_cost(x)
+
+        def sample_initial_conditions(self, rng, count):
+            return closed.sample_initial_conditions(rng, count)
+
+        def config(self):
+            return closed.config()
+
+    plain = DynamicsAndCost()
+    assert all(getattr(DynamicsAndCost, m) is getattr(OptimalControlProblem, m) for m in DEFAULTED)
+    x0 = closed.sample_initial_conditions(rng, 3)
+    costs = {}
+    for problem in (closed, plain):
+        solver = make_solver(problem, solve_lqr(problem), IndirectSettings())
+        costs[problem is plain] = [solver.solve(x).V[0] for x in x0]
+    np.testing.assert_allclose(costs[True], costs[False], rtol=1e-6)

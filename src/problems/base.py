@@ -28,11 +28,38 @@ def as_batch(a: np.ndarray, dim: int, name: str) -> np.ndarray:
     return a
 
 
+#: Relative steps of :func:`central_jacobian`: ``ε^(1/3)`` balances truncation against
+#: rounding for a first derivative; a derivative of a finite-difference derivative (whose own
+#: error is about ``ε^(2/3)``) balances at about ``ε^(2/9)``.
+FIRST_STEP = float(np.finfo(float).eps ** (1 / 3))
+SECOND_STEP = float(np.finfo(float).eps ** (2 / 9))
+
+
+def central_jacobian(fun, z: np.ndarray, step: float = FIRST_STEP) -> np.ndarray:
+    """``∂fun/∂z`` ``(N, rows, d)`` of a batched ``fun: (N, d) -> (N, rows)`` by central
+    differences, the step of coordinate ``j`` being ``step · max(1, |z_j|)``."""
+    z = np.asarray(z, dtype=np.float64)
+    h = step * np.maximum(1.0, np.abs(z))
+    columns = []
+    for j in range(z.shape[1]):
+        up, down = z.copy(), z.copy()
+        up[:, j] += h[:, j]
+        down[:, j] -= h[:, j]
+        width = up[:, j] - down[:, j]  # the step as represented, not as asked for
+        columns.append((np.asarray(fun(up)) - np.asarray(fun(down))) / width[:, None])
+    return np.stack(columns, axis=2)
+
+
 class OptimalControlProblem(ABC):
     """An infinite-horizon optimal control problem with a quadratic-type running cost.
 
     Subclasses set ``name``, ``n_states``, ``n_controls``, ``x_f``, ``u_f``, ``R``,
-    ``u_min``/``u_max`` (``None`` when unbounded) and implement the abstract primitives.
+    ``u_min``/``u_max`` (``None`` when unbounded) and implement the abstract primitives: the
+    dynamics, the state cost, the sampler and the config. The derivatives the BVP solvers
+    need (``jac_x``, ``jac_u``, ``state_cost_grad``, ``state_cost_hess``,
+    ``costate_curvature``) default to central differences, accurate to about 1e-9 (first)
+    and 1e-6 (second, of a finite-difference first) relative; a problem overrides them with
+    closed forms where it has them (faster, exact), tested against these defaults.
     """
 
     name: str = "problem"
@@ -51,29 +78,40 @@ class OptimalControlProblem(ABC):
     def dynamics(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         """``f(x, u)``, shape ``(N, n)``."""
 
-    @abstractmethod
     def jac_x(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """``∂f/∂x``, shape ``(N, n, n)``."""
+        """``∂f/∂x``, shape ``(N, n, n)``; by default central differences of
+        :meth:`dynamics` (:func:`central_jacobian`), override with the closed form."""
+        x, u = as_batch(x, self.n_states, "x"), as_batch(u, self.n_controls, "u")
+        return central_jacobian(lambda z: self.dynamics(z, u), x)
 
-    @abstractmethod
     def jac_u(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """``∂f/∂u``, shape ``(N, n, m)``."""
+        """``∂f/∂u``, shape ``(N, n, m)``; by default central differences of :meth:`dynamics`."""
+        x, u = as_batch(x, self.n_states, "x"), as_batch(u, self.n_controls, "u")
+        return central_jacobian(lambda v: self.dynamics(x, v), u)
 
     @abstractmethod
     def state_cost(self, x: np.ndarray) -> np.ndarray:
         """``q(x - x_f)``, shape ``(N,)``."""
 
-    @abstractmethod
     def state_cost_grad(self, x: np.ndarray) -> np.ndarray:
-        """``∂q/∂x``, shape ``(N, n)``."""
+        """``∂q/∂x``, shape ``(N, n)``; by default central differences of :meth:`state_cost`."""
+        x = as_batch(x, self.n_states, "x")
+        return central_jacobian(lambda z: self.state_cost(z)[:, None], x)[:, 0, :]
 
-    @abstractmethod
     def state_cost_hess(self, x: np.ndarray) -> np.ndarray:
-        """``∂²q/∂x²``, shape ``(N, n, n)``."""
+        """``∂²q/∂x²``, shape ``(N, n, n)``; by default central differences of
+        :meth:`state_cost_grad` (symmetrised)."""
+        x = as_batch(x, self.n_states, "x")
+        hess = central_jacobian(self.state_cost_grad, x, SECOND_STEP)
+        return 0.5 * (hess + hess.transpose(0, 2, 1))
 
-    @abstractmethod
     def costate_curvature(self, x: np.ndarray, u: np.ndarray, lam: np.ndarray) -> np.ndarray:
-        """``Σ_k λ_k ∂²f_k/∂x²``, shape ``(N, n, n)``."""
+        """``Σ_k λ_k ∂²f_k/∂x²``, shape ``(N, n, n)``; by default central differences of
+        :meth:`dynamics_vjp` ``(∂f/∂x)^T λ`` in ``x`` (symmetrised)."""
+        x, u = as_batch(x, self.n_states, "x"), as_batch(u, self.n_controls, "u")
+        lam = as_batch(lam, self.n_states, "lam")
+        curvature = central_jacobian(lambda z: self.dynamics_vjp(z, u, lam), x, SECOND_STEP)
+        return 0.5 * (curvature + curvature.transpose(0, 2, 1))
 
     @abstractmethod
     def sample_initial_conditions(self, rng: np.random.Generator, count: int) -> np.ndarray:
