@@ -125,7 +125,7 @@ stages:
         - experiments/${key}/fig4_final_state.png: {cache: false}
         - experiments/${key}/fig5_suboptimality.png: {cache: false}
   ultimate_bound:
-    # section 5 over a problem's models (src/analysis/max_error.py): does δ_N < δ⁺ of
+    # section 5 over a problem's models (src/analysis/section5/__main__.py): does δ_N < δ⁺ of
     # lemma: ultimate boundedness predict the Monte Carlo verdict? The records are the
     # problem's ultimate_bound_records (params.yaml), the models theirs (data/models, or the
     # store's artifacts; a retraining of the same key is not paired); a model found in
@@ -133,14 +133,11 @@ stages:
     # without retraining anything
     foreach: ${problems}
     do:
-      cmd: python -m src.analysis.max_error experiment=ultimate_bound_${key}
+      cmd: python -m src.analysis.section5 experiment=ultimate_bound_${key}
       deps:
         - ${item.ultimate_bound_records}
         - data/cache/${key}
-        - src/analysis/max_error.py
-        - src/analysis/ultimate_bound.py
-        - src/evaluation/max_error.py
-        - src/evaluation/ultimate_bound.py
+        - src/analysis/section5
         - src/models
         - src/problems
         - src/control

@@ -12,8 +12,8 @@ tolerance: seconds (scaled to the 100 ICs), mean steps per IC, whether every tra
 failure verdict (final norm ≥ 1e-3) equal the reference's, the largest relative cost
 difference (trajectories that reach ``x_f`` in both: the costs the protocol reports), and the
 relative difference of the worst final norm. The last lines name the loosest tolerance at
-which the whole panel meets the criteria of docs/closed-loop-tests.md (verdicts equal, costs to 1e-4, worst
-final norms to 1e-2).
+which the whole panel meets the criteria of docs/closed-loop-tests.md (verdicts equal, costs
+to 1e-4, worst final norms to 1e-2).
 
     python benchmarks/mc_tolerance.py [--models sqrnet:8:0 u_nn:16:0 ...]
         [--rtols 1e-8 1e-7 1e-6 1e-5] [--reference-count 100] [--models-dir data/bench-models]

@@ -18,11 +18,11 @@ or the committed panel (experiments/burgers/precision/README.md)::
 and prints, per architecture and size, each precision's median relative test error (with its
 seed-to-seed range), the fractions locally and Monte Carlo stable, the median extra cost of
 the stable models, iterations and training seconds; then, per architecture, the decision
-rule of experiments/burgers/precision/README.md: the median test errors agree when they differ by no more than the wider
-of the two seed ranges (at every size with at least two seeds in each precision), and the
-fractions stable agree when they differ by no more than two binomial standard errors of the
-difference (``2·sqrt(2 p̄(1 - p̄)/n)``, ``p̄`` the pooled fraction; equal where ``p̄`` is 0
-or 1).
+rule of experiments/burgers/precision/README.md: the median test errors agree when they
+differ by no more than the wider of the two seed ranges (at every size with at least two
+seeds in each precision), and the fractions stable agree when they differ by no more than
+two binomial standard errors of the difference (``2·sqrt(2 p̄(1 - p̄)/n)``, ``p̄`` the
+pooled fraction; equal where ``p̄`` is 0 or 1).
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """The open-loop solve from a neighbour's trajectory against the solve from LQR's closed loop.
 
-The worst-case search (:mod:`src.evaluation.worst_case`) may start each solve from the
+The worst-case search (:mod:`src.analysis.section5.worst_case`) may start each solve from the
 nearest trajectory it has solved (``solve_and_score(..., warm_start=True)``). This times
 both starts, side by side, from the same initial conditions: pairs of points on the sphere
 whose sampler coefficients differ by ``step`` (a fraction of the coefficient box, Gaussian),
@@ -22,10 +22,10 @@ import time
 
 import numpy as np
 
+from src.analysis.section5.worst_case import on_sphere
 from src.config import solver_settings
 from src.control import solve_lqr
 from src.data.solver import make_solver
-from src.evaluation.worst_case import on_sphere
 from src.problems import make_problem
 
 

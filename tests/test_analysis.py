@@ -26,7 +26,7 @@ from src.analysis import (
     trial_statistics,
 )
 from src.analysis.__main__ import check_one_protocol, problem_trials
-from src.analysis.closed_loop import (
+from src.analysis.fig1 import (
     example_run,
     example_source,
     keep_model,
@@ -103,7 +103,7 @@ def test_the_results_table_holds_each_finished_trial_once(store):
     row = table[(table["arch"] == "u_qrnet") & (table["ntraj"] == 16) & (table["seed"] == 2)]
     assert row["train_seconds"].item() == 162.0
     # a trial run again: only its newest finished run counts
-    with tracker.start("u_qrnet-16-2", "again") as run:
+    with tracker.start("u_qrnet-16-2", "again", CLEAN) as run:
         run.log_params(
             {"arch": {"name": "u_qrnet"}, "problem": {"name": "burgers"}, "ntraj": 16, "seed": 2}
         )

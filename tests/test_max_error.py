@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from src.evaluation.max_error import (
+from src.analysis.section5.max_error import (
     exceedance,
     max_error_curve,
     nested_maxima,
@@ -69,9 +69,9 @@ def test_the_empirical_f_and_the_probability_of_the_proposition(uniform_errors):
 
 @pytest.mark.parametrize("problem", ["burgers", "van_der_pol", "satellite"])
 def test_every_section_5_experiment_composes_with_known_settings(problem):
-    """``python -m src.analysis.max_error experiment=ultimate_bound_<problem>``: what the
+    """``python -m src.analysis.section5 experiment=ultimate_bound_<problem>``: what the
     experiment brings from its sweep is known to the CLI, and its settings are valid."""
-    from src.analysis.max_error import EXPERIMENT_SETTINGS, SETTINGS, _settings
+    from src.analysis.section5.__main__ import EXPERIMENT_SETTINGS, SETTINGS, _settings
     from src.config import compose_config, config_dict
     from src.settings import check_known
 

@@ -1,5 +1,6 @@
-"""Section 5 over a protocol's models (src/analysis/ultimate_bound.py, src/analysis/max_error.py):
-the per-model figures against direct computation, and the command on real trials."""
+"""Section 5 over a protocol's models (src/analysis/section5/prediction.py and its CLI,
+src/analysis/section5/__main__.py): the per-model figures against direct computation, and the
+command on real trials."""
 
 import json
 import os
@@ -12,12 +13,12 @@ import pytest
 import torch
 from conftest import small_trial_spec
 
-from src.analysis.max_error import _searched, _settings
-from src.analysis.ultimate_bound import model_row, prediction_summary
+from src.analysis.section5.__main__ import _searched, _settings
+from src.analysis.section5.bound import UltimateBound
+from src.analysis.section5.prediction import model_row, prediction_summary
 from src.data.cache import fetch
 from src.data.dataset import DatasetSpec, load_dataset
 from src.data.indirect import IndirectSettings
-from src.evaluation.ultimate_bound import UltimateBound
 from src.models.io import load_controller, load_controller_with_extra, save_controller
 from src.problems import make_problem
 from src.settings import SettingsError
@@ -130,7 +131,7 @@ def test_the_command_judges_every_recorded_model(tmp_path):
     command = [
         sys.executable,
         "-m",
-        "src.analysis.max_error",
+        "src.analysis.section5",
         "problem=van_der_pol",
         f"paths.cache_dir={tmp_path / 'cache'}",
         f"paths.models_dir={tmp_path / 'models'}",

@@ -162,7 +162,7 @@ def test_the_linear_delay_margin_is_taken_on_the_sphere(satellite):
 def test_the_lyapunov_function_is_compared_with_the_norm_on_the_sphere(satellite, rng):
     """Section 5's ``k1``, ``k2`` for ``W = eᵀPe``: ``P`` and the norm both leave q0 out, so
     they are compared on the LQR's coordinates (in all seven, ``G`` is singular)."""
-    from src.evaluation.ultimate_bound import lyapunov_norm_bounds, norm_gram
+    from src.analysis.section5.bound import lyapunov_norm_bounds, norm_gram
 
     P, gram = solve_lqr(satellite).P, norm_gram(satellite)
     k1, k2 = lyapunov_norm_bounds(satellite, P, gram)

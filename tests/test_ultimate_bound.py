@@ -5,13 +5,13 @@ import pytest
 import scipy.linalg
 from linear_quadratic import LinearQuadratic
 
-from src.control import solve_lqr
-from src.evaluation.ultimate_bound import (
+from src.analysis.section5.bound import (
     decrease_rates,
     norm_gram,
     running_minimum,
     ultimate_bound,
 )
+from src.control import solve_lqr
 from src.problems import make_problem
 
 WEIGHTS = np.array([0.5, 2.0, 1.0])

@@ -1,21 +1,22 @@
-"""The worst-case error search (src/evaluation/worst_case.py): it stays on the sphere, finds a
-known maximum, spends at most its budget, and every trajectory it solves is accepted data."""
+"""The worst-case error search (src/analysis/section5/worst_case.py): it stays on the sphere,
+finds a known maximum, spends at most its budget, and every trajectory it solves is accepted
+data."""
 
 import numpy as np
 import pytest
 
-from src.config import solver_settings
-from src.control import solve_lqr
-from src.data.checks import trajectory_failures
-from src.data.solver import make_solver
-from src.data.trajectory import lqr_closed_loop_control
-from src.evaluation.worst_case import (
+from src.analysis.section5.worst_case import (
     on_sphere,
     sample,
     search,
     solve_and_score,
     trajectory_error,
 )
+from src.config import solver_settings
+from src.control import solve_lqr
+from src.data.checks import trajectory_failures
+from src.data.solver import make_solver
+from src.data.trajectory import lqr_closed_loop_control
 from src.problems import make_problem
 
 

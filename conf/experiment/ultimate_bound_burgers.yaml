@@ -1,7 +1,7 @@
 # @package _global_
-# Section 5 on Burgers (src/analysis/max_error.py), as experiments/burgers/ultimate_bound/
+# Section 5 on Burgers (src/analysis/section5/__main__.py), as experiments/burgers/ultimate_bound/
 # holds it, and as dvc's ultimate_bound@burgers stage runs it:
-#   python -m src.analysis.max_error experiment=ultimate_bound_burgers
+#   python -m src.analysis.section5 experiment=ultimate_bound_burgers
 # The models are the ten seed-0 ones of experiments/burgers/reproduced/, each with the record
 # of its own run (a model file is paired only with the record that judged it); the search
 # against sampling for u-QRnet and V-NN at 8 and 128 trajectories.

@@ -18,7 +18,7 @@ from src.analysis.figures import (
     suboptimality_figure,
     training_time_figure,
 )
-from src.evaluation.figures import closed_loop_figure
+from src.evaluation.pictures import closed_loop_figure
 
 __all__ = [
     "architecture_summary",

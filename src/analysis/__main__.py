@@ -52,7 +52,7 @@ from src.analysis.claims import (
     code_note,
     protocol_notes,
 )
-from src.analysis.closed_loop import example_run, example_source, keep_model, replay
+from src.analysis.fig1 import example_run, example_source, keep_model, replay
 from src.config import (
     check_folder,
     check_paths,
@@ -235,7 +235,7 @@ def _log_analysis_run(tracker: Tracker, problem: str, out: Path, headline: dict)
 def _closed_loop_figure(
     table: pd.DataFrame, tracker: Tracker | None, records_dir: Path | None, out: Path
 ) -> None:
-    """Fig. 1: the example model (:func:`src.analysis.closed_loop.example_run`) replayed
+    """Fig. 1: the example model (:func:`src.analysis.fig1.example_run`) replayed
     beside the optimal open-loop trajectory; its model kept under ``out/fig1``."""
     kept_dir = out / "fig1"
     try:

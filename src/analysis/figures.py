@@ -1,5 +1,5 @@
 """The paper's figures (protocol §5) as matplotlib figures: Fig. 1 (a closed-loop
-simulation, drawn by :func:`src.evaluation.figures.closed_loop_figure`) and the result
+simulation, drawn by :func:`src.evaluation.pictures.closed_loop_figure`) and the result
 figures 2–5, one marker per model.
 
 Built on :class:`matplotlib.figure.Figure` directly (no pyplot state), so they can be made in

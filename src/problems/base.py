@@ -136,7 +136,7 @@ class OptimalControlProblem(ABC):
     def sampler_bounds(self) -> np.ndarray:
         """The box ``(d, 2)`` of the coefficients the sampler draws uniformly; the initial
         condition is :meth:`from_coefficients` of them. A problem without it cannot be
-        searched over (:mod:`src.evaluation.worst_case`)."""
+        searched over (:mod:`src.analysis.section5.worst_case`)."""
         raise NotImplementedError(f"{self.name} does not name its sampler's coefficients")
 
     def from_coefficients(self, coefficients: np.ndarray) -> np.ndarray:

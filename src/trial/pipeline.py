@@ -22,7 +22,7 @@ from src.control.lqr import LQR
 from src.data.cache import fetch
 from src.data.dataset import Dataset, DatasetSpec, MonteCarloSet, digest_arrays
 from src.evaluation import EvaluationReport, evaluate
-from src.evaluation.figures import trial_figures
+from src.evaluation.pictures import trial_figures
 from src.files import file_sha256
 from src.models import Controller
 from src.problems import problem_from_config

@@ -1,5 +1,5 @@
-"""``python -m src.analysis.max_error experiment=paper_van_der_pol``: section 5 over an
-experiment's models (:mod:`src.analysis.ultimate_bound`).
+"""``python -m src.analysis.section5 experiment=paper_van_der_pol``: section 5 over an
+experiment's models (:mod:`src.analysis.section5.prediction`).
 
 Reads the experiment's trial records (``paths.records_dir``), its test set and the training
 sets of its records from the dataset cache, and each trained model from ``paths.models_dir``
@@ -19,7 +19,7 @@ under ``out_dir`` (default ``experiments/<problem>/ultimate_bound``):
   ``search.model_seed`` and architectures ``search.archs`` (null: all): ``search.csv``, the
   largest error found along optimal trajectories from the sphere by differential evolution
   and by sampling at the same budget, per seed, beside ``δ_N`` and ``δ⁺`` there, and whether
-  the closed loop from the worst point found fails (:mod:`src.evaluation.worst_case`);
+  the closed loop from the worst point found fails (:mod:`src.analysis.section5.worst_case`);
   ``search/<trial>.png``, the largest error against the solves. The solved trajectories are
   kept in the cache (``<problem>/worst_case/``).
 
@@ -50,7 +50,8 @@ import pandas as pd
 from omegaconf import DictConfig
 
 from src.analysis.figures import save_figure
-from src.analysis.ultimate_bound import (
+from src.analysis.section5.max_error import max_error_curve
+from src.analysis.section5.prediction import (
     bound_table,
     bounds_at,
     control_errors,
@@ -62,6 +63,8 @@ from src.analysis.ultimate_bound import (
     prediction_summary,
     search_figure,
 )
+from src.analysis.section5.worst_case import sample, solve_and_score
+from src.analysis.section5.worst_case import search as worst_case_search
 from src.config import check_folder, check_paths, config_dict, exit_invalid, hydra_cli
 from src.control import solve_lqr
 from src.data.cache import DatasetCache, assemble
@@ -69,11 +72,8 @@ from src.data.dataset import DatasetSpec, save_dataset
 from src.data.generate import SolvedTrajectory
 from src.data.solver import make_solver, solver_settings_from_dict
 from src.evaluation.closed_loop import ClosedLoop
-from src.evaluation.max_error import max_error_curve
 from src.evaluation.monte_carlo import STABILITY_THRESHOLD
 from src.evaluation.simulate import SimulationSettings, simulate
-from src.evaluation.worst_case import sample, solve_and_score
-from src.evaluation.worst_case import search as worst_case_search
 from src.files import atomic_write
 from src.keys import digest
 from src.models import ARCHITECTURES
@@ -85,7 +85,7 @@ from src.tracking import TrackedRun, Tracker, tracking_from_config
 from src.tracking.records import read_records
 from src.trial.model_store import is_recorded_model
 
-log = logging.getLogger("src.analysis.max_error")
+log = logging.getLogger("src.analysis.section5")
 
 #: The settings of ``conf/max_error.yaml``.
 SETTINGS = ("problem", "tracking", "paths", "radii", "theta", "curve_seed", "search", "out_dir")
@@ -490,7 +490,7 @@ def _write_csv(table: pd.DataFrame, path: Path) -> None:
     atomic_write(path, lambda f: f.write(data))
 
 
-@hydra.main(config_path="../../conf", config_name="max_error", version_base="1.3")
+@hydra.main(config_path="../../../conf", config_name="max_error", version_base="1.3")
 def main(cfg: DictConfig) -> None:
     reuse_freed_memory()
     try:

@@ -2,7 +2,7 @@
 `lemma: ultimate boundedness` predict the Monte Carlo verdict?
 
 For each radius ``r`` the problem's constants (:func:`bound_table`) come from the optimal
-samples inside ``B_r`` (:mod:`src.evaluation.ultimate_bound`); each model's ``δ_N(r)`` is its
+samples inside ``B_r`` (:mod:`src.analysis.section5.bound`); each model's ``δ_N(r)`` is its
 largest control error over the test points inside ``B_r`` and ``δ_N(r) / δ⁺(r)`` its ratio
 there. A model is *conclusive* where the ratio is below 1 at some radius (the smallest ratio
 is the model's, :func:`model_row`): the lemma then bounds its closed loop for the initial
@@ -23,17 +23,17 @@ import pandas as pd
 from matplotlib.figure import Figure
 
 from src.analysis.figures import arch_styles
-from src.control import LQR
-from src.data.dataset import Dataset
-from src.evaluation.max_error import MaxErrorCurve, ultimate_bound_test
-from src.evaluation.monte_carlo import STABILITY_THRESHOLD
-from src.evaluation.ultimate_bound import (
+from src.analysis.section5.bound import (
     UltimateBound,
     decrease_rates,
     running_minimum,
     ultimate_bound,
 )
-from src.evaluation.worst_case import WorstCase
+from src.analysis.section5.max_error import MaxErrorCurve, ultimate_bound_test
+from src.analysis.section5.worst_case import WorstCase
+from src.control import LQR
+from src.data.dataset import Dataset
+from src.evaluation.monte_carlo import STABILITY_THRESHOLD
 from src.models.base import Controller
 from src.problems.base import OptimalControlProblem
 

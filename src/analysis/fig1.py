@@ -29,8 +29,8 @@ from src.analysis.figures import ERROR_AXIS
 from src.control import solve_lqr
 from src.data.solver import make_solver, solver_settings_from_dict
 from src.data.trajectory import BVPFailure, Trajectory
-from src.evaluation.figures import replay_trajectory
 from src.evaluation.monte_carlo import worst_index
+from src.evaluation.pictures import replay_trajectory
 from src.evaluation.simulate import SimulatedTrajectory, SimulationSettings
 from src.files import file_sha256
 from src.models.io import MODEL_SUFFIX, load_controller
