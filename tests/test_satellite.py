@@ -184,7 +184,7 @@ def test_optimal_trajectories_stay_on_the_sphere(satellite, tmp_path):
     from src.data.cache import fetch
     from src.data.checks import CONSTRAINT_TOL, trajectory_failures
     from src.data.dataset import DatasetSpec
-    from src.data.store import TrajectoryStore
+    from src.data.trajectory_store import TrajectoryStore
 
     spec = DatasetSpec(satellite, "train", 0, solver_settings("satellite"))
     data, _ = fetch(tmp_path, spec, 2, progress=False)

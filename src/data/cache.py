@@ -34,7 +34,7 @@ from src.data.dataset import (
     save_json,
 )
 from src.data.generate import SolvedTrajectory, solve_many
-from src.data.store import ReadOnlyCache, TrajectoryStore, discard, folder_lock
+from src.data.trajectory_store import ReadOnlyCache, TrajectoryStore, discard, folder_lock
 from src.problems import problem_identity
 from src.problems.base import OptimalControlProblem
 from src.provenance import code_version

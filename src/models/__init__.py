@@ -15,7 +15,7 @@ from src.control.lqr import LQR
 from src.models.base import Controller, Prediction
 from src.models.control import ControlNN, UJacQRnet, UQRnet
 from src.models.costate import CostateNN, LambdaJacQRnet, LambdaQRnet
-from src.models.lqr import LQRController
+from src.models.lqr_feedback import LQRController
 from src.models.scaling import Scaling
 from src.models.value import QRnet, SQRnet, ValueNN
 from src.problems.base import OptimalControlProblem
