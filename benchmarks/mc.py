@@ -34,16 +34,15 @@ from src.control import solve_lqr
 from src.data.cache import fetch, monte_carlo_set
 from src.data.dataset import DatasetSpec
 from src.evaluation import (
-    ClosedLoop,
+    EvaluationSets,
     evaluate,
     monte_carlo_optimality,
     monte_carlo_stability,
-    simulate,
-    simulate_reference,
 )
 from src.models import Scaling, make_controller
 from src.problems import make_problem
 from src.runtime import reuse_freed_memory
+from src.simulation import ClosedLoop, simulate, simulate_reference
 from src.training import TrainSettings, train
 
 
@@ -128,7 +127,7 @@ def main() -> None:
     compare("u_qrnet", problem, u_qrnet, mc, k)
 
     start = time.perf_counter()
-    report = evaluate(problem, u_qrnet, test_set, mc)
+    report = evaluate(problem, u_qrnet, EvaluationSets(test_set, mc))
     wall = time.perf_counter() - start
     seconds = ", ".join(f"{name} {s:.2f} s" for name, s in report.seconds.items())
     print(f"\nwhole closed-loop test suite, u_qrnet ({test_set.n_points} test points): {seconds}")

@@ -40,13 +40,13 @@ from src.config import solver_settings
 from src.control import solve_lqr
 from src.data.cache import fetch, monte_carlo_set
 from src.data.dataset import DatasetSpec
-from src.evaluation import ClosedLoop, simulate, simulate_reference
 from src.evaluation.monte_carlo import STABILITY_THRESHOLD
-from src.evaluation.simulate import CONVERGED, SimulationSettings
 from src.models import Scaling, make_controller
 from src.models.io import load_controller, save_controller
 from src.problems import make_problem
 from src.runtime import reuse_freed_memory
+from src.simulation import ClosedLoop, simulate, simulate_reference
+from src.simulation.simulate import CONVERGED, SimulationSettings
 from src.training import TrainSettings, train
 
 DEFAULT_MODELS = ["u_qrnet:8:0", "qrnet:8:0", "sqrnet:8:0", "u_nn:8:0", "v_nn:16:0", "u_nn:64:0"]

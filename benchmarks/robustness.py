@@ -33,20 +33,20 @@ from src.config import compose_config
 from src.control import solve_lqr
 from src.data.cache import DatasetCache, monte_carlo_set
 from src.data.dataset import DatasetSpec
-from src.evaluation.closed_loop import ClosedLoop, FeedbackController
-from src.evaluation.robustness import Margins, RobustnessSettings, robustness_margins
-from src.evaluation.simulate import SimulationSettings, simulate
+from src.evaluation.robustness import Margins, RobustnessTest, robustness_margins
 from src.models import make_controller
 from src.models.io import load_controller
 from src.problems import make_problem
 from src.problems.base import OptimalControlProblem
 from src.run import spec_from_config
 from src.runtime import limited_threads, reuse_freed_memory
+from src.simulation.closed_loop import ClosedLoop, FeedbackController
+from src.simulation.simulate import SimulationSettings, simulate
 
 
 def experiment_initial_conditions(
     problem_name: str, cache_dir: Path
-) -> tuple[OptimalControlProblem, RobustnessSettings, SimulationSettings, np.ndarray, str]:
+) -> tuple[OptimalControlProblem, RobustnessTest, SimulationSettings, np.ndarray, str]:
     """The problem, robustness settings, simulation settings and initial conditions of
     ``experiment=robustness_<problem>``, composed as the CLI composes them, and where the
     initial conditions come from."""
@@ -68,7 +68,7 @@ def timed(
     problem: OptimalControlProblem,
     controller: FeedbackController,
     x0: np.ndarray,
-    settings: RobustnessSettings,
+    settings: RobustnessTest,
     simulation: SimulationSettings,
 ) -> Margins:
     with limited_threads(1):
@@ -80,7 +80,7 @@ def report(
     problem: OptimalControlProblem,
     controller: FeedbackController,
     x0: np.ndarray,
-    settings: RobustnessSettings,
+    settings: RobustnessTest,
     simulation: SimulationSettings,
 ) -> None:
     """Time the Monte Carlo test, the margins and (with an escape ball) the reference."""

@@ -2,6 +2,7 @@
 Monte Carlo."""
 
 import dataclasses
+from dataclasses import dataclass
 
 import numpy as np
 import pytest
@@ -14,19 +15,22 @@ from src.control import solve_lqr
 from src.data.cache import fetch, monte_carlo_set
 from src.data.dataset import DatasetSpec
 from src.evaluation import (
-    ClosedLoop,
-    SimulationSettings,
+    TESTS,
+    ClosedLoopTest,
+    EvaluationSets,
+    EvaluationSpec,
+    Outcome,
     accuracy,
     evaluate,
     linear_stability,
     monte_carlo_optimality,
     monte_carlo_stability,
-    simulate,
-    simulate_reference,
 )
-from src.evaluation.radau import TABLEAU, BatchedRadau
 from src.models import Scaling, make_controller
 from src.problems import make_problem
+from src.settings import SettingsError
+from src.simulation import ClosedLoop, SimulationSettings, simulate, simulate_reference
+from src.simulation.radau import TABLEAU, BatchedRadau
 from src.training import TrainSettings, train
 
 BURGERS, VDP = solver_settings("burgers"), solver_settings("van_der_pol")
@@ -511,18 +515,78 @@ def test_accuracy_metrics_are_the_papers_definitions(van_der_pol):
     assert acc.V is None  # λ-QRnet has no value function
     lqr = accuracy(_lqr(problem), test_set)
     assert lqr.V is not None and lqr.u.relative > acc.u.relative
-    metrics = acc.to_dict()
+    metrics = acc.metrics()
     assert {"u_mean_l2", "u_max_l2", "u_relative_mean_l2", "lam_mean_l2"} <= set(metrics)
 
 
 # ------------------------------------------------------------------------ the whole suite
 def test_evaluate_runs_all_four_tests(burgers16):
     problem, mc, data, model, _ = burgers16
-    report = evaluate(problem, model, data, mc)
+    report = evaluate(problem, model, EvaluationSets(data, mc))
     metrics = report.metrics()
-    assert report.linear.stable and report.stability.stable
+    assert report["linear_stability"].stable and report["monte_carlo"].stability.stable
     assert metrics["locally_stable"] == 1.0 and metrics["mc_stable"] == 1.0
     assert metrics["equilibrium_distance"] < 1e-10  # u-QRnet: x_f is the equilibrium
     assert metrics["worst_final_norm"] < 1e-3
     assert np.isfinite(metrics["mean_percent_extra_cost"])
     assert set(report.seconds) == {"accuracy", "linear_stability", "monte_carlo", "total"}
+
+
+# ----------------------------------------------------------------------- the registry
+def test_each_registered_test_is_named_as_registered_and_after_what_it_reads():
+    names = list(TESTS)
+    for position, (name, test) in enumerate(TESTS.items()):
+        assert test.name == name and test.config_path == f"eval.{name}"
+        assert all(names.index(read) < position for read in test.after)
+    assert [t.name for t in EvaluationSpec().closed_loop_tests()] == [
+        "accuracy", "linear_stability", "monte_carlo"
+    ]  # fmt: skip
+
+
+@dataclass(frozen=True)
+class _SettleTest(ClosedLoopTest):
+    """A test added by one registry line: the Monte Carlo ICs whose final norm is within
+    ``fraction`` of the worst one."""
+
+    name = "settle"
+    after = ("monte_carlo",)
+    fraction: float = 0.5
+
+    def run(self, bench, earlier):
+        norms = earlier["monte_carlo"].simulation.final_norm
+        return _Settled(float(np.mean(norms >= self.fraction * norms.max())))
+
+
+@dataclass
+class _Settled(Outcome):
+    share: float
+
+    def metrics(self):
+        return {"settle_share": self.share}
+
+
+def test_a_new_test_is_one_registry_line_and_only_its_trials_keys_change(van_der_pol, monkeypatch):
+    problem, mc, test_set, model = van_der_pol
+    paper = {"test_ntraj": 4, "mc_count": 4, "robustness": None}
+    before = EvaluationSpec.from_config(paper).identity()
+    monkeypatch.setitem(TESTS, "settle", _SettleTest)
+    assert EvaluationSpec.from_config(paper).identity() == before  # no special case
+    spec = EvaluationSpec.from_config({**paper, "settle": {"fraction": 0.25}})
+    assert spec.tests == {"settle": _SettleTest(0.25)}
+    assert spec.identity() == {**before, "settle": {"fraction": 0.25}}
+    report = evaluate(problem, model, EvaluationSets(test_set, mc), None, spec.closed_loop_tests())
+    norms = report["monte_carlo"].simulation.final_norm
+    assert report.metrics()["settle_share"] == np.mean(norms >= 0.25 * norms.max())
+    assert list(report.seconds) == [
+        "accuracy", "linear_stability", "monte_carlo", "settle", "total"
+    ]  # fmt: skip
+    with pytest.raises(SettingsError, match=r"eval\.settle\.fraction: must be a number"):
+        EvaluationSpec.from_config({"settle": {"fraction": "most"}})
+    with pytest.raises(SettingsError, match=r"unknown eval\.settle settings: colour"):
+        EvaluationSpec.from_config({"settle": {"colour": 1}})
+    with pytest.raises(SettingsError, match=r"eval\.accuracy: a protocol test runs on every"):
+        EvaluationSpec.from_config({"accuracy": {}})
+    with pytest.raises(SettingsError, match=r"eval\.sette: unknown closed-loop test"):
+        EvaluationSpec(tests={"sette": _SettleTest()})
+    with pytest.raises(ValueError, match="settle reads monte_carlo, which has not run"):
+        evaluate(problem, model, EvaluationSets(test_set, mc), None, [_SettleTest()])

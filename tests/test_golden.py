@@ -22,7 +22,7 @@ import pytest
 from src.data import dataset as data_format
 from src.data.indirect import IndirectSettings
 from src.evaluation import EvaluationSpec
-from src.evaluation.simulate import SimulationSettings
+from src.simulation.simulate import SimulationSettings
 from src.tracking import Tracker, TrackingSettings
 from src.training import TrainSettings
 from src.trial import TRIAL_VERSION, TrialRuntime, TrialSpec, run_trial

@@ -6,21 +6,16 @@ import scipy.optimize
 from linear_quadratic import LinearFeedback, LinearPlant, LinearQuadratic, ScalarPlant
 
 from src.control import solve_lqr
-from src.evaluation.closed_loop import ClosedLoop
-from src.evaluation.events import Status
-from src.evaluation.robustness import (
-    RobustnessSettings,
-    largest_stable,
-    linear_delay_margin,
-    perturbable_parameters,
-    perturbed_plant,
-    robustness_margins,
-)
-from src.evaluation.sampled_data import SampledLoop, _noise_scale, simulate_sampled
-from src.evaluation.simulate import SimulationSettings, simulate_reference
+from src.evaluation.delay_margin import linear_delay_margin
+from src.evaluation.margin_search import largest_stable, perturbable_parameters, perturbed_plant
+from src.evaluation.robustness import RobustnessTest, robustness_margins
 from src.problems.burgers import Burgers
 from src.problems.van_der_pol import VanDerPol
 from src.runtime import limited_threads
+from src.simulation.closed_loop import ClosedLoop
+from src.simulation.events import Status
+from src.simulation.sampled_data import SampledLoop, _noise_scale, simulate_sampled
+from src.simulation.simulate import SimulationSettings, simulate_reference
 
 A, B, GAIN = 1.0, 1.0, 3.0  # ẋ = x + u, u = -3x: the closed loop decays as e^{-2t}
 
@@ -183,16 +178,16 @@ def test_a_run_stops_at_the_first_divergence_where_asked():
 
 def test_escape_narrows_the_ball_and_noise_scales_the_absolute_tolerance():
     base = SimulationSettings()
-    settings = RobustnessSettings(escape=2.0, atol=1e-6, threshold=1e-3, noise_ball=0.1)
+    settings = RobustnessTest(escape=2.0, atol=1e-6, threshold=1e-3, noise_ball=0.1)
     plain, noisy = settings.simulation(base, 1.5), settings.simulation(base, 1.5, noise=True)
     assert plain.divergence_norm == noisy.divergence_norm == 3.0
     assert (plain.atol, noisy.atol) == (1e-6, 1e-6 * 0.1 / 1e-3)
     assert plain.t_final == settings.t_final and plain.rtol == noisy.rtol == settings.rtol
-    wide = RobustnessSettings(escape=None).simulation(base, 1.5)
+    wide = RobustnessTest(escape=None).simulation(base, 1.5)
     assert wide.divergence_norm == base.divergence_norm
-    assert RobustnessSettings(escape=1e6).simulation(base, 1.5).divergence_norm == 100.0
+    assert RobustnessTest(escape=1e6).simulation(base, 1.5).divergence_norm == 100.0
     with pytest.raises(ValueError, match=r"eval\.robustness\.escape"):
-        RobustnessSettings(escape=1.0)
+        RobustnessTest(escape=1.0)
 
 
 def test_a_loop_that_swings_past_the_escape_ball_fails_every_margin():
@@ -204,11 +199,11 @@ def test_a_loop_that_swings_past_the_escape_ball_fails_every_margin():
     x0 = np.array([[0.0, 1.0]])
     common = dict(count=1, period=0.1, max_delay=1.0, max_period=1.0, max_noise=0.1,
                   tolerance=0.1, t_final=20.0, parameters=("input_gain",))  # fmt: skip
-    inside = robustness_margins(plant, controller, x0, RobustnessSettings(escape=5.0, **common))
+    inside = robustness_margins(plant, controller, x0, RobustnessTest(escape=5.0, **common))
     assert (inside.delay, inside.period, inside.noise) == (1.0, 1.0, 0.1)
     assert inside.parameters["input_gain"] == (0.99, 1.0)
     assert np.isfinite(inside.stabilisation_worst)
-    out = robustness_margins(plant, controller, x0, RobustnessSettings(escape=2.0, **common))
+    out = robustness_margins(plant, controller, x0, RobustnessTest(escape=2.0, **common))
     assert (out.delay, out.period, out.noise) == (0.0, 0.1, 0.0)
     assert out.parameters["input_gain"] == (0.0, 0.0)
     assert out.stabilisation_worst == np.inf
@@ -284,7 +279,7 @@ def test_margins_of_lqr_on_van_der_pol():
     lqr = solve_lqr(problem)
     controller = LinearFeedback(-lqr.K)  # u = -K x, unsaturated
     x0 = problem.sample_at_norm(np.random.default_rng(0), 4, 1.2)
-    settings = RobustnessSettings(count=4, t_final=20.0, tolerance=0.1, max_deviation=0.5)
+    settings = RobustnessTest(count=4, t_final=20.0, tolerance=0.1, max_deviation=0.5)
     margins = robustness_margins(problem, controller, x0, settings)
     A = problem.jac_x(problem.x_f[None], problem.u_f[None])[0]
     Bm = problem.jac_u(problem.x_f[None], problem.u_f[None])[0]

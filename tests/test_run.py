@@ -159,19 +159,18 @@ def test_bad_trial_settings_are_clear_errors():
 def test_the_robustness_experiment_reuses_the_protocols_models():
     paper = spec_from_config(_compose("experiment=paper_van_der_pol", "arch=u_nn"))
     spec = spec_from_config(_compose("experiment=robustness_van_der_pol", "arch=u_nn"))
-    assert (
-        paper.evaluation.robustness is None and "robustness" not in paper.identity()["evaluation"]
-    )
-    margins = spec.evaluation.robustness
+    assert not paper.evaluation.tests and "robustness" not in paper.identity()["evaluation"]
+    margins = spec.evaluation.tests["robustness"]
     assert (margins.count, margins.period, margins.parameters) == (20, 0.05, None)
     assert margins.escape is None  # the oscillator swings out and back: the simulation's ball
     burgers = spec_from_config(_compose("experiment=robustness_burgers", "arch=u_nn"))
-    assert burgers.evaluation.robustness.escape == 2.0
+    assert burgers.evaluation.tests["robustness"].escape == 2.0
     # the group conf/eval/robustness mirrors the settings' defaults, and any run can select it
-    from src.evaluation.robustness import RobustnessSettings
+    from src.evaluation.robustness import RobustnessTest
 
     anyrun = spec_from_config(_compose("problem=van_der_pol", "+eval/robustness=margins"))
-    assert anyrun.evaluation.robustness == RobustnessSettings() == margins
+    assert anyrun.evaluation.tests == {"robustness": RobustnessTest()}
+    assert RobustnessTest() == margins
     assert spec.model_key() == paper.model_key() and spec.key() != paper.key()
     cfg = _compose("experiment=robustness_van_der_pol")
     assert str(runtime_from_config(cfg).records_dir).endswith("van_der_pol/robustness/trials")
@@ -190,14 +189,14 @@ def test_the_robustness_experiment_reuses_the_protocols_models():
 
 @pytest.mark.slow
 def test_a_trial_with_robustness_logs_its_margins(tmp_path, cache_dir):
-    from src.evaluation.robustness import RobustnessSettings
+    from src.evaluation.robustness import RobustnessTest
 
-    margins = RobustnessSettings(
+    margins = RobustnessTest(
         count=2, t_final=25.0, tolerance=0.25, parameters=("mu",), max_deviation=0.5
     )
     tracker = _tracker(tmp_path)
     outcome = run_trial(
-        _small_spec("lqr", robustness=margins),
+        _small_spec("lqr", tests={"robustness": margins}),
         tracker,
         TrialRuntime(cache_dir, tmp_path / "models", progress=False),
     )

@@ -143,7 +143,7 @@ def test_local_stability_is_judged_on_the_sphere(satellite):
 def test_the_linear_delay_margin_is_taken_on_the_sphere(satellite):
     """The delayed loop's linearisation in the chart is the reduced LQR loop's; in all seven
     coordinates q0's mode (eigenvalue 0) would make every delay margin 0."""
-    from src.evaluation.robustness import closed_loop_linearisation, linear_delay_margin
+    from src.evaluation.delay_margin import closed_loop_linearisation, linear_delay_margin
     from src.models import make_controller
 
     lqr = solve_lqr(satellite)

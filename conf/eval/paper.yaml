@@ -14,5 +14,6 @@ simulation:
   loose_rtol: 1.0e-4    # these (its verdict and its NaN cost do not need the last digits)
   loose_atol: 1.0e-6
   max_steps: 100000
-robustness: null        # the margins, off in the paper's protocol: conf/eval/robustness/ (on with
-                        # +eval/robustness=margins, as experiment=robustness_<problem> does)
+# The closed-loop tests beyond the protocol's (src/evaluation/registry.py) are off: a test
+# runs where eval.<name> is set, e.g. +eval/robustness=margins
+# (conf/eval/robustness/), as experiment=robustness_<problem> does.

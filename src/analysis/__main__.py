@@ -61,11 +61,11 @@ from src.config import (
     exit_invalid,
     hydra_cli,
 )
-from src.evaluation.events import Status
 from src.files import atomic_write
 from src.problems import PROBLEMS
 from src.runtime import reuse_freed_memory
 from src.settings import SettingsError, check_known, setting_error, settings_from_dict
+from src.simulation.events import Status
 from src.tracking import Tracker, TrackingSettings, flatten, tracking_from_config
 from src.tracking.results import trials_table
 from src.tracking.store import COMMAND_TAG, KIND_TAG

@@ -31,11 +31,11 @@ from src.data.solver import make_solver, solver_settings_from_dict
 from src.data.trajectory import BVPFailure, Trajectory
 from src.evaluation.monte_carlo import worst_index
 from src.evaluation.pictures import replay_trajectory
-from src.evaluation.simulate import SimulatedTrajectory, SimulationSettings
 from src.files import file_sha256
 from src.models.io import MODEL_SUFFIX, load_controller
 from src.problems import problem_from_config
 from src.problems.base import OptimalControlProblem
+from src.simulation.simulate import SimulatedTrajectory, SimulationSettings
 from src.tracking import Tracker
 from src.tracking.records import find_record
 

@@ -1,26 +1,28 @@
-"""The closed-loop tests of the paper (protocol §4): accuracy, linear stability, Monte Carlo
-stability and optimality, with the batched closed-loop simulator they run on."""
+"""The closed-loop tests (protocol §4 and beyond) as a registry (:mod:`src.evaluation.registry`):
+accuracy, linear stability, Monte Carlo stability and optimality, robustness margins; a
+trial's evaluation (:class:`EvaluationSpec`) runs them on one controller (:func:`evaluate`)."""
 
 from src.evaluation.accuracy import Accuracy, accuracy
-from src.evaluation.closed_loop import ClosedLoop
-from src.evaluation.monte_carlo import monte_carlo_optimality, monte_carlo_stability
-from src.evaluation.simulate import Simulation, SimulationSettings, simulate, simulate_reference
+from src.evaluation.base import ClosedLoopTest, EvaluationSets, Outcome
+from src.evaluation.monte_carlo import MonteCarlo, monte_carlo_optimality, monte_carlo_stability
+from src.evaluation.registry import TESTS, closed_loop_test
 from src.evaluation.stability import LinearStability, linear_stability
 from src.evaluation.suite import EvaluationReport, EvaluationSpec, evaluate
 
 __all__ = [
+    "TESTS",
     "Accuracy",
-    "ClosedLoop",
+    "ClosedLoopTest",
     "EvaluationReport",
+    "EvaluationSets",
     "EvaluationSpec",
     "LinearStability",
-    "Simulation",
-    "SimulationSettings",
+    "MonteCarlo",
+    "Outcome",
     "accuracy",
+    "closed_loop_test",
     "evaluate",
     "linear_stability",
     "monte_carlo_optimality",
     "monte_carlo_stability",
-    "simulate",
-    "simulate_reference",
 ]

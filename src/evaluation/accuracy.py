@@ -8,10 +8,12 @@ model predicts them; ``None`` where it does not.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from src.evaluation.base import Bench, ClosedLoopTest, Outcome
 from src.models.base import Controller
 
 
@@ -34,7 +36,7 @@ class ErrorStats:
 
 
 @dataclass
-class Accuracy:
+class Accuracy(Outcome):
     """Test errors of a controller: control always, costate and value where modelled."""
 
     n_points: int
@@ -42,7 +44,7 @@ class Accuracy:
     lam: ErrorStats | None
     V: ErrorStats | None
 
-    def to_dict(self) -> dict[str, float]:
+    def metrics(self) -> dict[str, float]:
         """Flat ``{"u_mean_l2": ..., "lam_max_l2": ..., ...}`` for logging."""
         out: dict[str, float] = {"n_test_points": float(self.n_points)}
         for name in ("u", "lam", "V"):
@@ -77,3 +79,14 @@ def accuracy(controller: Controller, test_set, chunk: int = 16384) -> Accuracy:
         lam=stats(1, test_set.lam),
         V=stats(2, test_set.V),
     )
+
+
+@dataclass(frozen=True)
+class AccuracyTest(ClosedLoopTest):
+    """Protocol §4.1: :func:`accuracy` on the test set."""
+
+    name = "accuracy"
+    protocol = True
+
+    def run(self, bench: Bench, earlier: Mapping[str, Outcome]) -> Accuracy:
+        return accuracy(bench.controller, bench.sets.test)

@@ -9,12 +9,18 @@ controller.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from matplotlib.figure import Figure
 
-from src.evaluation.simulate import Simulation
+from src.data.dataset import MonteCarloSet
+from src.evaluation.base import Bench, ClosedLoopTest, Outcome
+from src.evaluation.pictures import final_norm_figure, trajectory_figure
+from src.simulation.closed_loop import ClosedLoop
+from src.simulation.simulate import Simulation, simulate
 
 #: The worst-case final norm below which a controller counts as stable (protocol §4.3).
 STABILITY_THRESHOLD = 1e-3
@@ -78,3 +84,73 @@ def monte_carlo_optimality(
     if not stable:
         return MonteCarloOptimality(percent, np.nan, np.nan)
     return MonteCarloOptimality(percent, float(np.mean(percent)), float(np.median(percent)))
+
+
+@dataclass
+class MonteCarlo(Outcome):
+    """The Monte Carlo set's closed-loop simulation and both verdicts on it."""
+
+    monte_carlo: MonteCarloSet
+    simulation: Simulation
+    stability: MonteCarloStability
+    optimality: MonteCarloOptimality
+
+    def metrics(self) -> dict[str, float]:
+        mc, opt = self.stability, self.optimality
+        return {
+            "worst_final_norm": mc.worst_final_norm,
+            "n_failed": float(mc.n_failed),
+            "fraction_failed": mc.fraction_failed,
+            "n_diverged": float(mc.n_diverged),
+            "mc_stable": float(mc.stable),
+            "mean_percent_extra_cost": opt.mean,
+            "median_percent_extra_cost": opt.median,
+        }
+
+    def record(self) -> dict[str, Any]:
+        """Every initial condition's ending, final norm, time, cost and extra cost."""
+        sim = self.simulation
+        return {
+            "monte_carlo": {
+                "x0": self.monte_carlo.x0,
+                "status": sim.status.tolist(),
+                "final_norm": sim.final_norm,
+                "t_final": sim.t_final,
+                "cost": sim.cost,
+                "V0": self.monte_carlo.V0,
+                "percent_extra_cost": self.optimality.percent_extra_cost,
+            }
+        }
+
+    def pictures(self, bench: Bench, title: str) -> dict[str, Figure]:
+        """``monte_carlo_final_norms.png`` and ``worst_trajectory.png`` (the initial
+        condition with the largest final norm, simulated again)."""
+        sim, index = self.simulation, worst_index(self.simulation.final_norm)
+        return {
+            "monte_carlo_final_norms.png": final_norm_figure(
+                sim.final_norm, sim.status, self.stability.threshold, title
+            ),
+            "worst_trajectory.png": trajectory_figure(
+                bench.problem,
+                bench.controller,
+                self.monte_carlo.x0[index],
+                f"Monte Carlo IC {index}",
+                bench.simulation,
+                title,
+            ),
+        }
+
+
+@dataclass(frozen=True)
+class MonteCarloTest(ClosedLoopTest):
+    """Protocol §4.3–4.4: the closed loop from every Monte Carlo initial condition
+    (:func:`~src.simulation.simulate.simulate`), judged for stability and optimality."""
+
+    name = "monte_carlo"
+    protocol = True
+
+    def run(self, bench: Bench, earlier: Mapping[str, Outcome]) -> MonteCarlo:
+        mc, loop = bench.sets.monte_carlo, ClosedLoop.feedback(bench.problem, bench.controller)
+        sim = simulate(loop, mc.x0, bench.simulation, bench.record)
+        stability = monte_carlo_stability(sim)
+        return MonteCarlo(mc, sim, stability, monte_carlo_optimality(sim, mc.V0, stability.stable))

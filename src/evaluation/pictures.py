@@ -1,5 +1,5 @@
-"""Pictures of one trial's evaluation (protocol §4): the closed-loop spectrum at the
-equilibrium, the Monte Carlo final norms, the worst Monte Carlo trajectory (Fig. 1's kind) and
+"""Pictures of a trial (protocol §4), drawn by the tests' outcomes: the closed-loop spectrum
+at the equilibrium, the Monte Carlo final norms, a closed-loop trajectory (Fig. 1's kind), and
 the training loss.
 
 Built on :class:`matplotlib.figure.Figure` directly (no pyplot state), so they can be drawn in
@@ -13,13 +13,10 @@ from collections.abc import Callable, Sequence
 import numpy as np
 from matplotlib.figure import Figure
 
-from src.data.dataset import MonteCarloSet
-from src.evaluation.closed_loop import ClosedLoop
-from src.evaluation.monte_carlo import STABILITY_THRESHOLD, worst_index
-from src.evaluation.simulate import Simulation, SimulationSettings, simulate
-from src.evaluation.suite import EvaluationReport
-from src.models import Controller
+from src.models.base import Controller
 from src.problems.base import OptimalControlProblem
+from src.simulation.closed_loop import ClosedLoop
+from src.simulation.simulate import Simulation, SimulationSettings, simulate
 
 #: Points drawn per integrator step of a replayed trajectory (resolved in time, not in
 #: step-long blocks).
@@ -120,10 +117,7 @@ def spectrum_figure(
 
 
 def final_norm_figure(
-    final_norm: Sequence[float],
-    status: Sequence[str],
-    threshold: float = STABILITY_THRESHOLD,
-    title: str = "",
+    final_norm: Sequence[float], status: Sequence[str], threshold: float, title: str = ""
 ) -> Figure:
     """The final norm ``‖x(t_f) - x_f‖`` of each Monte Carlo initial condition (protocol §4.3),
     one marker per IC, coloured by how its simulation ended, with the threshold line."""
@@ -156,20 +150,19 @@ def loss_figure(history: Sequence[float], title: str = "") -> Figure:
     return fig
 
 
-def worst_trajectory_figure(
+def trajectory_figure(
     problem: OptimalControlProblem,
     controller: Controller,
-    monte_carlo: MonteCarloSet,
-    simulation: Simulation,
+    x0: np.ndarray,
+    heading: str,
     settings: SimulationSettings | None = None,
     title: str = "",
 ) -> Figure:
-    """The closed loop from the Monte Carlo initial condition with the largest final norm,
-    simulated again with its trajectory recorded (Fig. 1's picture for one model)."""
-    index = worst_index(simulation.final_norm)
-    replay = replay_trajectory(problem, controller, monte_carlo.x0[index], settings)
+    """The closed loop from ``x0`` simulated again with its trajectory recorded (Fig. 1's
+    picture for one model), headed ``heading``, its ending and final norm."""
+    replay = replay_trajectory(problem, controller, x0, settings)
     trajectory = replay.trajectories[0]
-    heading = f"Monte Carlo IC {index}: {replay.status[0]}, final norm {replay.final_norm[0]:.2e}"
+    heading = f"{heading}: {replay.status[0]}, final norm {replay.final_norm[0]:.2e}"
     return closed_loop_figure(
         trajectory.t,
         trajectory.x,
@@ -178,29 +171,3 @@ def worst_trajectory_figure(
         f"{title}: {heading}" if title else heading,
         problem.state_names,
     )
-
-
-def trial_figures(
-    problem: OptimalControlProblem,
-    controller: Controller,
-    report: EvaluationReport,
-    monte_carlo: MonteCarloSet,
-    loss_history: Sequence[float],
-    reference_eigenvalues: np.ndarray | None = None,
-    settings: SimulationSettings | None = None,
-    title: str = "",
-) -> dict[str, Figure]:
-    """A trial's pictures by file name: ``spectrum.png``, ``monte_carlo_final_norms.png``,
-    ``worst_trajectory.png`` and (a trained model) ``training_loss.png``."""
-    figures = {
-        "spectrum.png": spectrum_figure(report.linear.eigenvalues, reference_eigenvalues, title),
-        "monte_carlo_final_norms.png": final_norm_figure(
-            report.simulation.final_norm, report.simulation.status, title=title
-        ),
-        "worst_trajectory.png": worst_trajectory_figure(
-            problem, controller, monte_carlo, report.simulation, settings, title
-        ),
-    }
-    if len(loss_history):
-        figures["training_loss.png"] = loss_figure(loss_history, title)
-    return figures

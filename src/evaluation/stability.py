@@ -13,17 +13,23 @@ controller), is not part of the verdict.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import scipy.optimize
+from matplotlib.figure import Figure
 
-from src.evaluation.closed_loop import ClosedLoop, FeedbackController
+from src.control import solve_lqr
+from src.evaluation.base import Bench, ClosedLoopTest, Outcome
+from src.evaluation.pictures import spectrum_figure
 from src.problems.base import OptimalControlProblem
+from src.simulation.closed_loop import ClosedLoop, FeedbackController
 
 
 @dataclass
-class LinearStability:
+class LinearStability(Outcome):
     """The closed-loop equilibrium and the spectrum of the closed-loop Jacobian there.
 
     ``converged`` is false when the root search failed (then ``stable`` is false too, and
@@ -39,6 +45,25 @@ class LinearStability:
     max_real: float
     stable: bool
     message: str
+
+    def metrics(self) -> dict[str, float]:
+        return {
+            "equilibrium_distance": self.distance,
+            "equilibrium_residual": self.residual,
+            "equilibrium_converged": float(self.converged),
+            "max_real_eigenvalue": self.max_real,
+            "locally_stable": float(self.stable),
+        }
+
+    def record(self) -> dict[str, Any]:
+        """The spectrum, as ``[re, im]`` pairs."""
+        values = np.asarray(self.eigenvalues, dtype=complex)
+        return {"eigenvalues": [[float(v.real), float(v.imag)] for v in values]}
+
+    def pictures(self, bench: Bench, title: str) -> dict[str, Figure]:
+        """``spectrum.png``: beside LQR's closed-loop spectrum ``A - BK``."""
+        reference = np.linalg.eigvals(solve_lqr(bench.problem).closed_loop_matrix)
+        return {"spectrum.png": spectrum_figure(self.eigenvalues, reference, title)}
 
 
 def linear_stability(
@@ -102,3 +127,14 @@ def linear_stability(
         stable=bool(converged and max_real < 0.0),
         message=message,
     )
+
+
+@dataclass(frozen=True)
+class LinearStabilityTest(ClosedLoopTest):
+    """Protocol §4.2: :func:`linear_stability` at the closed-loop equilibrium."""
+
+    name = "linear_stability"
+    protocol = True
+
+    def run(self, bench: Bench, earlier: Mapping[str, Outcome]) -> LinearStability:
+        return linear_stability(bench.problem, bench.controller)

@@ -1,36 +1,33 @@
-"""All four closed-loop tests of protocol §4 on one controller, timed, as one report; with
-``EvaluationSpec.robustness``, the robustness margins of :mod:`src.evaluation.robustness` too."""
+"""A trial's evaluation: its sets, its simulation and the closed-loop tests it runs
+(:class:`EvaluationSpec`), run on one controller as one timed report (:func:`evaluate`)."""
 
 from __future__ import annotations
 
+import dataclasses
 import time
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
-from typing import ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
-from src.data.dataset import MonteCarloSet
-from src.evaluation.accuracy import Accuracy, accuracy
-from src.evaluation.closed_loop import ClosedLoop
-from src.evaluation.monte_carlo import (
-    MonteCarloOptimality,
-    MonteCarloStability,
-    monte_carlo_optimality,
-    monte_carlo_stability,
-)
-from src.evaluation.robustness import Margins, RobustnessSettings, robustness_margins
-from src.evaluation.simulate import Simulation, SimulationSettings, simulate
-from src.evaluation.stability import LinearStability, linear_stability
+from src.evaluation.base import Bench, ClosedLoopTest, EvaluationSets, Outcome
+from src.evaluation.registry import TESTS, closed_loop_test, in_order, protocol_tests
 from src.models.base import Controller
 from src.problems.base import OptimalControlProblem
-from src.settings import check_fields, require
+from src.settings import check_fields, require, setting_error, settings_from_dict
+from src.simulation.simulate import SimulationSettings
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 
 @dataclass(frozen=True)
 class EvaluationSpec:
     """The evaluation sets (protocol §2, §4): a test set of ``test_ntraj`` trajectories and
     the Monte Carlo set of ``mc_count`` initial conditions at ``‖x0 - x_f‖ = mc_radius``;
-    ``robustness``: the margins' search (``None``, the paper's protocol: no margins)."""
+    the closed-loop ``simulation``; ``tests``: the tests run beyond the protocol's, by name
+    (none in the paper's protocol)."""
 
     config_path: ClassVar[str] = "eval"
 
@@ -40,7 +37,7 @@ class EvaluationSpec:
     mc_radius: float = 1.2
     mc_seed: int = 0
     simulation: SimulationSettings = field(default_factory=SimulationSettings)
-    robustness: RobustnessSettings | None = None
+    tests: Mapping[str, ClosedLoopTest] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -51,75 +48,101 @@ class EvaluationSpec:
         require(self.mc_seed >= 0, self, "mc_seed", "must be non-negative")
         if not isinstance(self.simulation, SimulationSettings):
             raise TypeError("EvaluationSpec.simulation must be SimulationSettings")
-        if not isinstance(self.robustness, RobustnessSettings | None):
-            raise TypeError("EvaluationSpec.robustness must be RobustnessSettings or None")
+        if not isinstance(self.tests, Mapping):
+            raise setting_error("eval.tests", "must map test names to their settings")
+        for name, test in self.tests.items():
+            kind = closed_loop_test(name)
+            if kind.protocol:
+                raise setting_error(f"eval.{name}", "a protocol test runs on every trial")
+            if type(test) is not kind:
+                raise setting_error(f"eval.{name}", f"must be {kind.__name__}, got {test!r}")
+        ordered = {test.name: test for test in in_order(list(self.tests.values()))}
+        object.__setattr__(self, "tests", ordered)
+
+    @classmethod
+    def from_config(cls, params: Mapping[str, Any]) -> EvaluationSpec:
+        """The evaluation of the ``eval`` group's plain settings: each test by its name
+        (``eval.robustness: {…}``; ``null``: not run), every setting checked."""
+        if not isinstance(params, Mapping):
+            raise setting_error("eval", f"must be a group of settings, got {params!r}")
+        params = dict(params)
+        simulation = settings_from_dict(SimulationSettings, params.pop("simulation", {}))
+        tests = {}
+        for name in [name for name in params if name in TESTS]:
+            test = params.pop(name)
+            if test is not None:
+                tests[name] = settings_from_dict(TESTS[name], test)
+        return settings_from_dict(cls, {**params, "simulation": simulation, "tests": tests})
+
+    def closed_loop_tests(self) -> list[ClosedLoopTest]:
+        """The protocol's tests, then :attr:`tests`, in the registry's order."""
+        return in_order([*protocol_tests(), *self.tests.values()])
+
+    def identity(self) -> dict[str, Any]:
+        """The settings, as :meth:`from_config` reads them: a test absent from
+        :attr:`tests` is absent here too (the protocol's tests are the key's version)."""
+        settings = {
+            f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name != "tests"
+        }
+        return {
+            **{k: dataclasses.asdict(v) if k == "simulation" else v for k, v in settings.items()},
+            **{name: dataclasses.asdict(test) for name, test in self.tests.items()},
+        }
 
 
 @dataclass
 class EvaluationReport:
-    """What the paper measures on a controller (`sec: numerical results`)."""
+    """What the tests measured on one controller (the ``bench``), by test name, with each
+    test's seconds."""
 
-    accuracy: Accuracy
-    linear: LinearStability
-    simulation: Simulation
-    stability: MonteCarloStability
-    optimality: MonteCarloOptimality
+    bench: Bench
+    outcomes: dict[str, Outcome]
     seconds: dict[str, float] = field(default_factory=dict)
-    margins: Margins | None = None
+
+    def __getitem__(self, name: str) -> Any:
+        return self.outcomes[name]
 
     def metrics(self) -> dict[str, float]:
-        """Flat scalar metrics, named for logging (NaN where a test does not apply)."""
-        lin, mc, opt = self.linear, self.stability, self.optimality
-        return {
-            **self.accuracy.to_dict(),
-            "equilibrium_distance": lin.distance,
-            "equilibrium_residual": lin.residual,
-            "equilibrium_converged": float(lin.converged),
-            "max_real_eigenvalue": lin.max_real,
-            "locally_stable": float(lin.stable),
-            "worst_final_norm": mc.worst_final_norm,
-            "n_failed": float(mc.n_failed),
-            "fraction_failed": mc.fraction_failed,
-            "n_diverged": float(mc.n_diverged),
-            "mc_stable": float(mc.stable),
-            "mean_percent_extra_cost": opt.mean,
-            "median_percent_extra_cost": opt.median,
-            **(self.margins.metrics() if self.margins is not None else {}),
-            **{f"seconds_{name}": value for name, value in self.seconds.items()},
-        }
+        """Every test's metrics, then ``seconds_<test>`` and ``seconds_total``."""
+        out: dict[str, float] = {}
+        for outcome in self.outcomes.values():
+            out.update(outcome.metrics())
+        return {**out, **{f"seconds_{name}": value for name, value in self.seconds.items()}}
+
+    def record(self) -> dict[str, Any]:
+        """Every test's sections of the trial's record."""
+        out: dict[str, Any] = {}
+        for outcome in self.outcomes.values():
+            out.update(outcome.record())
+        return out
+
+    def pictures(self, title: str = "") -> dict[str, Figure]:
+        """Every test's pictures, by file name."""
+        out: dict[str, Figure] = {}
+        for outcome in self.outcomes.values():
+            out.update(outcome.pictures(self.bench, title))
+        return out
 
 
 def evaluate(
     problem: OptimalControlProblem,
     controller: Controller,
-    test_set,
-    monte_carlo: MonteCarloSet,
-    settings: SimulationSettings | None = None,
+    sets: EvaluationSets,
+    simulation: SimulationSettings | None = None,
+    tests: Iterable[ClosedLoopTest] | None = None,
     record: bool = False,
-    robustness: RobustnessSettings | None = None,
 ) -> EvaluationReport:
-    """Test accuracy, linear stability, Monte Carlo stability and optimality of ``controller``,
-    and its robustness margins from the Monte Carlo set where ``robustness`` is given.
-
-    ``record`` keeps the Monte Carlo trajectories (for plots).
-    """
+    """Run ``tests`` (default: the protocol's) on ``controller``, each after those it reads;
+    ``record`` keeps the simulated trajectories (for plots)."""
+    bench = Bench(problem, controller, sets, simulation or SimulationSettings(), record)
+    outcomes: dict[str, Outcome] = {}
     seconds: dict[str, float] = {}
-    start = time.perf_counter()
-    acc = accuracy(controller, test_set)
-    seconds["accuracy"] = time.perf_counter() - start
-    start = time.perf_counter()
-    lin = linear_stability(problem, controller)
-    seconds["linear_stability"] = time.perf_counter() - start
-    start = time.perf_counter()
-    sim = simulate(ClosedLoop.feedback(problem, controller), monte_carlo.x0, settings, record)
-    seconds["monte_carlo"] = time.perf_counter() - start
-    stab = monte_carlo_stability(sim)
-    opt = monte_carlo_optimality(sim, monte_carlo.V0, stab.stable)
-    margins = None
-    if robustness is not None:
-        margins = robustness_margins(
-            problem, controller, monte_carlo.x0, robustness, settings, linear=lin
-        )
-        seconds["robustness"] = margins.seconds
+    for test in protocol_tests() if tests is None else tests:
+        missing = [name for name in test.after if name not in outcomes]
+        if missing:
+            raise ValueError(f"{test.name} reads {', '.join(missing)}, which has not run")
+        start = time.perf_counter()
+        outcomes[test.name] = test.run(bench, outcomes)
+        seconds[test.name] = time.perf_counter() - start
     seconds["total"] = float(np.sum(list(seconds.values())))
-    return EvaluationReport(acc, lin, sim, stab, opt, seconds, margins)
+    return EvaluationReport(bench, outcomes, seconds)

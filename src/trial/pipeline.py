@@ -18,15 +18,13 @@ from typing import Any
 import numpy as np
 
 from src.control import solve_lqr
-from src.control.lqr import LQR
 from src.data.cache import fetch
 from src.data.dataset import Dataset, DatasetSpec, MonteCarloSet, digest_arrays
-from src.evaluation import EvaluationReport, evaluate
-from src.evaluation.pictures import trial_figures
+from src.evaluation import EvaluationReport, EvaluationSets, evaluate
+from src.evaluation.pictures import loss_figure
 from src.files import file_sha256
 from src.models import Controller
 from src.problems import problem_from_config
-from src.problems.base import OptimalControlProblem
 from src.provenance import code_version, environment
 from src.runtime import limited_threads
 from src.tracking import TrackedRun, Tracker, run_metrics
@@ -181,13 +179,14 @@ def _execute(spec: TrialSpec, run: TrackedRun, runtime: TrialRuntime) -> dict[st
         spec, problem, lqr, train_set, runtime.models_dir, runtime.progress
     )
     run.log_tags({"model_reused": reused})
-    report = evaluate(problem, model, test_set, mc_set, ev.simulation, robustness=ev.robustness)
+    eval_sets = EvaluationSets(test_set, mc_set)
+    report = evaluate(problem, model, eval_sets, ev.simulation, ev.closed_loop_tests())
     history = training.pop("loss_history")
     run.log_metric_history("train_loss", history)
     run.log_artifact(model_path, "model")
     trained_history = history if training.get("iterations") else []  # LQR is not trained
     seconds_pictures, seconds_controller = _log_pictures_and_controller(
-        run, spec, problem, lqr, model, report, mc_set, trained_history, test_set
+        run, spec, model, report, trained_history
     )
     metrics = {
         **{f"train_{k}": float(v) for k, v in training.items() if _is_number(v)},
@@ -197,7 +196,6 @@ def _execute(spec: TrialSpec, run: TrackedRun, runtime: TrialRuntime) -> dict[st
         "seconds_controller_export": seconds_controller,
     }
     run.log_metrics(metrics)
-    sim = report.simulation
     result = {
         "name": spec.name,
         "key": spec.key(),
@@ -212,16 +210,7 @@ def _execute(spec: TrialSpec, run: TrackedRun, runtime: TrialRuntime) -> dict[st
         "data": {context: digest_arrays(data.arrays()) for context, (data, _) in sets.items()},
         "metrics": metrics,
         "training": training,
-        "eigenvalues": _complex_pairs(report.linear.eigenvalues),
-        "monte_carlo": {
-            "x0": mc_set.x0,
-            "status": sim.status.tolist(),
-            "final_norm": sim.final_norm,
-            "t_final": sim.t_final,
-            "cost": sim.cost,
-            "V0": mc_set.V0,
-            "percent_extra_cost": report.optimality.percent_extra_cost,
-        },
+        **report.record(),
     }
     run.log_json(result, "result.json")
     return result
@@ -238,41 +227,23 @@ def _log_dataset(run: TrackedRun, context: str, dataset: Dataset, path: Path) ->
 
 
 def _log_pictures_and_controller(
-    run: TrackedRun,
-    spec: TrialSpec,
-    problem: OptimalControlProblem,
-    lqr: LQR,
-    model: Controller,
-    report: EvaluationReport,
-    mc_set: MonteCarloSet,
-    history: list[float],
-    test_set: Dataset,
+    run: TrackedRun, spec: TrialSpec, model: Controller, report: EvaluationReport, history: list
 ) -> tuple[float, float]:
-    """The trial's pictures (``figures/``) and its controller as an MLflow model
-    (``controller/``, :mod:`src.tracking.controller_model`); the seconds each took."""
+    """The trial's pictures (``figures/``: the tests' and the training loss) and its
+    controller as an MLflow model (``controller/``, :mod:`src.tracking.controller_model`);
+    the seconds each took."""
     start = time.perf_counter()
-    figures = trial_figures(
-        problem,
-        model,
-        report,
-        mc_set,
-        history,
-        np.linalg.eigvals(lqr.closed_loop_matrix),
-        spec.evaluation.simulation,
-        spec.name,
-    )
+    figures = report.pictures(spec.name)
+    if len(history):
+        figures["training_loss.png"] = loss_figure(history, spec.name)
     for name, figure in figures.items():
         run.log_figure(figure, f"figures/{name}")
     pictures = time.perf_counter() - start
     with tempfile.TemporaryDirectory() as work:
-        path = save_controller_model(model, Path(work, "controller"), test_set.x[:3])
+        path = save_controller_model(model, Path(work, "controller"), report.bench.sets.test.x[:3])
         run.log_artifacts(path, "controller")
     return pictures, time.perf_counter() - start - pictures
 
 
 def _is_number(value: Any) -> bool:
     return isinstance(value, int | float | np.floating | np.integer) and not isinstance(value, str)
-
-
-def _complex_pairs(values: np.ndarray) -> list[list[float]]:
-    return [[float(v.real), float(v.imag)] for v in np.asarray(values, dtype=complex)]

@@ -28,7 +28,6 @@ from src.data.cache import DatasetCache
 from src.data.dataset import DatasetSpec, MonteCarloSet, digest_arrays, load_npz, save_npz
 from src.evaluation.accuracy import accuracy
 from src.evaluation.monte_carlo import monte_carlo_optimality, monte_carlo_stability
-from src.evaluation.simulate import ClosedLoop, simulate
 from src.evaluation.stability import linear_stability
 from src.files import atomic_write, file_sha256
 from src.models.base import Controller
@@ -37,6 +36,7 @@ from src.problems import problem_from_config
 from src.problems.base import OptimalControlProblem
 from src.provenance import REPOSITORY
 from src.runtime import limited_threads
+from src.simulation.simulate import ClosedLoop, simulate
 from src.tracking.records import read_record
 from src.trial.spec import TrialSpec, spec_from_params
 
@@ -155,7 +155,7 @@ def reevaluate(
             if digest_arrays(test.arrays()) != record.get("data", {}).get("test"):
                 raise ValueError(f"{cache_dir}: its test set is not the one the record names")
             with limited_threads(1):
-                again.update(accuracy(shipped.controller, test).to_dict())
+                again.update(accuracy(shipped.controller, test).metrics())
     metrics = record["metrics"]
     return {k: (float(metrics[k]), float(v)) for k, v in again.items() if k in metrics}
 

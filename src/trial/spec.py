@@ -15,8 +15,6 @@ import numpy as np
 
 from src.data.indirect import IndirectSettings
 from src.data.solver import SolverSettings, solver_settings_from_dict
-from src.evaluation.robustness import RobustnessSettings
-from src.evaluation.simulate import SimulationSettings
 from src.evaluation.suite import EvaluationSpec
 from src.keys import digest
 from src.problems import problem_identity
@@ -75,13 +73,9 @@ class TrialSpec:
         }
 
     def evaluation_identity(self) -> dict[str, Any]:
-        """The evaluation's settings; without robustness margins (the paper's protocol) the
-        ``robustness`` entry is left out, so that the protocol's keys are what they were
-        before margins existed."""
-        evaluation = dataclasses.asdict(self.evaluation)
-        if evaluation["robustness"] is None:
-            del evaluation["robustness"]
-        return evaluation
+        """The evaluation's settings (:meth:`~src.evaluation.suite.EvaluationSpec.identity`:
+        a closed-loop test the trial does not run is not named)."""
+        return self.evaluation.identity()
 
     def identity(self) -> dict[str, Any]:
         """Everything the trial's metrics depend on."""
@@ -104,11 +98,6 @@ def spec_from_params(params: dict[str, Any]) -> TrialSpec:
     """The trial of plain settings named as the config's groups (``problem``, ``arch``,
     ``train``, ``solver``, ``eval``, ``ntraj``, ``seed``: a composed config, or a record's
     ``params``), every setting checked by type and value."""
-    evaluation = dict(params["eval"])
-    simulation = settings_from_dict(SimulationSettings, evaluation.pop("simulation", {}))
-    robustness = evaluation.pop("robustness", None)
-    if robustness is not None:
-        robustness = settings_from_dict(RobustnessSettings, robustness)
     return TrialSpec(
         problem=params["problem"],
         arch=params["arch"],
@@ -116,7 +105,5 @@ def spec_from_params(params: dict[str, Any]) -> TrialSpec:
         seed=params["seed"],
         train=settings_from_dict(TrainSettings, params["train"]),
         solver=solver_settings_from_dict(params["solver"]),
-        evaluation=settings_from_dict(
-            EvaluationSpec, {**evaluation, "simulation": simulation, "robustness": robustness}
-        ),
+        evaluation=EvaluationSpec.from_config(params["eval"]),
     )

@@ -1,4 +1,4 @@
-# The robustness margins of src/evaluation/robustness.py (RobustnessSettings): off in the
+# The robustness margins of src/evaluation/robustness.py (RobustnessTest): off in the
 # paper's protocol (conf/eval/paper.yaml), on in experiment=robustness_<problem>, or in any
 # run with +eval/robustness=margins. A problem's experiment sets what differs for it.
 count: 20             # the Monte Carlo initial conditions the margins are found on

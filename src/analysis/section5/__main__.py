@@ -71,9 +71,7 @@ from src.data.cache import DatasetCache, assemble
 from src.data.dataset import DatasetSpec, save_dataset
 from src.data.generate import SolvedTrajectory
 from src.data.solver import make_solver, solver_settings_from_dict
-from src.evaluation.closed_loop import ClosedLoop
 from src.evaluation.monte_carlo import STABILITY_THRESHOLD
-from src.evaluation.simulate import SimulationSettings, simulate
 from src.files import atomic_write
 from src.keys import digest
 from src.models import ARCHITECTURES
@@ -81,6 +79,8 @@ from src.models.io import MODEL_SUFFIX, load_controller_with_extra
 from src.problems import problem_from_config
 from src.runtime import reuse_freed_memory
 from src.settings import SettingsError, check_known, check_value, setting_error
+from src.simulation.closed_loop import ClosedLoop
+from src.simulation.simulate import SimulationSettings, simulate
 from src.tracking import TrackedRun, Tracker, tracking_from_config
 from src.tracking.records import read_records
 from src.trial.model_store import is_recorded_model

@@ -8,13 +8,13 @@ disturbance ``w`` and holds the result over the interval (zero-order hold),
     u_k = û(y_{k-d}) + w,   ẋ = f(x, g u_k) on [t_k, t_{k+1}),
 
 ``g`` the actuator gain. Between samples the plant is integrated exactly, to the integrator's
-tolerance, by the batched Radau IIA of :mod:`src.evaluation.radau`, restarted at each sample,
+tolerance, by the batched Radau IIA of :mod:`src.simulation.radau`, restarted at each sample,
 every initial condition at once; the held input is part of the integrated state
 (``z = [x, c, g u_k]``, ``ż = [f(x, v), L(x, v), 0]``), so the batch bookkeeping is the
 integrator's own. Before ``t = 0`` the plant rests at ``x0``: the first ``d`` controls come
 from measurements of ``x0``.
 
-The stopping rules are the continuous simulator's (:class:`~src.evaluation.simulate.
+The stopping rules are the continuous simulator's (:class:`~src.simulation.simulate.
 SimulationSettings`), checked at the sampling instants: leaving the ball ``divergence_norm``,
 a steady state ``‖f(x_k, v_k)‖₂ < f_tol`` (for the input about to be applied; never with
 noise, which keeps the loop moving), ``t_final``. The plant may differ from the problem the
@@ -30,12 +30,12 @@ from typing import ClassVar
 
 import numpy as np
 
-from src.evaluation.closed_loop import FeedbackController
-from src.evaluation.events import Status
-from src.evaluation.radau import BatchedRadau
-from src.evaluation.simulate import SimulationSettings, final_norms, initial_states
 from src.problems.base import OptimalControlProblem
 from src.settings import check_fields, require
+from src.simulation.closed_loop import FeedbackController
+from src.simulation.events import Status
+from src.simulation.radau import BatchedRadau
+from src.simulation.simulate import SimulationSettings, final_norms, initial_states
 
 
 @dataclass(frozen=True)
@@ -194,7 +194,7 @@ def simulate_sampled(
     stopped). ``rows``: the numbers of ``x0``'s rows in a larger set, whose noise they get
     (a subset run is then that set's run restricted to them); by default ``0 … len(x0) - 1``.
     ``stop_on_divergence``: once a trajectory has diverged or failed, end the others at that
-    sample as :attr:`~src.evaluation.events.Status.STOPPED` (a verdict that every trajectory
+    sample as :attr:`~src.simulation.events.Status.STOPPED` (a verdict that every trajectory
     converges is decided then).
     """
     loop = loop or SampledLoop()

@@ -18,7 +18,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from src.evaluation.closed_loop import ClosedLoop
+from src.simulation.closed_loop import ClosedLoop
 
 
 class Status(StrEnum):
@@ -33,7 +33,7 @@ class Status(StrEnum):
     #: The integrator broke down (step size underflow, the step limit, a NaN control).
     FAILED = "failed"
     #: Ended with the others once one trajectory of the set diverged or failed (a verdict on
-    #: the whole set is decided then; :func:`~src.evaluation.sampled_data.simulate_sampled`).
+    #: the whole set is decided then; :func:`~src.simulation.sampled_data.simulate_sampled`).
     STOPPED = "stopped"
 
 

@@ -4,12 +4,12 @@ Each trajectory runs until the closed loop reaches a steady state, ``‖f(x, û(
 (default ``1e-5``; the Euclidean norm of the vector field), or ``t = t_final`` (150), or its
 state leaves the ball ``‖x - x_f‖ ≤ divergence_norm`` (default 100, about 80 times the Monte
 Carlo radius; the problem's norm), whichever comes first: the events of
-:mod:`src.evaluation.events`, shared by both simulators. The steady-state time is located
+:mod:`src.simulation.events`, shared by both simulators. The steady-state time is located
 inside the step where it happens (dense output and a root finder), so the final state and the
 accumulated cost do not depend on the integrator's step sizes and two integrators can be
 compared on them.
 
-:func:`simulate` is the batched integrator (:class:`~src.evaluation.radau.BatchedRadau` over all
+:func:`simulate` is the batched integrator (:class:`~src.simulation.radau.BatchedRadau` over all
 initial conditions at once); :func:`simulate_reference` is the validation path, scipy's
 ``solve_ivp`` (Radau, tight tolerances, events) one trajectory at a time. Both return a
 :class:`Simulation` and never raise on an unstable controller: a blow-up is a result.
@@ -24,11 +24,11 @@ from typing import ClassVar
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from src.evaluation.closed_loop import ClosedLoop
-from src.evaluation.events import LeavesBall, Status, SteadyState, ivp_event
-from src.evaluation.radau import BatchedRadau
 from src.problems.base import OptimalControlProblem
 from src.settings import check_fields, require
+from src.simulation.closed_loop import ClosedLoop
+from src.simulation.events import LeavesBall, Status, SteadyState, ivp_event
+from src.simulation.radau import BatchedRadau
 
 
 @dataclass(frozen=True)
