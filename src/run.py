@@ -45,7 +45,7 @@ from src.progress import SweepProgress
 from src.runtime import reuse_freed_memory
 from src.settings import SettingsError, check_known
 from src.tracking import Tracker, check_store, tracking_from_config
-from src.tracking.store import COMMAND_TAG, PARENT_TAG, SOURCE_ENV, SWEEP_TAG
+from src.tracking.tags import COMMAND_TAG, PARENT_TAG, SOURCE_ENV, SWEEP_TAG
 from src.trial import TrialOutcome, TrialRuntime, TrialSpec, run_trial
 from src.trial.spec import spec_from_params
 

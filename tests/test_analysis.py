@@ -36,7 +36,7 @@ from src.analysis.fig1 import (
 from src.settings import SettingsError
 from src.tracking import Tracker, TrackingSettings, results_table
 from src.tracking.records import export_records
-from src.tracking.store import COMMIT_TAG, DIRTY_TAG, EDITED_TAG
+from src.tracking.tags import COMMIT_TAG, DIRTY_TAG, EDITED_TAG
 from src.trial import TrialRuntime, run_trial
 
 ARCHS, SIZES, SEEDS = ("v_nn", "u_qrnet"), (8, 16), (0, 1, 2, 3)

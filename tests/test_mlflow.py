@@ -20,7 +20,7 @@ from src.progress import SweepProgress, format_seconds, progress_line
 from src.run import sweep_id
 from src.tracking import Tracker, TrackingSettings
 from src.tracking.controller_model import save_controller_model
-from src.tracking.store import EXPERIMENT_KIND, EXPERIMENT_KIND_TAG, KIND_TAG
+from src.tracking.tags import EXPERIMENT_KIND, EXPERIMENT_KIND_TAG, KIND_TAG
 from src.trial import TrialRuntime, run_trial
 
 ARCHS = ("v_nn", "qrnet", "sqrnet", "lambda_nn", "lambda_qrnet", "u_nn", "u_qrnet", "lqr")

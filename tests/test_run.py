@@ -22,7 +22,7 @@ from src.control import solve_lqr
 from src.problems import make_problem
 from src.run import runtime_from_config, spec_from_config
 from src.tracking import Tracker, TrackingSettings, tracking_from_config
-from src.tracking.store import ERROR_TAG, PROCESS_TAG, TRIAL_KEY_TAG, this_process
+from src.tracking.tags import ERROR_TAG, PROCESS_TAG, TRIAL_KEY_TAG, this_process
 from src.trial import TrialRuntime, TrialSpec, run_trial
 
 CONF = str(Path(__file__).resolve().parents[1] / "conf")

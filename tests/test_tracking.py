@@ -9,7 +9,7 @@ import pytest
 from mlflow.entities import RunStatus
 
 from src.tracking import Tracker, TrackingSettings, results_table, run_metrics
-from src.tracking.store import PROCESS_TAG, TRIAL_KEY_TAG, process_gone, this_process
+from src.tracking.tags import PROCESS_TAG, TRIAL_KEY_TAG, process_gone, this_process
 
 FINISHED, KILLED = (RunStatus.to_string(s) for s in (RunStatus.FINISHED, RunStatus.KILLED))
 

@@ -68,7 +68,7 @@ from src.settings import SettingsError, check_known, setting_error, settings_fro
 from src.simulation.events import Status
 from src.tracking import Tracker, TrackingSettings, flatten, tracking_from_config
 from src.tracking.results import trials_table
-from src.tracking.store import COMMAND_TAG, KIND_TAG
+from src.tracking.tags import COMMAND_TAG, KIND_TAG
 
 log = logging.getLogger("src.analysis")
 

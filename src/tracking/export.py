@@ -18,8 +18,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--out", required=True, help="the records folder")
     args = parser.parse_args(argv)
     from src.config import check_folder, exit_invalid
+    from src.tracking.location import TrackingSettings
     from src.tracking.records import export_records
-    from src.tracking.store import Tracker, TrackingSettings
+    from src.tracking.store import Tracker
 
     try:
         out = check_folder("--out", args.out)

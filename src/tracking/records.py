@@ -130,7 +130,7 @@ def read_records(directory: str | Path) -> list[dict[str, Any]]:
 
 def run_code_version(tags: Mapping[str, str]) -> dict[str, Any]:
     """The code version (:func:`src.provenance.code_version`) a run's tags record."""
-    from src.tracking.store import COMMIT_TAG, DIRTY_TAG, EDITED_TAG
+    from src.tracking.tags import COMMIT_TAG, DIRTY_TAG, EDITED_TAG
 
     dirty = tags.get(DIRTY_TAG)
     edited = tags.get(EDITED_TAG)
@@ -148,7 +148,7 @@ def export_records(tracker: Any, directory: str | Path) -> list[Path]:
 
     from mlflow.entities import RunStatus
 
-    from src.tracking.store import TRIAL_KEY_TAG
+    from src.tracking.tags import TRIAL_KEY_TAG
 
     written, seen = [], set()
     for run in tracker.runs(status=RunStatus.to_string(RunStatus.FINISHED)):  # newest first

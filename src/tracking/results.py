@@ -11,8 +11,10 @@ import pandas as pd
 from mlflow.entities import RunStatus
 
 from src.provenance import code_state
+from src.tracking.location import TrackingSettings
 from src.tracking.records import read_records, run_code_version
-from src.tracking.store import TRIAL_KEY_TAG, Tracker, TrackingSettings, flatten, run_metrics
+from src.tracking.store import Tracker, flatten, run_metrics
+from src.tracking.tags import TRIAL_KEY_TAG
 
 #: Params read into typed columns of a results table (the rest stay in the record or run).
 PARAM_COLUMNS = {

@@ -10,127 +10,43 @@ with the error, never dropped.
 from __future__ import annotations
 
 import contextlib
-import getpass
 import json
 import logging
 import math
-import os
-import socket
-import sqlite3
 import sys
 import time
 import traceback
 from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import Any
 from urllib.parse import urlparse
-
-os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
-# a sweep worker's log is read line by line: no progress bars of artifact transfers
-os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")
 
 from mlflow import MlflowClient
 from mlflow.entities import Dataset, DatasetInput, InputTag, Metric, Param, Run, RunStatus, RunTag
 from mlflow.exceptions import MlflowException
 from mlflow.utils.mlflow_tags import (
     MLFLOW_DATASET_CONTEXT,
-    MLFLOW_GIT_COMMIT,
-    MLFLOW_PARENT_RUN_ID,
-    MLFLOW_SOURCE_NAME,
-    MLFLOW_SOURCE_TYPE,
-    MLFLOW_USER,
 )
 
 from src.files import exclusive_lock
-from src.provenance import code_version
-from src.settings import check_fields, setting_error, settings_from_dict
+from src.settings import setting_error
+from src.tracking.location import TrackingSettings, check_store
+from src.tracking.tags import (
+    ERROR_TAG,
+    EXPERIMENT_KIND,
+    EXPERIMENT_KIND_TAG,
+    KIND_TAG,
+    PROCESS_TAG,
+    SWEEP_TAG,
+    TRIAL_KEY_TAG,
+    process_gone,
+    run_tags,
+)
 
 log = logging.getLogger(__name__)
 
-#: The tag holding a run's trial key.
-TRIAL_KEY_TAG = "qrlab.trial_key"
-#: The tag holding the error of a failed run.
-ERROR_TAG = "qrlab.error"
-#: MLflow's tag of the commit the run's code is at (the UI's version column).
-COMMIT_TAG = MLFLOW_GIT_COMMIT
-#: MLflow's tag of a child run's parent (the UI nests children under it).
-PARENT_TAG = MLFLOW_PARENT_RUN_ID
-#: What a run is: ``trial`` (one trained and tested model), ``sweep`` (a multirun, the
-#: parent of its trials) or ``analysis`` (tables, figures and claims over trials).
-KIND_TAG = "qrlab.kind"
-#: The tag of a sweep's id (on the sweep's run and on each of its trials).
-SWEEP_TAG = "qrlab.sweep_id"
-#: The command line that started a sweep or an analysis.
-COMMAND_TAG = "qrlab.command"
-#: The experiment tag by which MLflow's UI (3.x) shows an experiment as a model-training
-#: one (its runs) rather than as a GenAI one (its traces).
-EXPERIMENT_KIND_TAG = "mlflow.experimentKind"
-EXPERIMENT_KIND = "custom_model_development"
-#: Whether the checkout had uncommitted changes (``True``/``False``; absent outside git).
-DIRTY_TAG = "qrlab.git_dirty"
-#: The paths it had changed (:func:`src.provenance.code_version`), one per line.
-EDITED_TAG = "qrlab.git_edited"
-#: Where a run's process lives: ``<host>:<pid>:<start>`` (its start time in clock ticks since
-#: boot, so that a reused pid is told apart).
-PROCESS_TAG = "qrlab.process"
 _PARAM_VALUE_LIMIT = 6000  # MLflow's limit on a param's string value
-#: URI schemes MLflow has tracking stores for.
-_SCHEMES = ("sqlite", "file", "http", "https", "postgresql", "mysql", "mssql", "databricks")
-
-
-def tracking_from_config(cfg: Any) -> TrackingSettings:
-    """The Hydra ``tracking`` group of ``cfg``, relative paths taken from where the command
-    was run."""
-    from hydra.utils import to_absolute_path
-    from omegaconf import OmegaConf
-
-    params = OmegaConf.to_container(cfg.tracking, resolve=True)
-    return TrackingSettings.from_dict(params, to_absolute_path("."))
-
-
-@dataclass(frozen=True)
-class TrackingSettings:
-    """Where runs go: ``uri`` (e.g. ``sqlite:///mlflow.db``), the experiment name, and the
-    artifact root of a new experiment (``None``: MLflow's default)."""
-
-    config_path: ClassVar[str] = "tracking"
-
-    uri: str
-    experiment: str = "qrlab"
-    artifact_location: str | None = None
-
-    def __post_init__(self) -> None:
-        check_fields(self)
-        scheme = urlparse(self.uri).scheme
-        if scheme and scheme not in _SCHEMES and "+" not in scheme:
-            raise setting_error(
-                "tracking.uri",
-                f"no MLflow tracking store for scheme {scheme!r} in {self.uri!r} "
-                f"(known: {', '.join(_SCHEMES)})",
-            )
-        if not self.experiment.strip():
-            raise setting_error("tracking.experiment", "must be a non-empty name")
-
-    @property
-    def sqlite_path(self) -> Path | None:
-        """The database file of a ``sqlite:///`` store, else ``None``."""
-        prefix = "sqlite:///"
-        return Path(self.uri[len(prefix) :]) if self.uri.startswith(prefix) else None
-
-    @classmethod
-    def from_dict(cls, params: Mapping[str, Any], base_dir: str | Path) -> TrackingSettings:
-        """From a config mapping (the Hydra ``tracking`` group), a relative SQLite file and
-        artifact folder taken relative to ``base_dir`` (where the command was run)."""
-        settings = settings_from_dict(cls, params, "tracking")
-        uri, artifacts = settings.uri, settings.artifact_location
-        prefix = "sqlite:///"
-        if uri.startswith(prefix) and not uri[len(prefix) :].startswith("/"):
-            uri = prefix + str(Path(base_dir, uri[len(prefix) :]).resolve())
-        if artifacts and "://" not in artifacts:
-            artifacts = Path(base_dir, artifacts).resolve().as_uri()
-        return cls(uri, settings.experiment, artifacts)
 
 
 def flatten(mapping: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
@@ -253,38 +169,6 @@ def metric_value(value: float) -> float:
 def run_metrics(run: Run) -> dict[str, float]:
     """The metrics of ``run``, infinities restored (:func:`metric_value`)."""
     return {k: metric_value(v) for k, v in run.data.metrics.items()}
-
-
-def _process_start(pid: int) -> str:
-    """The start time of process ``pid`` in clock ticks since boot (Linux), or ``""``."""
-    try:
-        stat = Path(f"/proc/{pid}/stat").read_text()
-    except OSError:
-        return ""
-    return stat.rsplit(")", 1)[1].split()[19]
-
-
-def this_process() -> str:
-    """``<host>:<pid>:<start>`` of this process (the value of :data:`PROCESS_TAG`)."""
-    return f"{socket.gethostname()}:{os.getpid()}:{_process_start(os.getpid())}"
-
-
-def process_gone(process: str) -> bool:
-    """Whether the process a :data:`PROCESS_TAG` names has ended: only decidable on its own
-    host; a process elsewhere counts as alive. A run without the tag predates it: gone."""
-    if not process:
-        return True
-    host, _, rest = process.partition(":")
-    pid, _, start = rest.partition(":")
-    if host != socket.gethostname() or not pid.isdigit():
-        return False
-    try:
-        os.kill(int(pid), 0)
-    except ProcessLookupError:
-        return True
-    except PermissionError:
-        return False
-    return bool(start) and _process_start(int(pid)) != start  # the pid was reused
 
 
 class Tracker:
@@ -469,82 +353,3 @@ class Tracker:
         """End ``run``: ``FAILED`` or ``FINISHED``."""
         status = RunStatus.FAILED if failed else RunStatus.FINISHED
         self.client.set_terminated(run.run_id, RunStatus.to_string(status))
-
-
-def run_tags(own: Mapping[str, Any], extra: Mapping[str, Any]) -> dict[str, str]:
-    """A new run's tags as strings: ``own`` (what the run is), this process
-    (:data:`PROCESS_TAG`), :func:`standard_tags`, then the caller's ``extra``."""
-    tags = {**own, PROCESS_TAG: this_process(), **standard_tags(), **extra}
-    return {k: str(v) for k, v in tags.items()}
-
-
-def standard_tags() -> dict[str, str]:
-    """MLflow's own tags of a run that fill the UI's columns: the source (``mlflow.source.*``),
-    the user and, in a git checkout, the commit (:func:`src.provenance.code_version`) with
-    whether it had uncommitted changes."""
-    code = code_version()
-    tags = {
-        MLFLOW_SOURCE_NAME: source_name(),
-        MLFLOW_SOURCE_TYPE: "LOCAL",
-        MLFLOW_USER: getpass.getuser(),
-    }
-    if code["commit"]:
-        tags.update({COMMIT_TAG: code["commit"], DIRTY_TAG: str(code["dirty"])})
-        if code["edited"]:
-            tags[EDITED_TAG] = "\n".join(code["edited"])
-    return tags
-
-
-def source_name() -> str:
-    """The entry point of this process as a command (``python -m src.run``), from the
-    module ``python -m`` ran, else the script; a worker process of a launcher reads its
-    parent's from ``QRLAB_SOURCE`` (set by :func:`src.run.main`)."""
-    if os.environ.get(SOURCE_ENV):
-        return os.environ[SOURCE_ENV]
-    main = sys.modules.get("__main__")
-    spec = getattr(main, "__spec__", None)
-    if spec is not None and spec.name:
-        return f"python -m {spec.name.removesuffix('.__main__')}"
-    return Path(sys.argv[0]).name if sys.argv and sys.argv[0] else "python"
-
-
-#: The environment variable that hands a launcher's entry point to its workers.
-SOURCE_ENV = "QRLAB_SOURCE"
-
-
-def check_store(settings: TrackingSettings, create: bool = True) -> None:
-    """Refuse an SQLite store that exists but is empty or unreadable, or (``create`` off) one
-    that does not exist; a message naming ``tracking.uri`` says which and what to do. Other
-    stores are checked when first used."""
-    path = settings.sqlite_path
-    if path is None:
-        return
-    if not path.exists():
-        if not create:
-            raise setting_error("tracking.uri", f"no MLflow store at {path}")
-        if path.parent.exists() and not path.parent.is_dir():
-            raise setting_error("tracking.uri", f"{path.parent} is a file, not a folder")
-        return
-    if not path.is_file():
-        raise setting_error("tracking.uri", f"{path} is not a file")
-    if path.stat().st_size == 0:
-        raise setting_error(
-            "tracking.uri",
-            f"the MLflow store {path} exists but is empty (0 bytes): refusing to start a new "
-            "store over it (restore it, or delete it to start afresh)",
-        )
-    try:
-        with contextlib.closing(
-            sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro", uri=True)
-        ) as db:
-            (verdict,) = db.execute("PRAGMA quick_check").fetchone()
-            tables = {row[0] for row in db.execute("SELECT name FROM sqlite_master")}
-    except sqlite3.Error as exc:
-        verdict, tables = str(exc), set()
-    if verdict != "ok" or "experiments" not in tables:
-        reason = verdict if verdict != "ok" else "it holds no MLflow tables"
-        raise setting_error(
-            "tracking.uri",
-            f"the MLflow store {path} is unreadable ({reason}): refusing to use it "
-            "(restore it, or delete it to start afresh)",
-        )

@@ -30,7 +30,7 @@ from src.runtime import limited_threads
 from src.tracking import TrackedRun, Tracker, run_metrics
 from src.tracking.controller_model import save_controller_model
 from src.tracking.records import find_record, make_record, write_record
-from src.tracking.store import KIND_TAG, PROCESS_TAG
+from src.tracking.tags import KIND_TAG, PROCESS_TAG
 from src.trial.model_store import trained_model
 from src.trial.spec import TrialSpec
 
