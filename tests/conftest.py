@@ -1,3 +1,9 @@
+# first: pins the numeric libraries' instruction sets before numpy loads (src/runtime.py), so
+# that the tests compute with the kernels of a trial's process, workers included
+import src  # noqa: F401
+
+# isort: split
+
 import json
 import os
 from pathlib import Path
