@@ -10,8 +10,10 @@ norms and settling times; a recorded trajectory's points):
 - ``burgers-lqr/continuous``: Burgers 64 under LQR from 12 initial conditions at
   ``‖x0‖ = 1.2``, the batched simulator, one trajectory recorded;
 - ``burgers-lqr/sampled-d<d>``: the same as a sampled-data loop, ``h = 0.01``, delays of 0
-  and 4 samples;
-- ``van_der_pol-lqr/reference``: the ``solve_ivp`` reference path from 3 initial conditions.
+  and 4 samples; ``sampled-noisy``: with measurement noise, a disturbance, an actuator gain
+  and rows of a larger set; ``sampled-unstable``: the gain's sign reversed, stopped at the
+  first divergence;
+- ``van_der_pol-lqr/reference``: the reference path from 3 initial conditions.
 
 Run it before and after the change and compare the lines (``diff``):
 
@@ -53,7 +55,8 @@ def digest(*arrays) -> str:
 
 
 def result_digest(run, fields: tuple[str, ...]) -> str:
-    arrays = [getattr(run, name) for name in fields]
+    stats = getattr(run, "stats", run)
+    arrays = [getattr(stats if name in ("n_steps", "n_samples") else run, name) for name in fields]
     for trajectory in getattr(run, "trajectories", None) or []:
         arrays += [trajectory.t, trajectory.x, trajectory.u, trajectory.cost]
     return digest(*arrays)
@@ -100,10 +103,18 @@ def burgers() -> None:
             problem, controller, x0, SampledLoop(period=0.01, delay=delay), settings, record=True
         )
         samples = np.stack([x for _, x in sampled.samples])
-        print(
-            f"burgers-lqr/sampled-d{delay}: "
-            f"{digest(result_digest(sampled, SAMPLED), samples)}"
-        )
+        print(f"burgers-lqr/sampled-d{delay}: {digest(result_digest(sampled, SAMPLED), samples)}")
+    noisy = SampledLoop(
+        period=0.02, delay=2, noise=0.05, noise_seed=3,
+        disturbance=(0.01,) * problem.n_controls, input_gain=0.9,
+    )  # fmt: skip
+    sampled = simulate_sampled(problem, controller, x0[:6], noisy, settings, rows=np.arange(6) + 5)
+    print(f"burgers-lqr/sampled-noisy: {result_digest(sampled, SAMPLED)}")
+    wrong_sign = SampledLoop(period=0.01, input_gain=-1.0)
+    sampled = simulate_sampled(
+        problem, controller, x0[:4], wrong_sign, settings, stop_on_divergence=True
+    )
+    print(f"burgers-lqr/sampled-unstable: {result_digest(sampled, SAMPLED)}")
 
 
 def reference() -> None:

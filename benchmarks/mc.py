@@ -51,7 +51,7 @@ def compare(name, problem, controller, mc, reference_count: int) -> None:
     fast = simulate(loop, mc.x0)
     k = reference_count
     ref = simulate_reference(loop, mc.x0[:k])
-    ref_total = ref.seconds * len(mc.x0) / k
+    ref_total = ref.stats.seconds * len(mc.x0) / k
     rel = lambda a, b: np.abs(a - b) / np.abs(b)  # noqa: E731
     same = fast.status[:k] == ref.status
     stab = monte_carlo_stability(fast)
@@ -59,15 +59,15 @@ def compare(name, problem, controller, mc, reference_count: int) -> None:
     ref_opt = monte_carlo_optimality(ref, mc.V0[:k], True)
     print(f"\n{name}")
     print(
-        f"  batched simulator   {fast.seconds:8.2f} s for {len(mc.x0)} ICs "
-        f"({np.mean(fast.n_steps):.0f} steps per IC, statuses {_counts(fast.status)})"
+        f"  batched simulator   {fast.stats.seconds:8.2f} s for {len(mc.x0)} ICs "
+        f"({np.mean(fast.stats.n_steps):.0f} steps per IC, statuses {_counts(fast.status)})"
     )
     scaled = f" (measured on {k}, ×{len(mc.x0) / k:g})" if k < len(mc.x0) else ""
     print(
         f"  reference solve_ivp {ref_total:8.2f} s for {len(mc.x0)} ICs{scaled} "
-        f"({np.mean(ref.n_steps):.0f} steps per IC)"
+        f"({np.mean(ref.stats.n_steps):.0f} steps per IC)"
     )
-    print(f"  speed-up            {ref_total / fast.seconds:8.1f}×")
+    print(f"  speed-up            {ref_total / fast.stats.seconds:8.1f}×")
     print(f"  same status         {same.sum()}/{k}")
     print(
         f"  max rel. difference final norm {np.max(rel(fast.final_norm[:k], ref.final_norm)):.2e}, "

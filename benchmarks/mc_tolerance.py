@@ -46,7 +46,7 @@ from src.models.io import load_controller, save_controller
 from src.problems import make_problem
 from src.runtime import reuse_freed_memory
 from src.simulation import ClosedLoop, simulate, simulate_reference
-from src.simulation.simulate import CONVERGED, SimulationSettings
+from src.simulation.simulate import SimulationSettings
 from src.training import TrainSettings, train
 
 DEFAULT_MODELS = ["u_qrnet:8:0", "qrnet:8:0", "sqrnet:8:0", "u_nn:8:0", "v_nn:16:0", "u_nn:64:0"]
@@ -78,7 +78,7 @@ def compare(fast, ref) -> dict:
     failed_ref = ~(ref.final_norm < STABILITY_THRESHOLD)
     # the costs the protocol reports: trajectories that reach x_f (a steady state elsewhere
     # accumulates cost at a constant rate, so its cost is as ill-conditioned as its stop time)
-    both = (fast.status == CONVERGED) & (ref.status == CONVERGED) & ~failed_fast & ~failed_ref
+    both = fast.converged & ref.converged & ~failed_fast & ~failed_ref
     cost = np.abs(fast.cost[both] - ref.cost[both]) / np.abs(ref.cost[both])
     worst_fast, worst_ref = np.max(fast.final_norm), np.max(ref.final_norm)
     norm = abs(worst_fast - worst_ref) / worst_ref if np.isfinite(worst_ref) else 0.0
@@ -143,7 +143,7 @@ def main() -> None:
         names, counts = np.unique(ref.status, return_counts=True)
         statuses = ", ".join(f"{s} {c}" for s, c in zip(names, counts, strict=True))
         print(
-            f"{spec:16s} {'ref':>7s} {ref_seconds:8.1f} {np.mean(ref.n_steps):6.0f} "
+            f"{spec:16s} {'ref':>7s} {ref_seconds:8.1f} {np.mean(ref.stats.n_steps):6.0f} "
             f"{'':6s} {'':7s} {'':9s} {'':10s} {np.max(ref.final_norm):9.3e}  ({statuses})"
         )
         for rtol in args.rtols:
@@ -154,7 +154,8 @@ def main() -> None:
             ok &= c["cost"] <= COST_RTOL and c["worst_norm"] <= NORM_RTOL
             meets[rtol] &= ok
             print(
-                f"{'':16s} {rtol:7.0e} {fast.seconds * scale:8.2f} {np.mean(fast.n_steps):6.0f} "
+                f"{'':16s} {rtol:7.0e} {fast.stats.seconds * scale:8.2f} "
+                f"{np.mean(fast.stats.n_steps):6.0f} "
                 f"{'same' if c['same_status'] else 'DIFF':>6s} "
                 f"{'same' if c['same_verdicts'] else 'DIFF':>7s} {c['cost']:9.1e} "
                 f"{c['worst_norm']:10.1e} {c['worst']:9.3e}" + ("" if ok else "  <- fails"),

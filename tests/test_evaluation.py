@@ -445,7 +445,7 @@ def test_the_looser_stretch_changes_nothing_that_settles_before_it():
     split = simulate(loop, x0, SimulationSettings(loose_after=40.0, loose_rtol=1e-3))
     np.testing.assert_allclose(split.x_final, plain.x_final, rtol=1e-12, atol=1e-15)
     np.testing.assert_allclose(split.cost, plain.cost, rtol=1e-12)
-    np.testing.assert_array_equal(split.n_steps, plain.n_steps)
+    np.testing.assert_array_equal(split.stats.n_steps, plain.stats.n_steps)
 
     free = _free_oscillator(problem)
     short = SimulationSettings(t_final=4.0)
@@ -457,7 +457,7 @@ def test_the_looser_stretch_changes_nothing_that_settles_before_it():
     np.testing.assert_allclose(halves.x_final, whole.x_final, rtol=1e-6)
     np.testing.assert_allclose(halves.cost, whole.cost, rtol=1e-7)
     first_half = simulate(free, x0, dataclasses.replace(short, t_final=2.0))
-    assert np.all(halves.n_steps > first_half.n_steps)
+    assert np.all(halves.stats.n_steps > first_half.stats.n_steps)
 
 
 @pytest.mark.slow

@@ -97,7 +97,7 @@ def test_sampled_loop_is_the_lifted_discrete_system():
         np.testing.assert_allclose(run.samples[k + 1][1][:, 0], x, rtol=1e-8, atol=1e-12)
     np.testing.assert_allclose(run.x_final[:, 0], x, rtol=1e-8)
     np.testing.assert_allclose(run.cost, cost, rtol=1e-8)
-    assert (run.n_samples == steps).all() and (run.status == "time_limit").all()
+    assert (run.stats.n_samples == steps).all() and (run.status == "time_limit").all()
 
 
 @pytest.mark.slow

@@ -35,7 +35,8 @@ from src.files import file_sha256
 from src.models.io import MODEL_SUFFIX, load_controller
 from src.problems import problem_from_config
 from src.problems.base import OptimalControlProblem
-from src.simulation.simulate import SimulatedTrajectory, SimulationSettings
+from src.simulation.simulate import SimulationSettings
+from src.simulation.solution import SimulatedTrajectory
 from src.tracking import Tracker
 from src.tracking.records import find_record
 

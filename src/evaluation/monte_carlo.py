@@ -20,7 +20,8 @@ from src.data.dataset import MonteCarloSet
 from src.evaluation.base import Bench, ClosedLoopTest, Outcome
 from src.evaluation.pictures import final_norm_figure, trajectory_figure
 from src.simulation.closed_loop import ClosedLoop
-from src.simulation.simulate import Simulation, simulate
+from src.simulation.simulate import simulate
+from src.simulation.solution import Simulation
 
 #: The worst-case final norm below which a controller counts as stable (protocol §4.3).
 STABILITY_THRESHOLD = 1e-3

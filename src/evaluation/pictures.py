@@ -16,7 +16,8 @@ from matplotlib.figure import Figure
 from src.models.base import Controller
 from src.problems.base import OptimalControlProblem
 from src.simulation.closed_loop import ClosedLoop
-from src.simulation.simulate import Simulation, SimulationSettings, simulate
+from src.simulation.simulate import SimulationSettings, simulate
+from src.simulation.solution import Simulation
 
 #: Points drawn per integrator step of a replayed trajectory (resolved in time, not in
 #: step-long blocks).

@@ -2,16 +2,14 @@
 
 A rule is a small event value: a function of the time and the state (and of the closed-loop
 vector field there, where the caller has it) that becomes negative when the rule is met, and
-the :class:`Status` a trajectory stopped by it ends with. Both simulators consume the same
-rules, so they are stated once: the batched driver checks them at every accepted step and
-locates a steady state's time inside its step (a divergence keeps the step's end); the
-``solve_ivp`` reference hands them to scipy as terminal events (:func:`ivp_event`). The time
+the :class:`Status` a trajectory stopped by it ends with. The driver
+(:mod:`src.simulation.driver`) checks them at every accepted step of whichever integrator and
+locates a steady state's time inside its step (a divergence keeps the step's end). The time
 limit is not an event: it is the end of the integration.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 from enum import StrEnum
 from typing import ClassVar
@@ -82,15 +80,3 @@ def field(closed_loop: ClosedLoop, t: np.ndarray, x: np.ndarray) -> np.ndarray:
     """The closed-loop vector field at ``x`` (non-finite values let through, not raised)."""
     with np.errstate(all="ignore"):
         return closed_loop.dynamics(t, x)
-
-
-def ivp_event(
-    event: Event, closed_loop: ClosedLoop, n: int
-) -> Callable[[float, np.ndarray], float]:
-    """``event`` as a terminal ``solve_ivp`` event on the augmented state ``z = [x, c]``."""
-
-    def value(t: float, z: np.ndarray) -> float:
-        return float(event.value(closed_loop, np.array([t]), z[None, :n])[0])
-
-    value.terminal, value.direction = True, -1
-    return value

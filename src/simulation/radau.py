@@ -198,6 +198,7 @@ class BatchedRadau:
             raise ValueError(f"bad tolerances rtol={rtol}, atol={atol}")
         self.fun, self.jac = fun, jac
         self.rtol, self.atol, self.t_bound = float(rtol), float(atol), float(t_bound)
+        self.t_start = float(t0)
         self.max_steps = int(max_steps)
         self.even_steps = bool(even_steps)
         self.newton_tol = max(10 * np.finfo(float).eps / rtol, min(0.03, rtol**0.5))
@@ -270,15 +271,24 @@ class BatchedRadau:
         reuses its factorisations. A jump invalidates the Newton predictor and the dense
         output of the last step, and ``f`` is evaluated afresh there.
         """
-        if t_bound <= float(np.max(self.state.t, initial=-np.inf)):
+        t_start = float(np.max(self.state.t, initial=-np.inf))
+        if t_bound <= t_start:
             raise ValueError(f"t_bound {t_bound} is not after the trajectories' times")
-        self.t_bound = float(t_bound)
+        self.t_start, self.t_bound = t_start, float(t_bound)
         if y is not None:
             st = self.state
             st.y = np.array(y, dtype=np.float64)
             st.f = self.fun(st.t, st.y)
             st.has_step[:] = False
             st.jac_current[:] = False
+
+    def reached(self, accepted: np.ndarray) -> np.ndarray:
+        """The ``accepted`` trajectories whose step ended at ``t_bound``; with equal steps, up
+        to round-off (an equal step reused may end a hair before it)."""
+        end = self.t_bound
+        if self.even_steps:
+            end = self.t_bound - 1e-9 * (self.t_bound - self.t_start)
+        return accepted & (self.state.t >= end)
 
     def _initial_step(self, t: np.ndarray, y: np.ndarray, f: np.ndarray) -> np.ndarray:
         """Hairer's first step: ``0.01·‖y‖/‖f‖`` refined by one Euler step (error order 3)."""

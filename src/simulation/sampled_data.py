@@ -8,10 +8,10 @@ disturbance ``w`` and holds the result over the interval (zero-order hold),
     u_k = û(y_{k-d}) + w,   ẋ = f(x, g u_k) on [t_k, t_{k+1}),
 
 ``g`` the actuator gain. Between samples the plant is integrated exactly, to the integrator's
-tolerance, by the batched Radau IIA of :mod:`src.simulation.radau`, restarted at each sample,
-every initial condition at once; the held input is part of the integrated state
-(``z = [x, c, g u_k]``, ``ż = [f(x, v), L(x, v), 0]``), so the batch bookkeeping is the
-integrator's own. Before ``t = 0`` the plant rests at ``x0``: the first ``d`` controls come
+tolerance, by the simulation driver (:func:`~src.simulation.driver.integrate`) over the
+batched Radau IIA, restarted at each sample, every initial condition at once; the held input
+is part of the integrated state (``z = [x, c, g u_k]``, ``ż = [f(x, v), L(x, v), 0]``), so
+the batch bookkeeping is the driver's own. Before ``t = 0`` the plant rests at ``x0``: the first ``d`` controls come
 from measurements of ``x0``.
 
 The stopping rules are the continuous simulator's (:class:`~src.simulation.simulate.
@@ -25,7 +25,7 @@ with other parameters.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
@@ -33,9 +33,11 @@ import numpy as np
 from src.problems.base import OptimalControlProblem
 from src.settings import check_fields, require
 from src.simulation.closed_loop import FeedbackController
+from src.simulation.driver import LoopState, SaveAt, integrate
 from src.simulation.events import Status
 from src.simulation.radau import BatchedRadau
-from src.simulation.simulate import SimulationSettings, final_norms, initial_states
+from src.simulation.simulate import SimulationSettings
+from src.simulation.solution import Simulation, SimulationStats, final_norms, initial_states
 
 
 @dataclass(frozen=True)
@@ -73,29 +75,6 @@ class SampledLoop:
         return self.delay * self.period
 
 
-@dataclass
-class SampledSimulation:
-    """Per initial condition: where and when it stopped, why, what it cost, and how it settled.
-
-    ``tail_norm`` is the largest ``‖x_k - x_f‖`` at the sampling instants of the last
-    ``tail`` fraction of ``[0, t_final]`` (the ultimate bound of a noisy loop; the final norm
-    for a trajectory that stopped before it). ``settling_time`` is the last sampling instant
-    at which ``‖x_k - x_f‖ > settle_fraction ‖x0 - x_f‖`` (0 if none).
-    """
-
-    x0: np.ndarray
-    x_final: np.ndarray
-    t_final: np.ndarray
-    cost: np.ndarray
-    final_norm: np.ndarray
-    tail_norm: np.ndarray
-    settling_time: np.ndarray
-    status: np.ndarray
-    n_samples: np.ndarray
-    seconds: float
-    samples: list[tuple[float, np.ndarray]] | None = field(default=None, repr=False)
-
-
 class _HeldInputPlant:
     """``ż = [f(x, v), L(x, v), 0]`` for ``z = [x, c, v]`` and its Jacobian."""
 
@@ -125,47 +104,6 @@ class _HeldInputPlant:
         return out
 
 
-class _Holds:
-    """The plant over one sampling interval after another, every trajectory at once: one
-    :class:`BatchedRadau` restarted at each sample with the new held inputs, so that step
-    sizes and factorisations carry over (an interval that takes the last interval's step
-    costs no new factorisation)."""
-
-    def __init__(self, held: _HeldInputPlant, settings: SimulationSettings) -> None:
-        self.held, self.settings = held, settings
-        self.integrator: BatchedRadau | None = None
-
-    def advance(self, t0: float, t1: float, z: np.ndarray, running: np.ndarray) -> np.ndarray:
-        """Integrate the rows ``running`` of ``z`` (updated in place) from ``t0`` to ``t1``;
-        returns which of them the integrator failed on (to be stopped by the caller)."""
-        s = self.settings
-        if self.integrator is None:
-            self.integrator = BatchedRadau(
-                self.held.rhs, self.held.jacobian, t0, z[running], t1,
-                rtol=s.rtol, atol=s.atol, max_steps=s.max_steps, even_steps=True,
-            )  # fmt: skip
-        else:
-            integrator = self.integrator
-            integrator.remove(~np.isin(integrator.state.index, running))
-            integrator.restart(t1, z[integrator.state.index])
-        integrator = self.integrator
-        failed_rows, parked = [], []
-        while integrator.n_active:
-            accepted, failed = integrator.step()
-            st = integrator.state
-            # an equal step reused up to round-off may end a hair before t1
-            done = (accepted & (st.t >= t1 - 1e-9 * (t1 - t0))) | failed
-            z[st.index[done]] = st.y[done]
-            failed_rows.append(st.index[failed])
-            gone = integrator.take_out(done)
-            if failed.any():
-                gone = gone.take(~failed[done])
-            gone.t[:] = t1
-            parked.append(gone)
-        integrator.put_back(parked)
-        return np.isin(running, np.concatenate(failed_rows))
-
-
 def _noise_scale(problem: OptimalControlProblem) -> float:
     """``1/√(Σ_i ‖e_i‖²)``: standard normal components scaled by it have ``E‖n‖² = 1`` in
     the problem's norm (``E nᵀWn = tr W`` for any quadratic norm)."""
@@ -184,7 +122,7 @@ def simulate_sampled(
     record: bool = False,
     rows: np.ndarray | None = None,
     stop_on_divergence: bool = False,
-) -> SampledSimulation:
+) -> Simulation:
     """Run ``controller`` on ``plant`` as a sampled-data loop from every row of ``x0``.
 
     The integrator works at ``settings.rtol``/``atol`` throughout (the continuous simulator's
@@ -233,20 +171,21 @@ def simulate_sampled(
     # measurement buffer: y[j] for j = k - d .. k, every IC (rows stopped are left stale)
     y0 = measure(0, x0)
     buffer = [y0] * (d + 1)  # the plant rests at x0 before t = 0: measurements of x0
-    z = np.hstack([x0, np.zeros((B, 1)), np.zeros((B, m))])
-    status = np.full(B, Status.TIME_LIMIT, dtype=object)
-    t_stop = np.full(B, np.nan)
+    loop_state = LoopState.start(np.hstack([x0, np.zeros((B, 1 + m))]), Status.TIME_LIMIT, SaveAt())
+    z, status, t_stop = loop_state.z, loop_state.status, loop_state.t
     tail_norm = np.where(t_tail <= 0, norm0, 0.0)
     settling = np.zeros(B)
     n_samples = np.zeros(B, dtype=np.int64)
     running = np.arange(B)
     z[running, n + 1 :] = applied(buffer[0], running)
-    holds = _Holds(held, s)
+    integrator = None
     samples = [(0.0, x0.copy())] if record else None
     for k in range(n_intervals):
         t0, t1 = k * h, min((k + 1) * h, s.t_final)
         with np.errstate(all="ignore"):
-            failed = holds.advance(t0, t1, z, running)
+            integrator = _hold(integrator, held, s, t0, t1, z, running)
+            integrate(integrator, loop_state, np.arange(B))
+        failed = status[running] == Status.FAILED
         n_samples[running] += 1
         x = z[running, :n]
         with np.errstate(all="ignore"):
@@ -292,16 +231,30 @@ def simulate_sampled(
     t_stop[running] = s.t_final
     x_final = z[:, :n]
     final_norm = final_norms(plant, x_final)
-    return SampledSimulation(
+    return Simulation(
         x0=x0,
         x_final=x_final,
         t_final=t_stop,
         cost=z[:, n],
         final_norm=final_norm,
+        status=status.astype(str),
+        stats=SimulationStats(loop_state.n_steps, time.perf_counter() - start, n_samples),
         tail_norm=tail_norm,
         settling_time=settling,
-        status=status.astype(str),
-        n_samples=n_samples,
-        seconds=time.perf_counter() - start,
         samples=samples,
     )
+
+
+def _hold(integrator, held: _HeldInputPlant, s: SimulationSettings, t0, t1, z, running):
+    """The integrator over the next sampling interval ``[t0, t1]`` for the rows ``running``
+    of ``z`` with their new held inputs: the same :class:`BatchedRadau` restarted at each
+    sample, so that step sizes and factorisations carry over (an interval that takes the last
+    interval's step costs no new factorisation)."""
+    if integrator is None:
+        return BatchedRadau(
+            held.rhs, held.jacobian, t0, z[running], t1,
+            rtol=s.rtol, atol=s.atol, max_steps=s.max_steps, even_steps=True,
+        )  # fmt: skip
+    integrator.remove(~np.isin(integrator.state.index, running))
+    integrator.restart(t1, z[integrator.state.index])
+    return integrator

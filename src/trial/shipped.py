@@ -36,7 +36,7 @@ from src.problems import problem_from_config
 from src.problems.base import OptimalControlProblem
 from src.provenance import REPOSITORY
 from src.runtime import limited_threads
-from src.simulation.simulate import ClosedLoop, simulate
+from src.simulation import ClosedLoop, simulate
 from src.tracking.records import read_record
 from src.trial.spec import TrialSpec, spec_from_params
 
