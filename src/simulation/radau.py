@@ -13,17 +13,20 @@ The method is the 3-stage Radau IIA collocation (order 5, stiffly accurate, L-st
 simplified Newton iteration in the eigenbasis of ``A⁻¹`` (one real and one complex linear
 system per iteration), the embedded order-3 error estimate filtered by ``(I - hγ₀J)⁻¹``,
 Gustafsson's step-size predictor and Jacobian reuse while Newton converges fast (Hairer &
-Wanner, *Solving ODEs II*, IV.8). The tableau is derived here from the collocation nodes,
-not tabulated.
+Wanner, *Solving ODEs II*, IV.8). The tableau is derived from the collocation nodes, not
+tabulated (:mod:`src.simulation.radau_tableau`); the per-trajectory arrays are a
+:class:`~src.simulation.radau_state.RadauState`.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, fields
 
 import numpy as np
 import torch
+
+from src.simulation.radau_state import RadauState
+from src.simulation.radau_tableau import TABLEAU, rms
 
 #: Batched right-hand side ``(t (A,), y (A, d)) -> (A, d)`` and Jacobian ``-> (A, d, d)``.
 BatchedFunction = Callable[[np.ndarray, np.ndarray], np.ndarray]
@@ -31,127 +34,6 @@ BatchedFunction = Callable[[np.ndarray, np.ndarray], np.ndarray]
 NEWTON_MAXITER = 6
 MIN_FACTOR = 0.2
 MAX_FACTOR = 10.0
-
-
-@dataclass(frozen=True)
-class RadauTableau:
-    """Radau IIA (3 stages) and the constants of its implementation, derived from the nodes.
-
-    ``T`` maps the transformed Newton variables to the stage increments ``Z = T W``; ``A⁻¹``
-    is ``T diag(μ_r, [[α, β], [-β, α]]) T⁻¹``, so the complex system uses ``μ_c = α - iβ``.
-    ``E`` gives the error estimate ``(μ_r/h - J)⁻¹ (f(y_n) + Zᵀ E / h)``; ``P`` the dense
-    output ``y(t_n + s h) = y_n + Σ_k (Pᵀ Z)_k s^(k+1)``.
-    """
-
-    c: np.ndarray
-    A: np.ndarray
-    T: np.ndarray
-    TI: np.ndarray
-    mu_real: float
-    mu_complex: complex
-    E: np.ndarray
-    P: np.ndarray
-
-
-def radau_tableau() -> RadauTableau:
-    """The Radau IIA(5) collocation: nodes ``(4 ∓ √6)/10, 1``, ``A_ij = ∫₀^{c_i} ℓ_j``."""
-    c = np.array([(4.0 - np.sqrt(6.0)) / 10.0, (4.0 + np.sqrt(6.0)) / 10.0, 1.0])
-    A = np.empty((3, 3))
-    for j in range(3):
-        others = np.delete(c, j)
-        lagrange = np.poly1d(np.poly(others)) / np.prod(c[j] - others)
-        integral = lagrange.integ()
-        A[:, j] = integral(c) - integral(0.0)
-    eigenvalues, vectors = np.linalg.eig(np.linalg.inv(A))
-    real = int(np.argmin(np.abs(eigenvalues.imag)))
-    pair = int(np.argmax(eigenvalues.imag))
-    mu_real = float(eigenvalues[real].real)
-    alpha, beta = eigenvalues[pair].real, eigenvalues[pair].imag
-    T = np.column_stack([vectors[:, real].real, vectors[:, pair].real, vectors[:, pair].imag])
-    # Embedded quadrature of order 3 with weight γ₀ = 1/μ_r on f(y_n):
-    # Σ b̂_i c_i^(k-1) = 1/k - γ₀ δ_k1; its difference from y_{n+1} is γ₀ h f_n + (b̂ - b)ᵀ A⁻¹ Z.
-    gamma0 = 1.0 / mu_real
-    b_hat = np.linalg.solve(np.vstack([np.ones(3), c, c**2]), [1.0 - gamma0, 0.5, 1.0 / 3.0])
-    E = mu_real * np.linalg.solve(A.T, b_hat - A[2])
-    powers = np.column_stack([c, c**2, c**3])  # y(c_i) - y_n = Σ_k q_k c_i^k
-    return RadauTableau(
-        c=c,
-        A=A,
-        T=T,
-        TI=np.linalg.inv(T),
-        mu_real=mu_real,
-        mu_complex=complex(alpha, -beta),
-        E=E,
-        P=np.linalg.inv(powers),
-    )
-
-
-TABLEAU = radau_tableau()
-
-
-def _rms(a: np.ndarray) -> np.ndarray:
-    """Root mean square over every axis but the first."""
-    return np.sqrt(np.mean(a.reshape(a.shape[0], -1) ** 2, axis=1))
-
-
-@dataclass
-class RadauState:
-    """The per-trajectory arrays of :class:`BatchedRadau`, first axis the active trajectories.
-
-    ``index``: positions in the original batch; ``t``, ``y``, ``f``: current points; ``h``: the
-    next step to try; ``h_old``, ``err_old``: the last accepted step and its error (Gustafsson's
-    predictor); ``J``, ``jac_current``: the Jacobian and whether it is fresh at ``(t, y)``;
-    ``lu_*``, ``piv_*``: the factorisations of the Newton matrices, made for ``lu_h``;
-    ``rejected``, ``n_steps``, ``n_rejected``: step counters; ``has_step``, ``t_old``,
-    ``h_step``, ``y_old``, ``Z``: the last accepted step (dense output, Newton predictor).
-    """
-
-    index: np.ndarray
-    t: np.ndarray
-    y: np.ndarray
-    f: np.ndarray
-    h: np.ndarray
-    h_old: np.ndarray
-    err_old: np.ndarray
-    J: np.ndarray
-    jac_current: np.ndarray
-    lu_h: np.ndarray
-    lu_real: torch.Tensor
-    piv_real: torch.Tensor
-    lu_complex: torch.Tensor
-    piv_complex: torch.Tensor
-    rejected: np.ndarray
-    n_steps: np.ndarray
-    n_rejected: np.ndarray
-    has_step: np.ndarray
-    t_old: np.ndarray
-    h_step: np.ndarray
-    y_old: np.ndarray
-    Z: np.ndarray
-
-    @classmethod
-    def concatenate(cls, states: list[RadauState]) -> RadauState:
-        """The trajectories of ``states`` together, in that order."""
-        return cls(
-            **{
-                f.name: torch.cat(values)
-                if isinstance(values[0], torch.Tensor)
-                else np.concatenate(values)
-                for f in fields(cls)
-                for values in ([getattr(s, f.name) for s in states],)
-            }
-        )
-
-    def take(self, keep: np.ndarray) -> RadauState:
-        """The trajectories where ``keep`` is true, every field alike."""
-        keep_t = torch.from_numpy(keep)
-        return RadauState(
-            **{
-                f.name: value[keep_t] if isinstance(value, torch.Tensor) else value[keep]
-                for f in fields(self)
-                for value in (getattr(self, f.name),)
-            }
-        )
 
 
 class BatchedRadau:
@@ -293,11 +175,11 @@ class BatchedRadau:
     def _initial_step(self, t: np.ndarray, y: np.ndarray, f: np.ndarray) -> np.ndarray:
         """Hairer's first step: ``0.01·‖y‖/‖f‖`` refined by one Euler step (error order 3)."""
         scale = self.atol + np.abs(y) * self.rtol
-        d0, d1 = _rms(y / scale), _rms(f / scale)
+        d0, d1 = rms(y / scale), rms(f / scale)
         h0 = np.where((d0 < 1e-5) | (d1 < 1e-5), 1e-6, 0.01 * d0 / np.maximum(d1, 1e-300))
         h0 = np.minimum(h0, self.t_bound - t)
         f1 = self.fun(t + h0, y + h0[:, None] * f)
-        d2 = _rms((f1 - f) / scale) / h0
+        d2 = rms((f1 - f) / scale) / h0
         small = (d1 <= 1e-15) & (d2 <= 1e-15)
         h1 = np.where(
             small,
@@ -343,8 +225,6 @@ class BatchedRadau:
         should be removed by the caller. The others retry with a smaller step next sweep.
         """
         st = self.state
-        tab = TABLEAU
-        A, d = st.y.shape
         t, y = st.t, st.y
         if self.even_steps:
             # the rest of the way in equal steps no longer than the proposed one; a step equal
@@ -356,6 +236,33 @@ class BatchedRadau:
             h = np.minimum(st.h, self.t_bound - t)
         self._factorize(~(st.lu_h == h), h)
 
+        Z, converged, n_iter, rate = self._newton(h)
+
+        not_converged = ~converged
+        # Newton failed: a fresh Jacobian first, then halve the step.
+        stale = not_converged & ~st.jac_current
+        if stale.any():
+            st.J[stale] = self.jac(t[stale], y[stale])
+            st.jac_current[stale] = True
+        halve = not_converged & ~stale
+        st.h = np.where(halve, 0.5 * h, h)
+        st.lu_h[not_converged] = np.nan
+
+        accepted = np.zeros(self.n_active, dtype=bool)
+        ok = np.flatnonzero(converged)
+        if ok.size:
+            self._finish(ok, h, Z, n_iter, rate, accepted)
+        failed = self._failures(accepted)
+        return accepted, failed
+
+    def _newton(self, h: np.ndarray):
+        """The simplified Newton iteration of one step of size ``h`` on every active
+        trajectory: ``(Z, converged, n_iter, rate)``, the stage increments, whether the
+        iteration converged, its iterations and its last contraction rate."""
+        st = self.state
+        tab = TABLEAU
+        A, d = st.y.shape
+        t, y = st.t, st.y
         # Newton predictor: the previous step's collocation polynomial extrapolated.
         Z = np.zeros((A, 3, d))
         if st.has_step.any():
@@ -390,7 +297,7 @@ class BatchedRadau:
             dW_real = self._solve(True, f_real, mask)
             dW_complex = self._solve(False, f_complex, mask)
             dW = np.stack([dW_real, dW_complex.real, dW_complex.imag], axis=1)
-            dW_norm = _rms(dW / scale[it, None, :])
+            dW_norm = rms(dW / scale[it, None, :])
             with np.errstate(divide="ignore", invalid="ignore"):
                 r = dW_norm / dW_norm_old[it]
                 slow = np.isfinite(r) & (
@@ -407,23 +314,7 @@ class BatchedRadau:
             newly = go & done
             converged[it[newly]] = True
             iterating[it[newly | fail]] = False
-
-        not_converged = ~converged
-        # Newton failed: a fresh Jacobian first, then halve the step.
-        stale = not_converged & ~st.jac_current
-        if stale.any():
-            st.J[stale] = self.jac(t[stale], y[stale])
-            st.jac_current[stale] = True
-        halve = not_converged & ~stale
-        st.h = np.where(halve, 0.5 * h, h)
-        st.lu_h[not_converged] = np.nan
-
-        accepted = np.zeros(A, dtype=bool)
-        ok = np.flatnonzero(converged)
-        if ok.size:
-            self._finish(ok, h, Z, n_iter, rate, accepted)
-        failed = self._failures(accepted)
-        return accepted, failed
+        return Z, converged, n_iter, rate
 
     def _finish(self, ok, h, Z, n_iter, rate, accepted) -> None:
         """Error estimate, acceptance and the next step size for converged trajectories."""
@@ -438,14 +329,14 @@ class BatchedRadau:
         ZE = np.einsum("ajd,j->ad", Zk, tab.E) / hk[:, None]
         err = self._solve(True, st.f[ok] + ZE, which)
         scale = self.atol + np.maximum(np.abs(y), np.abs(y_new)) * self.rtol
-        err_norm = _rms(err / scale)
+        err_norm = rms(err / scale)
         # After a rejection the estimate is refined once (Hairer's second filter).
         again = st.rejected[ok] & (err_norm > 1)
         if again.any():
             sub = mask.copy()
             sub[ok[~again]] = False
             err2 = self._solve(True, self.fun(t[again], y[again] + err[again]) + ZE[again], sub)
-            err_norm[again] = _rms(err2 / scale[again])
+            err_norm[again] = rms(err2 / scale[again])
         err_norm = np.where(np.isfinite(err_norm), err_norm, np.inf)
         safety = 0.9 * (2 * NEWTON_MAXITER + 1) / (2 * NEWTON_MAXITER + n_iter[ok])
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):

@@ -11,8 +11,8 @@ disturbance ``w`` and holds the result over the interval (zero-order hold),
 tolerance, by the simulation driver (:func:`~src.simulation.driver.integrate`) over the
 batched Radau IIA, restarted at each sample, every initial condition at once; the held input
 is part of the integrated state (``z = [x, c, g u_k]``, ``ż = [f(x, v), L(x, v), 0]``), so
-the batch bookkeeping is the driver's own. Before ``t = 0`` the plant rests at ``x0``: the first ``d`` controls come
-from measurements of ``x0``.
+the batch bookkeeping is the driver's own. Before ``t = 0`` the plant rests at ``x0``: the
+first ``d`` controls come from measurements of ``x0``.
 
 The stopping rules are the continuous simulator's (:class:`~src.simulation.simulate.
 SimulationSettings`), checked at the sampling instants: leaving the ball ``divergence_norm``,
@@ -111,6 +111,87 @@ def _noise_scale(problem: OptimalControlProblem) -> float:
     return float(1.0 / np.sqrt(np.sum(problem.norm(basis) ** 2)))
 
 
+class _DigitalController:
+    """The controller's side of the loop: it measures (with noise), keeps the last ``d + 1``
+    measurements, and computes the input held over the next interval from the oldest."""
+
+    def __init__(
+        self,
+        plant: OptimalControlProblem,
+        controller: FeedbackController,
+        loop: SampledLoop,
+        x0: np.ndarray,
+        rows: np.ndarray | None,
+    ) -> None:
+        n, m, B = plant.n_states, plant.n_controls, x0.shape[0]
+        w = np.zeros(m) if not loop.disturbance else np.asarray(loop.disturbance, dtype=float)
+        if w.shape != (m,):
+            raise ValueError(f"disturbance: must have {m} components, got {len(loop.disturbance)}")
+        numbers = np.arange(B) if rows is None else np.asarray(rows, dtype=np.int64)
+        if numbers.shape != (B,) or (B and numbers.min() < 0):
+            raise ValueError(f"rows: must be {B} non-negative row numbers, got {rows}")
+        self.controller, self.loop, self.w, self.numbers = controller, loop, w, numbers
+        self.n, self.noise_scale = n, loop.noise * _noise_scale(plant)
+        # the plant rests at x0 before t = 0: the first d + 1 measurements are of x0
+        self.buffer = [self.measure(0, x0)] * (loop.delay + 1)
+
+    def measure(self, k: int, x: np.ndarray) -> np.ndarray:
+        """``y_k = x(t_k) + n_k``, every row."""
+        if self.loop.noise == 0:
+            return x
+        shape = (self.numbers.max() + 1, self.n)
+        draw = np.random.default_rng([self.loop.noise_seed, k]).standard_normal(shape)
+        return x + self.noise_scale * draw[self.numbers]
+
+    def hold(self, z: np.ndarray, running: np.ndarray) -> None:
+        """Set the held input of the rows ``running`` of ``z``: ``g (û(y_{k-d}) + w)``."""
+        with np.errstate(all="ignore"):
+            u = self.loop.input_gain * (self.controller.control(self.buffer[0][running]) + self.w)
+        z[running, self.n + 1 :] = u
+
+    def sample(self, k: int, z: np.ndarray, running: np.ndarray) -> None:
+        """Measure the rows ``running`` at ``t_k`` and hold the input for the next interval
+        (rows stopped keep a stale measurement)."""
+        y = self.buffer[0].copy()
+        y[running] = self.measure(k, z[:, : self.n])[running]
+        self.buffer = [*self.buffer[1:], y] if self.loop.delay else [y]
+        self.hold(z, running)
+
+
+@dataclass
+class _Settling:
+    """How each trajectory settles: its largest norm in the tail of the run, and the last
+    sampling instant at which it was still far from ``x_f``."""
+
+    norm0: np.ndarray
+    t_tail: float
+    settle_fraction: float
+    tail_norm: np.ndarray
+    settling_time: np.ndarray
+
+    @classmethod
+    def start(cls, plant, x0, t_final: float, tail: float, settle_fraction: float) -> _Settling:
+        if not 0 < tail <= 1:
+            raise ValueError(f"tail: must be in (0, 1], got {tail}")
+        if not 0 < settle_fraction < 1:
+            raise ValueError(f"settle_fraction: must be in (0, 1), got {settle_fraction}")
+        norm0, t_tail = plant.norm(x0), t_final * (1.0 - tail)
+        tail_norm = np.where(t_tail <= 0, norm0, 0.0)
+        return cls(norm0, t_tail, settle_fraction, tail_norm, np.zeros(len(x0)))
+
+    def observe(self, t: float, running, norm, alive) -> None:
+        """The norms ``norm`` of the rows ``running`` at the sampling instant ``t``."""
+        far = alive & (norm > self.settle_fraction * self.norm0[running])
+        self.settling_time[running[far]] = t
+        if t >= self.t_tail:
+            worst = np.where(alive, norm, np.inf)
+            self.tail_norm[running] = np.maximum(self.tail_norm[running], worst)
+
+    def stop(self, rows, norm, alive) -> None:
+        """The rows ``rows`` stop here: their last norm counts in the tail."""
+        self.tail_norm[rows] = np.maximum(self.tail_norm[rows], np.where(alive, norm, np.inf))
+
+
 def simulate_sampled(
     plant: OptimalControlProblem,
     controller: FeedbackController,
@@ -137,112 +218,74 @@ def simulate_sampled(
     """
     loop = loop or SampledLoop()
     s = settings or SimulationSettings()
-    if not 0 < tail <= 1:
-        raise ValueError(f"tail: must be in (0, 1], got {tail}")
-    if not 0 < settle_fraction < 1:
-        raise ValueError(f"settle_fraction: must be in (0, 1), got {settle_fraction}")
     start = time.perf_counter()
     n, m = plant.n_states, plant.n_controls
     x0 = initial_states(x0, n)
-    w = np.zeros(m) if not loop.disturbance else np.asarray(loop.disturbance, dtype=float)
-    if w.shape != (m,):
-        raise ValueError(f"disturbance: must have {m} components, got {len(loop.disturbance)}")
     B = x0.shape[0]
-    numbers = np.arange(B) if rows is None else np.asarray(rows, dtype=np.int64)
-    if numbers.shape != (B,) or (B and numbers.min() < 0):
-        raise ValueError(f"rows: must be {B} non-negative row numbers, got {rows}")
-    held = _HeldInputPlant(plant)
-    h, d, g = loop.period, loop.delay, loop.input_gain
-    noise_scale = loop.noise * _noise_scale(plant)
-
-    def measure(k: int, x: np.ndarray) -> np.ndarray:
-        if loop.noise == 0:
-            return x
-        draw = np.random.default_rng([loop.noise_seed, k]).standard_normal((numbers.max() + 1, n))
-        return x + noise_scale * draw[numbers]
-
-    def applied(y: np.ndarray, rows: np.ndarray) -> np.ndarray:
-        with np.errstate(all="ignore"):
-            return g * (controller.control(y[rows]) + w)
-
-    n_intervals = int(np.ceil(s.t_final / h - 1e-9))
-    t_tail = s.t_final * (1.0 - tail)
-    norm0 = plant.norm(x0)
-    # measurement buffer: y[j] for j = k - d .. k, every IC (rows stopped are left stale)
-    y0 = measure(0, x0)
-    buffer = [y0] * (d + 1)  # the plant rests at x0 before t = 0: measurements of x0
-    loop_state = LoopState.start(np.hstack([x0, np.zeros((B, 1 + m))]), Status.TIME_LIMIT, SaveAt())
-    z, status, t_stop = loop_state.z, loop_state.status, loop_state.t
-    tail_norm = np.where(t_tail <= 0, norm0, 0.0)
-    settling = np.zeros(B)
+    settling = _Settling.start(plant, x0, s.t_final, tail, settle_fraction)
+    digital = _DigitalController(plant, controller, loop, x0, rows)
+    state = LoopState.start(np.hstack([x0, np.zeros((B, 1 + m))]), Status.TIME_LIMIT, SaveAt())
     n_samples = np.zeros(B, dtype=np.int64)
     running = np.arange(B)
-    z[running, n + 1 :] = applied(buffer[0], running)
-    integrator = None
+    digital.hold(state.z, running)
+    held, integrator = _HeldInputPlant(plant), None
     samples = [(0.0, x0.copy())] if record else None
-    for k in range(n_intervals):
-        t0, t1 = k * h, min((k + 1) * h, s.t_final)
+    for k in range(int(np.ceil(s.t_final / loop.period - 1e-9))):
+        t0, t1 = k * loop.period, min((k + 1) * loop.period, s.t_final)
         with np.errstate(all="ignore"):
-            integrator = _hold(integrator, held, s, t0, t1, z, running)
-            integrate(integrator, loop_state, np.arange(B))
-        failed = status[running] == Status.FAILED
+            integrator = _hold(integrator, held, s, t0, t1, state.z, running)
+            integrate(integrator, state, np.arange(B))
         n_samples[running] += 1
-        x = z[running, :n]
-        with np.errstate(all="ignore"):
-            norm = plant.norm(x)
-        broken = failed | ~np.isfinite(z[running]).all(axis=1)
-        diverged = ~broken & ~(norm <= s.divergence_norm)
-        status[running[broken]] = Status.FAILED
-        status[running[diverged]] = Status.DIVERGED
-        alive = ~(broken | diverged)
-        far = alive & (norm > settle_fraction * norm0[running])
-        settling[running[far]] = t1
-        if t1 >= t_tail:
-            tail_norm[running] = np.maximum(tail_norm[running], np.where(alive, norm, np.inf))
-        # the next interval's input, from the measurement d samples old
-        y = buffer[0].copy()
-        y[running] = measure(k + 1, z[:, :n])[running]
-        buffer = [*buffer[1:], y] if d else [y]
-        z[running, n + 1 :] = applied(buffer[0], running)
-        if loop.noise == 0:
+        x = state.z[running, :n]
+        alive, norm = _alive(plant, s, state, running, x)
+        settling.observe(t1, running, norm, alive)
+        digital.sample(k + 1, state.z, running)  # the input of the next interval
+        steady = np.zeros(running.size, dtype=bool)
+        if loop.noise == 0:  # noise keeps the loop moving: never a steady state
             with np.errstate(all="ignore"):
-                f = plant.dynamics(x, z[running, n + 1 :])
+                f = plant.dynamics(x, state.z[running, n + 1 :])
             steady = alive & (np.linalg.norm(f, axis=1) < s.f_tol)
-            status[running[steady]] = Status.CONVERGED
-        else:
-            steady = np.zeros(running.size, dtype=bool)
+            state.status[running[steady]] = Status.CONVERGED
         stopped = ~alive | steady
         if stop_on_divergence and not alive.all():
-            status[running[~stopped]] = Status.STOPPED
+            state.status[running[~stopped]] = Status.STOPPED
             stopped[:] = True
-        t_stop[running[stopped]] = t1
-        stopped_rows = running[stopped]
-        tail_norm[stopped_rows] = np.maximum(
-            tail_norm[stopped_rows], np.where(alive[stopped], norm[stopped], np.inf)
-        )
-        running = running[~stopped]
+        state.t[running[stopped]] = t1
+        settling.stop(running[stopped], norm[stopped], alive[stopped])
         if samples is not None:
             snapshot = np.full((B, n), np.nan)
-            snapshot[running] = z[running, :n]
-            snapshot[stopped_rows] = z[stopped_rows, :n]
+            snapshot[running] = state.z[running, :n]
             samples.append((t1, snapshot))
+        running = running[~stopped]
         if running.size == 0:
             break
-    t_stop[running] = s.t_final
-    x_final = z[:, :n]
-    final_norm = final_norms(plant, x_final)
+    state.t[running] = s.t_final
     return Simulation(
         x0=x0,
-        x_final=x_final,
-        t_final=t_stop,
-        cost=z[:, n],
-        final_norm=final_norm,
-        status=status.astype(str),
-        stats=SimulationStats(loop_state.n_steps, time.perf_counter() - start, n_samples),
-        tail_norm=tail_norm,
-        settling_time=settling,
+        x_final=state.z[:, :n],
+        t_final=state.t,
+        cost=state.z[:, n],
+        final_norm=final_norms(plant, state.z[:, :n]),
+        status=state.status.astype(str),
+        stats=SimulationStats(state.n_steps, time.perf_counter() - start, n_samples),
+        tail_norm=settling.tail_norm,
+        settling_time=settling.settling_time,
         samples=samples,
     )
+
+
+def _alive(plant, s: SimulationSettings, state: LoopState, running, x):
+    """``(alive, norm)`` of the rows ``running`` at a sampling instant, their states ``x``:
+    a row the integrator failed on or that is no longer finite is ``failed``, one outside the
+    ball ``divergence_norm`` ``diverged``."""
+    with np.errstate(all="ignore"):
+        norm = plant.norm(x)
+    failed = state.status[running] == Status.FAILED
+    broken = failed | ~np.isfinite(state.z[running]).all(axis=1)
+    diverged = ~broken & ~(norm <= s.divergence_norm)
+    state.status[running[broken]] = Status.FAILED
+    state.status[running[diverged]] = Status.DIVERGED
+    return ~(broken | diverged), norm
 
 
 def _hold(integrator, held: _HeldInputPlant, s: SimulationSettings, t0, t1, z, running):
