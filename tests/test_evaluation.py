@@ -30,7 +30,8 @@ from src.models import Scaling, make_controller
 from src.problems import make_problem
 from src.settings import SettingsError
 from src.simulation import ClosedLoop, SimulationSettings, simulate, simulate_reference
-from src.simulation.radau import TABLEAU, BatchedRadau
+from src.simulation.radau import BatchedRadau
+from src.simulation.radau_tableau import TABLEAU
 from src.training import TrainSettings, train
 
 BURGERS, VDP = solver_settings("burgers"), solver_settings("van_der_pol")
@@ -206,8 +207,11 @@ def test_batched_simulator_matches_the_reference_integrator(case, which, request
     fast = simulate(loop, x0, SimulationSettings(rtol=1e-8, atol=1e-10))  # the method's accuracy
     ref = simulate_reference(loop, x0)
     assert list(fast.status) == list(ref.status) == ["converged"] * 2
-    # the steady state is located inside the step, so the final states are comparable
-    assert np.max(_relative(fast.x_final, ref.x_final)) < 1e-6
+    # the steady state is located inside the step, so the final states are comparable; at
+    # ‖x‖ ~ 1e-5 the integrators' atol sets their difference, so it is measured on the
+    # trajectory's scale, ‖x0‖
+    gap = np.linalg.norm(fast.x_final - ref.x_final, axis=1) / np.linalg.norm(x0, axis=1)
+    assert np.max(gap) < 1e-9
     np.testing.assert_allclose(fast.cost, ref.cost, rtol=1e-8)
     np.testing.assert_allclose(fast.t_final, ref.t_final, rtol=1e-5)
     f_end = np.linalg.norm(loop.dynamics(fast.t_final, fast.x_final), axis=1)
