@@ -4,8 +4,9 @@ numeric library, their thread count and glibc's reuse of freed memory.
 :func:`pin_instruction_sets`: torch's CPU wheel computes with MKL (BLAS), oneDNN and its own
 vectorised kernels, and numpy/scipy with OpenBLAS; each picks its code path from the
 processor, so an AVX-512 machine rounds float32 sums differently from an AVX2 one, and
-thousands of L-BFGS steps turn a last bit into another model. Every library is pinned to AVX2
-(:data:`PINNED_INSTRUCTION_SETS`), which every x86 machine this platform runs on has. The
+thousands of L-BFGS steps turn a last bit into another model. Every library is pinned to one
+code path (:data:`PINNED_INSTRUCTION_SETS`: AVX2, which every x86 machine this platform runs
+on has, and MKL's branch by processor vendor, :func:`mkl_branch`). The
 variables are read when each library loads or first computes, so ``import src`` sets them
 (``src/__init__.py``) before any numeric library is imported, and every child process (the
 joblib, submitit and BVP workers) inherits them. ``QRLAB_UNPINNED=1`` leaves a process's
@@ -42,13 +43,40 @@ from typing import Any
 
 log = logging.getLogger(__name__)
 
-#: The environment variables that pin each numeric library's code path to AVX2: MKL's
-#: conditional numerical reproducibility branch (``STRICT``: independent of the arrays'
-#: alignment too), ATen's vectorised kernels, oneDNN's (which torch uses for some float32
-#: matrix products) and OpenBLAS's kernels (numpy's and scipy's: the BVP solves and
-#: L-BFGS-B's vector updates; ``Haswell`` is its name for the AVX2 kernels).
+
+def processor_vendor() -> str:
+    """The x86 vendor string of this machine (``GenuineIntel``, ``AuthenticAMD``; empty if
+    ``/proc/cpuinfo`` does not say)."""
+    try:
+        with open("/proc/cpuinfo") as cpuinfo:
+            for line in cpuinfo:
+                if line.startswith("vendor_id"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return ""
+
+
+def mkl_branch(vendor: str) -> str:
+    """MKL's conditional numerical reproducibility branch for a processor of ``vendor``.
+
+    MKL takes a branch other than ``AUTO`` and ``COMPATIBLE`` on Intel processors only: on
+    others it runs its ``AUTO`` branch whatever is asked. ``AVX2,STRICT`` is therefore AUTO
+    on an AMD processor, and there it computes the BVP solves' small LU factorisations as
+    ``COMPATIBLE`` (SSE2) does on an Intel one; Intel's own AVX2 branch computes them
+    otherwise (docs/reproducibility.md). So Intel processors run ``COMPATIBLE`` and the
+    others keep the value release 1 ran with: the data are the same bits on both.
+    """
+    return "COMPATIBLE" if vendor == "GenuineIntel" else "AVX2,STRICT"
+
+
+#: The environment variables that pin each numeric library's code path: MKL's conditional
+#: numerical reproducibility branch (:func:`mkl_branch`), ATen's vectorised kernels,
+#: oneDNN's (which torch uses for some float32 matrix products) and OpenBLAS's kernels
+#: (numpy's and scipy's: the BVP solves and L-BFGS-B's vector updates; ``Haswell`` is its
+#: name for the AVX2 kernels).
 PINNED_INSTRUCTION_SETS = {
-    "MKL_CBWR": "AVX2,STRICT",
+    "MKL_CBWR": mkl_branch(processor_vendor()),
     "ATEN_CPU_CAPABILITY": "avx2",
     "ONEDNN_MAX_CPU_ISA": "AVX2",
     "OPENBLAS_CORETYPE": "Haswell",

@@ -170,3 +170,21 @@ def test_the_command_line_check_and_the_pyfunc_model(release, tmp_path, capsys):
     x = shipped_monte_carlo(root / "van_der_pol" / "models").x0
     u = mlflow.pyfunc.load_model(str(tmp_path / "pyfunc")).predict(x)
     np.testing.assert_allclose(np.asarray(u), shipped.controller.control(x), rtol=1e-12)
+
+
+@pytest.mark.slow
+def test_the_release_data_are_rebuilt_bit_for_bit_on_this_processor(tmp_path):
+    """The Van der Pol test set that a shipped trial (made on an AMD processor) was evaluated
+    on, solved afresh here, has the record's array digest: whichever x86 processor, the data
+    of a key are the same bits (src/runtime.py, ``mkl_branch``). Under Intel's own AVX2
+    branch of MKL they were not."""
+    from src.data.cache import fetch
+    from src.data.dataset import digest_arrays
+    from src.trial import load_shipped
+
+    shipped = load_shipped("van_der_pol", "u_nn", ntraj=32, seed=0)
+    assert shipped.record["environment"]["cpu"].startswith("AMD")
+    ev = shipped.spec.evaluation
+    spec = DatasetSpec(shipped.problem, "test", ev.test_seed, shipped.spec.solver)
+    test_set, _ = fetch(tmp_path, spec, ev.test_ntraj, progress=False)
+    assert digest_arrays(test_set.arrays()) == shipped.record["data"]["test"]
