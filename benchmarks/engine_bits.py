@@ -15,7 +15,8 @@ norms and settling times; a recorded trajectory's points):
   first divergence;
 - ``van_der_pol-lqr/reference``: the reference path from 3 initial conditions.
 
-Run it before and after the change and compare the lines (``diff``):
+Run it before and after the change, on the same machine (the digests depend on the processor
+kind: docs/reproducibility.md), and compare the lines (``diff``):
 
     python benchmarks/engine_bits.py > before.txt   # on the old code
     python benchmarks/engine_bits.py | diff before.txt -

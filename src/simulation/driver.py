@@ -107,8 +107,11 @@ class StepEvents:
         leaves, steady = rules
         return cls(closed_loop, leaves, steady, steady.value(closed_loop, np.zeros(len(x0)), x0))
 
-    def check(self, integrator: Integrator, idx: np.ndarray, acc: np.ndarray):
-        """``(blown, met)`` over the accepted rows ``acc`` (batch numbers ``idx[acc]``)."""
+    def check(
+        self, integrator: Integrator, acc: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(blown, met, v_new)`` over the integrator's accepted rows ``acc``: left the ball
+        (or stopped being finite), met the steady state, and the steady-state value there."""
         n, st = self.closed_loop.n_states, integrator.state
         z, t = st.y[acc], st.t[acc]
         x, f = z[:, :n], st.f[acc, :n]
@@ -176,7 +179,7 @@ def integrate(
         acc = np.flatnonzero(accepted)
         met = np.zeros(acc.size, dtype=bool)
         if events is not None and acc.size:
-            blown, met, v_new = events.check(integrator, idx, acc)
+            blown, met, v_new = events.check(integrator, acc)
             reached[acc[blown | met]] = False
             stopped[acc[blown | met]] = True
         if loop.records is not None:
