@@ -1,19 +1,18 @@
 """The Hydra configs of ``conf/``: what the three CLIs share to check them, and composing them
 from Python.
 
-The rule every CLI follows: a setting that describes nothing runnable is refused before any
-work, with one message that names it and exit status 2, and nothing is recorded. The
-settings dataclasses check their own fields (:mod:`src.settings`, which also refuses unknown
-keys); here are the checks of a whole config (folders, worker counts, whether the problem and
-architecture build, every job of a sweep) and :func:`hydra_cli`, which gives Hydra's own
-composition errors (an unknown config group option, a malformed override) the same exit
-status.
+The rule every CLI follows (:mod:`src.cli`): a setting that describes nothing runnable is
+refused before any work, with one message that names it and exit status 2, and nothing is
+recorded. The settings dataclasses check their own fields (:mod:`src.settings`, which also
+refuses unknown keys); here are the checks of a whole config (folders, worker counts, whether
+the problem and architecture build, every job of a sweep).
 """
 
 from __future__ import annotations
 
 import copy
 import functools
+import itertools
 import json
 import os
 import sys
@@ -25,13 +24,12 @@ from hydra.experimental.callback import Callback
 from omegaconf import DictConfig, ListConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
+from src.cli import EXIT_INVALID
 from src.provenance import code_version
 from src.settings import SettingsError, check_known, check_value, setting_error
 
 #: The configs' folder (``conf/`` of the checkout).
 CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
-#: Exit status of a command whose settings describe nothing runnable.
-EXIT_INVALID = 2
 
 # ${process_id:} in the output folders' names (conf/*.yaml): commands started in the same
 # second get folders of their own
@@ -145,31 +143,6 @@ def check_jobs(params: Mapping[str, Any], name: str = "n_jobs") -> int:
     return n
 
 
-def hydra_cli(main: Callable[[], Any]) -> None:
-    """Run the ``@hydra.main`` function ``main`` so that a config Hydra cannot compose (an
-    unknown config group option, a malformed override) exits with status 2 and Hydra's
-    message, like every other invalid setting, rather than Hydra's status 1.
-
-    Hydra's ``HYDRA_FULL_ERROR`` makes it re-raise composition errors instead of exiting;
-    the jobs themselves never raise (they report through their outcomes).
-    """
-    from hydra.errors import (
-        ConfigCompositionException,
-        MissingConfigException,
-        OverrideParseException,
-    )
-
-    os.environ["HYDRA_FULL_ERROR"] = "1"
-    try:
-        main()
-    except (ConfigCompositionException, MissingConfigException, OverrideParseException) as exc:
-        message = str(exc).strip()
-        if exc.__cause__ is not None:
-            message += f"\n{exc.__cause__}"
-        print(f"invalid settings: {message}", file=sys.stderr)
-        sys.exit(EXIT_INVALID)
-
-
 class CheckJobs(Callback):
     """A multirun's check before any job starts: every job's config, composed as the launcher
     will compose it, is checked by the function ``check`` names (dotted path; it raises
@@ -218,7 +191,6 @@ def _composition_errors() -> tuple[type[Exception], ...]:
 def _sweep_jobs(config: DictConfig) -> list[list[str]]:
     """The override lists of a multirun's jobs, as Hydra's basic sweeper expands them (its
     ``hydra.sweeper.params`` and the command line); an empty list for another sweeper."""
-    from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
     from hydra.core.override_parser.overrides_parser import OverridesParser
 
     if not str(config.hydra.sweeper.get("_target_", "")).endswith("BasicSweeper"):
@@ -230,7 +202,21 @@ def _sweep_jobs(config: DictConfig) -> list[list[str]]:
     overrides = [f"{key}={value}" for key, value in params.items()]
     overrides += OmegaConf.to_container(config.hydra.overrides.task, resolve=False)
     parsed = OverridesParser.create().parse_overrides(overrides)
-    return [job for batch in BasicSweeper.split_arguments(parsed, None) for job in batch]
+    # the basic sweeper's expansion, by Hydra's public override API: a key given again keeps
+    # its first place and takes the last values; the jobs are the product, the last key
+    # varying fastest
+    choices: dict[str, list[str]] = {}
+    for override in parsed:
+        key = override.get_key_element()
+        if override.is_sweep_override():
+            if not override.is_discrete_sweep():
+                raise SettingsError(
+                    f"{key}: the basic sweeper sweeps choices and ranges, not intervals"
+                )
+            choices[key] = [f"{key}={value}" for value in override.sweep_string_iterator()]
+        else:
+            choices[key] = [f"{key}={override.get_value_element_as_str()}"]
+    return [list(job) for job in itertools.product(*choices.values())]
 
 
 def _job_config(config: DictConfig, overrides: list[str]) -> DictConfig:
@@ -294,12 +280,6 @@ def _group_names(loader: Any, parent: str = "") -> Iterator[str]:
         group = f"{parent}/{name}" if parent else name
         yield group
         yield from _group_names(loader, group)
-
-
-def exit_invalid(exc: Exception) -> None:
-    """Report a refused setting in one line (standard error) and exit with status 2."""
-    print(f"invalid settings: {exc}", file=sys.stderr)
-    sys.exit(EXIT_INVALID)
 
 
 @functools.cache

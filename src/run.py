@@ -23,12 +23,12 @@ import sys
 from pathlib import Path
 from typing import Any
 
-import hydra
 from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from hydra.utils import to_absolute_path
 from omegaconf import DictConfig
 
+from src.cli import command, exit_invalid
 from src.config import (
     CheckJobs,
     check_buildable,
@@ -37,12 +37,9 @@ from src.config import (
     check_paths,
     check_scalar,
     config_dict,
-    exit_invalid,
-    hydra_cli,
 )
 from src.files import atomic_write
 from src.progress import SweepProgress
-from src.runtime import reuse_freed_memory
 from src.settings import SettingsError, check_known
 from src.tracking import Tracker, check_store, tracking_from_config
 from src.tracking.tags import COMMAND_TAG, PARENT_TAG, SOURCE_ENV, SWEEP_TAG
@@ -140,7 +137,7 @@ def sweep_id(keys: list[str], overrides: list[str]) -> str:
     return hashlib.sha256(json.dumps(content).encode()).hexdigest()[:16]
 
 
-@hydra.main(config_path="../conf", config_name="config", version_base="1.3")
+@command("config")
 def main(cfg: DictConfig) -> dict[str, Any]:
     hydra_cfg = HydraConfig.get()
     multirun = hydra_cfg.mode == RunMode.MULTIRUN
@@ -153,7 +150,6 @@ def main(cfg: DictConfig) -> dict[str, Any]:
         name = " ".join(hydra_cfg.overrides.task)
         outcome = TrialOutcome(name, "", "failed", None, error=f"invalid settings: {exc}")
     else:
-        reuse_freed_memory()  # a job's process: set up once, for every trial it runs
         outcome = run_job(cfg, spec)
     record = vars(outcome)
     output_dir = Path(hydra_cfg.runtime.output_dir)
@@ -268,4 +264,4 @@ class SweepCallback(CheckJobs):
 
 
 if __name__ == "__main__":
-    hydra_cli(main)
+    main()

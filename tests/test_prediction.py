@@ -13,8 +13,9 @@ import pytest
 import torch
 from conftest import small_trial_spec
 
-from src.analysis.section5.__main__ import _searched, _settings
+from src.analysis.section5.__main__ import _searched
 from src.analysis.section5.bound import UltimateBound
+from src.analysis.section5.inputs import check_settings
 from src.analysis.section5.prediction import model_row, prediction_summary
 from src.data.cache import fetch
 from src.data.dataset import DatasetSpec, load_dataset
@@ -83,7 +84,7 @@ def test_the_summary_counts_the_four_cells():
 def _search_settings(**search):
     base = {"budget": 5, "seeds": [0], "sizes": [8], "model_seed": 0, "archs": None}
     params = {"radii": [1.0], "theta": 0.5, "curve_seed": None}
-    return _settings({**params, "search": {**base, "radius": None, **search}})
+    return check_settings({**params, "search": {**base, "radius": None, **search}})
 
 
 def test_the_search_takes_the_chosen_sizes_seed_and_architectures():

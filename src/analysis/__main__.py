@@ -24,7 +24,6 @@ import sys
 import tempfile
 from pathlib import Path
 
-import hydra
 import pandas as pd
 from omegaconf import DictConfig
 
@@ -53,17 +52,15 @@ from src.analysis.claims import (
     protocol_notes,
 )
 from src.analysis.fig1 import example_run, example_source, keep_model, replay
+from src.cli import command
 from src.config import (
     check_folder,
     check_paths,
     check_scalar,
     config_dict,
-    exit_invalid,
-    hydra_cli,
 )
 from src.files import atomic_write
 from src.problems import PROBLEMS
-from src.runtime import reuse_freed_memory
 from src.settings import SettingsError, check_known, setting_error, settings_from_dict
 from src.simulation.events import Status
 from src.tracking import Tracker, TrackingSettings, flatten, tracking_from_config
@@ -268,14 +265,7 @@ def _closed_loop_figure(
     save_figure(figure, out / "fig1_closed_loop.png")
 
 
-@hydra.main(config_path="../../conf", config_name="analysis", version_base="1.3")
-def main(cfg: DictConfig) -> None:
-    reuse_freed_memory()
-    try:
-        analyse(cfg)
-    except SettingsError as exc:
-        exit_invalid(exc)
-
+main = command("analysis")(analyse)
 
 if __name__ == "__main__":
-    hydra_cli(main)
+    main()

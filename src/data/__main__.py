@@ -19,25 +19,22 @@ import logging
 from collections.abc import Mapping
 from typing import Any
 
-import hydra
 from hydra.core.hydra_config import HydraConfig
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.utils import to_absolute_path
 from omegaconf import DictConfig
 
+from src.cli import command
 from src.config import (
     check_jobs,
     check_paths,
     check_scalar,
     config_dict,
-    exit_invalid,
-    hydra_cli,
 )
 from src.data.cache import DatasetCache
 from src.data.dataset import MONTE_CARLO_SPLIT, DatasetSpec
 from src.data.solver import solver_settings_from_dict
 from src.problems import problem_from_config
-from src.runtime import reuse_freed_memory
 from src.settings import SettingsError, check_known, check_value
 
 log = logging.getLogger("src.data")
@@ -157,20 +154,14 @@ def generate(cache: DatasetCache, ntraj: int, params: Mapping[str, Any]) -> str:
     return str(path)
 
 
-@hydra.main(config_path="../../conf", config_name="data", version_base="1.3")
-def main(cfg: DictConfig) -> str | None:
-    try:
-        requests = check_config(cfg)
-    except (ValueError, TypeError) as exc:  # nothing solved, nothing written
-        exit_invalid(exc)
-    reuse_freed_memory()
+@command("data", check=check_config)
+def main(cfg: DictConfig, requests: list) -> str | None:
+    """Solve and assemble every requested set (a read-only cache that lacks trajectories is
+    a refused setting)."""
     params = config_dict(cfg)
-    try:
-        paths = [generate(cache, ntraj, params) for cache, ntraj in requests]
-    except SettingsError as exc:  # e.g. a read-only cache that lacks trajectories
-        exit_invalid(exc)
+    paths = [generate(cache, ntraj, params) for cache, ntraj in requests]
     return paths[0] if len(paths) == 1 else None
 
 
 if __name__ == "__main__":
-    hydra_cli(main)
+    main()

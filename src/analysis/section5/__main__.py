@@ -44,12 +44,22 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-import hydra
 import numpy as np
 import pandas as pd
 from omegaconf import DictConfig
 
 from src.analysis.figures import save_figure
+from src.analysis.section5.inputs import (
+    EXPERIMENT_SETTINGS,
+    SEARCH_METHOD,
+    SETTINGS,
+    check_settings,
+    earlier_rows,
+    model_file,
+    rows_of,
+    test_set_of,
+    trained_records,
+)
 from src.analysis.section5.max_error import max_error_curve
 from src.analysis.section5.prediction import (
     bound_table,
@@ -65,7 +75,8 @@ from src.analysis.section5.prediction import (
 )
 from src.analysis.section5.worst_case import sample, solve_and_score
 from src.analysis.section5.worst_case import search as worst_case_search
-from src.config import check_folder, check_paths, config_dict, exit_invalid, hydra_cli
+from src.cli import command
+from src.config import check_folder, check_paths, config_dict
 from src.control import solve_lqr
 from src.data.cache import DatasetCache, assemble
 from src.data.dataset import DatasetSpec, save_dataset
@@ -74,168 +85,31 @@ from src.data.solver import make_solver, solver_settings_from_dict
 from src.evaluation.monte_carlo import STABILITY_THRESHOLD
 from src.files import atomic_write
 from src.keys import digest
-from src.models import ARCHITECTURES
-from src.models.io import MODEL_SUFFIX, load_controller_with_extra
+from src.models.io import load_controller_with_extra
 from src.problems import problem_from_config
-from src.runtime import reuse_freed_memory
-from src.settings import SettingsError, check_known, check_value, setting_error
+from src.settings import check_known, setting_error
 from src.simulation.closed_loop import ClosedLoop
 from src.simulation.simulate import SimulationSettings, simulate
 from src.tracking import TrackedRun, Tracker, tracking_from_config
-from src.tracking.records import read_records
 from src.trial.model_store import is_recorded_model
 
 log = logging.getLogger("src.analysis.section5")
 
-#: The settings of ``conf/max_error.yaml``.
-SETTINGS = ("problem", "tracking", "paths", "radii", "theta", "curve_seed", "search", "out_dir")
-SEARCH_SETTINGS = ("budget", "seeds", "sizes", "model_seed", "archs", "radius")
-#: The search settings that decide a searched model's rows (the rest choose the models).
-SEARCH_METHOD = ("budget", "seeds", "radius")
-#: The sweep's settings an experiment brings beside its problem and records folder, not read
-#: here: the records name the problem's parameters, the solver and the test set.
-EXPERIMENT_SETTINGS = ("eval", "train", "progress", "n_jobs", "threads", "require_clean_tree")
 #: The Monte Carlo columns of a record copied into the prediction table.
 VERDICT = ("mc_stable", "worst_final_norm", "locally_stable", "u_relative_mean_l2")
 
 
-def _settings(params: Mapping[str, Any]) -> dict[str, Any]:
-    radii = check_value(params["radii"], list[float], "radii")
-    if not radii or any(r <= 0 for r in radii):
-        raise setting_error("radii", f"must be a non-empty list of positive radii, got {radii}")
-    theta = check_value(params["theta"], float, "theta")
-    if not 0.0 < theta < 1.0:
-        raise setting_error("theta", f"must lie in (0, 1), got {theta}")
-    seed = check_value(params["curve_seed"], int | None, "curve_seed")
-    if seed is not None and seed < 0:
-        raise setting_error("curve_seed", f"must be a non-negative integer or null, got {seed}")
-    search = params["search"]
-    if not isinstance(search, Mapping):
-        raise setting_error("search", f"must be a mapping, got {search!r}")
-    check_known(search, SEARCH_SETTINGS, "search")
-    budget = check_value(search["budget"], int, "search.budget")
-    if budget < 0:
-        raise setting_error("search.budget", f"must be a non-negative integer, got {budget}")
-    seeds = check_value(search["seeds"], list[int], "search.seeds")
-    sizes = check_value(search["sizes"], list[int], "search.sizes")
-    model_seed = check_value(search["model_seed"], int, "search.model_seed")
-    archs = check_value(search["archs"], list[str] | None, "search.archs")
-    unknown = sorted(set(archs or ()) - set(ARCHITECTURES))
-    if unknown:
-        raise setting_error(
-            "search.archs",
-            f"unknown architectures {unknown}; available: {', '.join(sorted(ARCHITECTURES))}",
-        )
-    search_radius = check_value(search["radius"], float | None, "search.radius")
-    if search_radius is not None and search_radius <= 0:
-        raise setting_error("search.radius", f"must be positive or null, got {search_radius}")
-    if budget and not seeds:
-        raise setting_error("search.seeds", "a search needs at least one seed")
-    return {
-        "radii": sorted(set(radii)),
-        "theta": theta,
-        "curve_seed": seed,
-        "search": {
-            "budget": budget,
-            "seeds": seeds,
-            "sizes": sizes,
-            "model_seed": model_seed,
-            "archs": archs,
-            "radius": search_radius,
-        },
-    }
-
-
-def _trained_records(records_dir: Path, problem: str) -> list[dict[str, Any]]:
-    """The records of ``problem``'s trained models; they must share one test set (one
-    experiment), whose solver and evaluation settings the analysis then reads from them."""
-    records = [
-        r
-        for r in read_records(records_dir)
-        if r["params"]["problem"]["name"] == problem and r["params"]["arch"]["name"] != "lqr"
-    ]
-    if not records:
-        raise setting_error("paths.records_dir", f"no trained models of {problem!r} there")
-    test_sets = {json.dumps(_test_set_of(r), sort_keys=True) for r in records}
-    if len(test_sets) > 1:
-        raise setting_error(
-            "paths.records_dir",
-            f"its {problem} records use {len(test_sets)} different test sets (problem, solver "
-            "or eval.test_seed/test_ntraj): analyse one experiment's records at a time",
-        )
-    return records
-
-
-def _test_set_of(record: Mapping[str, Any]) -> dict[str, Any]:
-    p = record["params"]
-    return {
-        "problem": p["problem"],
-        "solver": p["solver"],
-        "seed": p["eval"]["test_seed"],
-        "ntraj": p["eval"]["test_ntraj"],
-    }
-
-
-def _model_file(
-    record: Mapping[str, Any], models_dir: Path, tracker: Tracker | None, work: Path
-) -> Path | None:
-    """The trained model of ``record``: ``<models_dir>/<name>-<model key>.safetensors`` (the model
-    key is the digest of the trial's params less its evaluation), else its run's artifact."""
-    identity = {k: v for k, v in record["params"].items() if k != "eval"}
-    path = models_dir / f"{record['name']}-{digest(identity)}{MODEL_SUFFIX}"
-    if path.exists():
-        return path
-    run_id = record.get("run_id")
-    if tracker is None or not run_id:
-        return None
-    try:
-        folder = tracker.client.download_artifacts(run_id, "model", str(work / record["key"]))
-    except Exception:  # the store's errors vary by backend; all mean "not there"
-        return None
-    files = list(Path(folder).glob(f"*{MODEL_SUFFIX}"))
-    return files[0] if len(files) == 1 else None
-
-
-def _earlier_rows(path: Path, settings_key: str) -> dict[str, list[dict[str, Any]]]:
-    """The rows of an earlier table (``prediction.csv``, ``search.csv``) made with the same
-    settings, by trial key."""
-    if not path.exists():
-        return {}
-    table = pd.read_csv(path)
-    if "settings" not in table or "key" not in table:
-        return {}
-    rows: dict[str, list[dict[str, Any]]] = {}
-    for _, row in table[table["settings"] == settings_key].iterrows():
-        rows.setdefault(row["key"], []).append(row.to_dict())
-    return rows
-
-
-def _rows(by_key: Mapping[str, list[dict[str, Any]]], keys: list[str]) -> pd.DataFrame:
-    return pd.DataFrame([row for key in keys for row in by_key.get(key, [])])
-
-
-def analyse(cfg: DictConfig) -> Path:
-    """Write the tables and figures of section 5 for the experiment's models; return
-    ``out_dir``."""
-    params = config_dict(cfg)
-    check_known(params, (*SETTINGS, *EXPERIMENT_SETTINGS), "top-level")
-    settings = _settings(params)
-    paths = check_paths(params, {"cache_dir": False, "models_dir": False, "records_dir": False})
-    if paths["records_dir"] is None:
-        raise setting_error("paths.records_dir", "the records to analyse are needed")
-    out = check_folder("out_dir", params["out_dir"])
-    records = _trained_records(paths["records_dir"], params["problem"]["name"])
-    tracking = tracking_from_config(cfg)
-    path = tracking.sqlite_path
-    tracker = None if path is not None and not path.exists() else Tracker(tracking, create=False)
-
-    named = _test_set_of(records[0])
+def _lemma_constants(records, cache_dir: Path, settings: Mapping[str, Any], out: Path):
+    """The lemma's constants ``δ⁺(r)`` from every optimal sample of the experiment (its test
+    set and its largest training set per seed), written with the estimate of ``k3`` against
+    the number of samples: ``(problem, solver, lqr, test set, largest sizes, bounds, table)``."""
+    named = test_set_of(records[0])
     problem = problem_from_config(named["problem"])
     solver = solver_settings_from_dict(named["solver"])
     lqr = solve_lqr(problem)
 
     def data_set(split: str, seed: int, ntraj: int):
-        cache = DatasetCache(paths["cache_dir"], DatasetSpec(problem, split, seed, solver))
+        cache = DatasetCache(cache_dir, DatasetSpec(problem, split, seed, solver))
         return cache.get(ntraj, progress=False)[0]
 
     test_set = data_set("test", named["seed"], named["ntraj"])
@@ -247,55 +121,17 @@ def analyse(cfg: DictConfig) -> Path:
     x = np.concatenate([d.x for d in samples])
     u = np.concatenate([d.u for d in samples])
     bounds = bounds_at(problem, lqr, x, u, settings["radii"])
-    theta = settings["theta"]
-    table_of_bounds = bound_table(bounds, theta)
+    table_of_bounds = bound_table(bounds, settings["theta"])
     convergence = k3_convergence(problem, lqr, x, u, settings["radii"], np.random.default_rng(0))
     _write_csv(table_of_bounds, out / "delta_plus.csv")
     _write_csv(convergence, out / "k3_convergence.csv")
     title = f"{problem.name}: {len(x):,} optimal samples (test set and training sets)"
     save_figure(k3_figure(convergence, title), out / "fig_k3.png")
+    return problem, solver, lqr, test_set, largest, bounds, table_of_bounds
 
-    judged_by = {k: settings[k] for k in ("radii", "theta")}
-    settings_key = digest({**judged_by, "test_set": test_set.metadata["key"], "samples": largest})
-    search_key = digest(
-        {"model_rows": settings_key, **{k: settings["search"][k] for k in SEARCH_METHOD}}
-    )
-    # a model's rows are written as they come and kept by a rerun with the same settings
-    predicted = _earlier_rows(out / "prediction.csv", settings_key)
-    searched = _earlier_rows(out / "search.csv", search_key)
-    norms = problem.norm(test_set.x)
-    records = sorted(records, key=lambda r: r["name"])
-    keys, missing, retrained = [r["key"] for r in records], [], []
-    with tempfile.TemporaryDirectory() as work:
-        for i, record in enumerate(records):
-            search = _searched(record, settings["search"])
-            if record["key"] in predicted and (not search or record["key"] in searched):
-                continue
-            model_path = _model_file(record, paths["models_dir"], tracker, Path(work))
-            if model_path is None:
-                missing.append(record["name"])
-                continue
-            arch = record["params"]["arch"]["name"]
-            controller, extra = load_controller_with_extra(model_path, problem, arch)
-            if not is_recorded_model(extra, record["training"]):
-                retrained.append(record["name"])  # its verdict is another model's
-                continue
-            errors = control_errors(controller, test_set)
-            row = _identity(record) | model_row(errors, norms, bounds, theta)
-            run = _model_run(tracker, record)
-            if search:
-                context = (problem, lqr, solver, bounds, theta, paths["cache_dir"], out, run)
-                found = _worst_case(record, controller, errors, norms, context, settings)
-                searched[record["key"]] = [r | {"settings": search_key} for r in found]
-                _write_csv(_rows(searched, keys), out / "search.csv")
-            if settings["curve_seed"] == record["params"]["seed"]:
-                _curves(record, row, errors, norms, test_set.traj, bounds, theta, out, run)
-            if run is not None:
-                _log_to_run(run, row)
-            predicted[record["key"]] = [row | {"settings": settings_key}]
-            _write_csv(_rows(predicted, keys), out / "prediction.csv")
-            if (i + 1) % 20 == 0:
-                log.info("%d of %d models", i + 1, len(records))
+
+def _report(problem, table, searches, missing, retrained, theta, table_of_bounds, out) -> None:
+    """The prediction table, its summary and figure, the search table, and what was left out."""
     if missing:
         log.warning("%d models found neither on disk nor in the store: %s", len(missing), missing)
     if retrained:
@@ -304,8 +140,6 @@ def analyse(cfg: DictConfig) -> Path:
             len(retrained),
             retrained,
         )
-    table = _rows(predicted, keys)
-    searches = _rows(searched, keys)
     summary = {
         **prediction_summary(table),
         "missing": missing,
@@ -328,6 +162,70 @@ def analyse(cfg: DictConfig) -> Path:
         f"{cells['inconclusive_stable']} inconclusive and stable, "
         f"{cells['inconclusive_unstable']} inconclusive and unstable → {out}"
     )
+
+
+def analyse(cfg: DictConfig) -> Path:
+    """Write the tables and figures of section 5 for the experiment's models; return
+    ``out_dir``."""
+    params = config_dict(cfg)
+    check_known(params, (*SETTINGS, *EXPERIMENT_SETTINGS), "top-level")
+    settings = check_settings(params)
+    paths = check_paths(params, {"cache_dir": False, "models_dir": False, "records_dir": False})
+    if paths["records_dir"] is None:
+        raise setting_error("paths.records_dir", "the records to analyse are needed")
+    out = check_folder("out_dir", params["out_dir"])
+    records = trained_records(paths["records_dir"], params["problem"]["name"])
+    tracking = tracking_from_config(cfg)
+    path = tracking.sqlite_path
+    tracker = None if path is not None and not path.exists() else Tracker(tracking, create=False)
+
+    problem, solver, lqr, test_set, largest, bounds, table_of_bounds = _lemma_constants(
+        records, paths["cache_dir"], settings, out
+    )
+    theta = settings["theta"]
+    judged_by = {k: settings[k] for k in ("radii", "theta")}
+    settings_key = digest({**judged_by, "test_set": test_set.metadata["key"], "samples": largest})
+    search_key = digest(
+        {"model_rows": settings_key, **{k: settings["search"][k] for k in SEARCH_METHOD}}
+    )
+    # a model's rows are written as they come and kept by a rerun with the same settings
+    predicted = earlier_rows(out / "prediction.csv", settings_key)
+    searched = earlier_rows(out / "search.csv", search_key)
+    norms = problem.norm(test_set.x)
+    records = sorted(records, key=lambda r: r["name"])
+    keys, missing, retrained = [r["key"] for r in records], [], []
+    with tempfile.TemporaryDirectory() as work:
+        for i, record in enumerate(records):
+            search = _searched(record, settings["search"])
+            if record["key"] in predicted and (not search or record["key"] in searched):
+                continue
+            model_path = model_file(record, paths["models_dir"], tracker, Path(work))
+            if model_path is None:
+                missing.append(record["name"])
+                continue
+            arch = record["params"]["arch"]["name"]
+            controller, extra = load_controller_with_extra(model_path, problem, arch)
+            if not is_recorded_model(extra, record["training"]):
+                retrained.append(record["name"])  # its verdict is another model's
+                continue
+            errors = control_errors(controller, test_set)
+            row = _identity(record) | model_row(errors, norms, bounds, theta)
+            run = _model_run(tracker, record)
+            if search:
+                context = (problem, lqr, solver, bounds, theta, paths["cache_dir"], out, run)
+                found = _worst_case(record, controller, errors, norms, context, settings)
+                searched[record["key"]] = [r | {"settings": search_key} for r in found]
+                _write_csv(rows_of(searched, keys), out / "search.csv")
+            if settings["curve_seed"] == record["params"]["seed"]:
+                _curves(record, row, errors, norms, test_set.traj, bounds, theta, out, run)
+            if run is not None:
+                _log_to_run(run, row)
+            predicted[record["key"]] = [row | {"settings": settings_key}]
+            _write_csv(rows_of(predicted, keys), out / "prediction.csv")
+            if (i + 1) % 20 == 0:
+                log.info("%d of %d models", i + 1, len(records))
+    _report(problem, rows_of(predicted, keys), rows_of(searched, keys), missing, retrained,
+            theta, table_of_bounds, out)  # fmt: skip
     return out
 
 
@@ -490,14 +388,7 @@ def _write_csv(table: pd.DataFrame, path: Path) -> None:
     atomic_write(path, lambda f: f.write(data))
 
 
-@hydra.main(config_path="../../../conf", config_name="max_error", version_base="1.3")
-def main(cfg: DictConfig) -> None:
-    reuse_freed_memory()
-    try:
-        analyse(cfg)
-    except SettingsError as exc:
-        exit_invalid(exc)
-
+main = command("max_error")(analyse)
 
 if __name__ == "__main__":
-    hydra_cli(main)
+    main()
