@@ -28,104 +28,20 @@ import numpy as np
 import torch
 from scipy.linalg.lapack import dgetrs as _getrs
 
+from src.data.hamiltonian import HamiltonianBlocks, VectorField, VectorFieldJacobian
+from src.data.mesh import (
+    cost_to_go,
+    midpoints,
+    nodes_to_insert,
+    quadrature_inserts,
+    refine,
+    residuals,
+)
 
-@dataclass(frozen=True)
-class HamiltonianBlocks:
-    """``∂[ẋ; λ̇]/∂[x; λ] = [[A, -F Fᵀ], [-diag(d), -Aᵀ]]`` at ``N`` points.
-
-    The form of the Hamiltonian system's Jacobian for a constant input matrix, an unbounded
-    control and a diagonal ``H_xx`` (Burgers): ``A = f_x`` ``(N, n, n)``, ``F`` ``(n, r)``
-    with ``F Fᵀ = f_u R⁻¹ f_uᵀ / 2``, ``d = diag H_xx`` ``(N, n)``. Products of two such
-    Jacobians then cost two ``n³`` products instead of one ``(2n)³``.
-    """
-
-    A: np.ndarray
-    F: np.ndarray
-    d: np.ndarray
-
-    def dense(self) -> np.ndarray:
-        """The ``(N, 2n, 2n)`` matrix."""
-        N, n, _ = self.A.shape
-        out = np.empty((N, 2 * n, 2 * n))
-        out[:, :n, :n] = self.A
-        out[:, :n, n:] = -(self.F @ self.F.T)
-        out[:, n:, :n] = 0.0
-        idx = np.arange(n)
-        out[:, n + idx, idx] = -self.d
-        out[:, n:, n:] = -self.A.transpose(0, 2, 1)
-        return out
-
-    def affine_product(
-        self, other: HamiltonianBlocks, a: np.ndarray, b: np.ndarray, c: np.ndarray
-    ) -> np.ndarray:
-        """``I + a·self + b·other + c·(self @ other)`` pointwise, dense ``(N, 2n, 2n)``;
-        ``a, b, c`` have shape ``(N, 1, 1)``. Built block by block, never forming either
-        Jacobian densely."""
-        Am, dm, F = self.A, self.d, self.F
-        A, d = other.A, other.d
-        N, n, _ = A.shape
-        r = F.shape[1]
-        idx = np.arange(n)
-        out = np.empty((N, 2 * n, 2 * n))
-        # self @ other = [[Am, -G], [-Dm, -Amᵀ]] [[A, -G], [-D, -Aᵀ]], G = F Fᵀ, D = diag(d):
-        #   [[Am A + G D, G Aᵀ - Am G], [Amᵀ D - Dm A, Dm G + Amᵀ Aᵀ]].
-        # Each block is one batched product whose rank-r terms ride along as r extra columns,
-        # so every block is written in a pass or two.
-        # top left: (c Am + b I) A + c F (Fᵀ D) + a Am + I
-        lhs = np.empty((N, n, n + r))
-        np.multiply(Am, c, out=lhs[:, :, :n])
-        lhs[:, idx, idx] += b[:, :, 0]
-        np.multiply(F, c, out=lhs[:, :, n:])
-        rhs = np.empty((N, n + r, n))
-        rhs[:, :n] = A
-        np.multiply(F.T[None], d[:, None, :], out=rhs[:, n:])
-        tl = np.matmul(lhs, rhs, out=out[:, :n, :n])
-        tl += a * Am
-        tl[:, idx, idx] += 1.0
-        # top right: c (G Aᵀ - Am G) - (a + b) G = [F, -(c Am F + (a + b) F)] [c (A F)ᵀ; Fᵀ]
-        u = np.empty((N, n, 2 * r))
-        u[:, :, :r] = F
-        np.multiply(Am @ F, -c, out=u[:, :, r:])
-        u[:, :, r:] -= (a + b) * F
-        v = np.empty((N, 2 * r, n))
-        np.multiply((A @ F).transpose(0, 2, 1), c, out=v[:, :r])
-        v[:, r:] = F.T
-        np.matmul(u, v, out=out[:, :n, n:])
-        # bottom left: c (Amᵀ D - Dm A) - a Dm - b D
-        bl = out[:, n:, :n]
-        np.multiply(Am.transpose(0, 2, 1), c * d[:, None, :], out=bl)
-        bl -= (c * dm[:, :, None]) * A
-        bl[:, idx, idx] -= a[:, :, 0] * dm + b[:, :, 0] * d
-        # bottom right, transposed: (c A - a I) Am + c G Dm - b A, plus I
-        lhs[:, :, :n] = A
-        lhs[:, :, :n] *= c
-        lhs[:, idx, idx] -= a[:, :, 0]
-        lhs[:, :, n:] = F
-        rhs[:, :n] = Am
-        np.multiply(F.T[None], (c[:, :, 0] * dm)[:, None, :], out=rhs[:, n:])
-        br_t = np.matmul(lhs, rhs)
-        br_t -= b * A
-        out[:, n:, n:] = br_t.transpose(0, 2, 1)
-        out[:, n + idx, n + idx] += 1.0
-        return out
-
-    def points(self, index: slice) -> HamiltonianBlocks:
-        """The Jacobians at ``index`` of the points."""
-        return HamiltonianBlocks(self.A[index], self.F, self.d[index])
-
-
-#: f(y) -> (ẏ, L) for y of shape (N, 2n): the Hamiltonian vector field and the running cost.
-VectorField = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
-#: J(y) -> ∂ẏ/∂y: dense, shape (N, 2n, 2n), or structured (:class:`HamiltonianBlocks`).
-VectorFieldJacobian = Callable[[np.ndarray], "np.ndarray | HamiltonianBlocks"]
-
-_LOBATTO5 = 0.5 * np.sqrt(3.0 / 7.0)
-#: Error orders in h of the residual of the cubic interpolant and of the trapezoidal rule
-#: per interval, used to choose how many nodes to insert. The residual is nominally O(h⁴),
-#: but 3 (more nodes at once) saves a round on Burgers, where stiff modes reduce the order.
+#: Error order in h of the residual of the cubic interpolant per interval, used to choose
+#: how many nodes to insert: nominally O(h⁴), but 3 (more nodes at once) saves a round on
+#: Burgers, where stiff modes reduce the order.
 _RESIDUAL_ORDER = 3.0
-_TRAPEZOID_ORDER = 3.0
-_MAX_INSERTS = 4
 #: Intervals linearised at a time.
 _CHUNK = 16
 
@@ -142,13 +58,6 @@ class CollocationResult:
     newton_iterations: int
     max_residual: float
     refinements: int
-
-
-def _midpoints(t, y, f, fun):
-    h = np.diff(t)[:, None]
-    ym = 0.5 * (y[:-1] + y[1:]) - 0.125 * h * (f[1:] - f[:-1])
-    fm, Lm = fun(ym)
-    return ym, fm, Lm
 
 
 class _Linearization:
@@ -172,7 +81,7 @@ class _Linearization:
         M = t.size - 1
         h = np.diff(t)
         f, _ = fun(y)
-        ym, _, _ = _midpoints(t, y, f, fun)
+        ym, _, _ = midpoints(t, y, f, fun)
         self.n = n
         self.right_lam = np.empty((M, n2, n))
         # T_i and S_i are views into LAPACK's column-major solutions (no copies).
@@ -275,7 +184,7 @@ def initial_layer(
 def _collocation_residual(t, y, fun):
     h = np.diff(t)[:, None]
     f, _ = fun(y)
-    _, fm, _ = _midpoints(t, y, f, fun)
+    _, fm, _ = midpoints(t, y, f, fun)
     return y[1:] - y[:-1] - h / 6.0 * (f[:-1] + 4.0 * fm + f[1:])
 
 
@@ -335,75 +244,6 @@ def _newton(
     return y, False, max_iter
 
 
-def _hermite(y0, f0, y1, f1, h, tau):
-    """The cubic Hermite interpolant through ``(y, f)`` at both ends, and its derivative, at
-    ``t_i + τ h``."""
-    s = (
-        (2 * tau**3 - 3 * tau**2 + 1) * y0
-        + (tau**3 - 2 * tau**2 + tau) * h * f0
-        + (-2 * tau**3 + 3 * tau**2) * y1
-        + (tau**3 - tau**2) * h * f1
-    )
-    ds = (
-        (6 * tau**2 - 6 * tau) / h * (y0 - y1)
-        + (3 * tau**2 - 4 * tau + 1) * f0
-        + (3 * tau**2 - 2 * tau) * f1
-    )
-    return s, ds
-
-
-def _residuals(t, y, fun, residual_floor):
-    """RMS collocation residual per interval, relative to ``floor + |f|`` (as solve_bvp).
-
-    Measured at the two interior nodes of the five-point Lobatto rule (the interpolant
-    satisfies the ODE at the ends and the midpoint by construction).
-    """
-    h = np.diff(t)[:, None]
-    f, _ = fun(y)
-    res = np.zeros(t.size - 1)
-    for tau in (0.5 - _LOBATTO5, 0.5 + _LOBATTO5):
-        s, ds = _hermite(y[:-1], f[:-1], y[1:], f[1:], h, tau)
-        fs, _ = fun(s)
-        rel = (ds - fs) / (residual_floor + np.abs(fs))
-        res += 0.5 * (49.0 / 90.0) * np.sum(rel * rel, axis=1)
-    return np.sqrt(res)
-
-
-def _refine(t, y, fun, inserts):
-    """Insert ``inserts[i]`` equally spaced nodes into interval ``i`` (Hermite-interpolated)."""
-    f, _ = fun(y)
-    h = np.diff(t)
-    pieces_t, pieces_y = [t[:1]], [y[:1]]
-    for i in range(t.size - 1):
-        for tau in np.arange(1, inserts[i] + 1) / (inserts[i] + 1):
-            pieces_t.append(np.array([t[i] + tau * h[i]]))
-            pieces_y.append(_hermite(y[i], f[i], y[i + 1], f[i + 1], h[i], tau)[0][None])
-        pieces_t.append(t[i + 1 : i + 2])
-        pieces_y.append(y[i + 1 : i + 2])
-    return np.concatenate(pieces_t), np.concatenate(pieces_y)
-
-
-def _inserts(ratio: np.ndarray, order: float) -> np.ndarray:
-    """Nodes to insert per interval so that an error ``∝ h^order`` at ``ratio × target``
-    falls to half the target (at least one where ``ratio > 1``, at most four)."""
-    need = np.ceil((2.0 * np.maximum(ratio, 0.0)) ** (1.0 / order)) - 1.0
-    return np.where(ratio > 1.0, np.clip(need, 1, _MAX_INSERTS), 0).astype(int)
-
-
-def _interval_integrals(t, y, fun):
-    """Per-interval ``∫L dt`` by the collocation's Simpson rule and by the trapezoidal rule."""
-    f, L = fun(y)
-    _, _, Lm = _midpoints(t, y, f, fun)
-    h = np.diff(t)
-    return h / 6.0 * (L[:-1] + 4.0 * Lm + L[1:]), h / 2.0 * (L[:-1] + L[1:])
-
-
-def cost_to_go(t: np.ndarray, y: np.ndarray, fun: VectorField) -> np.ndarray:
-    """``V(t_i) = ∫_{t_i}^T L dt`` by the Simpson rule of the collocation (``V(T) = 0``)."""
-    simpson, _ = _interval_integrals(t, y, fun)
-    return np.concatenate([np.cumsum(simpson[::-1])[::-1], [0.0]])
-
-
 def solve_collocation(
     fun: VectorField,
     jac: VectorFieldJacobian,
@@ -458,7 +298,7 @@ def solve_collocation(
             # Newton can stall on a coarse mesh (a kink of a saturated u*): halve every
             # interval and start again from the guess.
             halvings += 1
-            t, y = _refine(t, guess, fun, np.ones(t.size - 1, dtype=int))
+            t, y = refine(t, guess, fun, np.ones(t.size - 1, dtype=int))
             guess = y
             y, ok, its = _newton(t, y, x0, fun, jac, max_newton, newton_tol)
             total_newton += its
@@ -469,20 +309,13 @@ def solve_collocation(
         if longer is not None:
             t, y = longer
             continue
-        res = _residuals(t, y, fun, residual_floor)
-        inserts = _inserts(res / tol, _RESIDUAL_ORDER)
+        res = residuals(t, y, fun, residual_floor)
+        inserts = nodes_to_insert(res / tol, _RESIDUAL_ORDER)
         if quadrature_tol is not None:
-            # The samples must also resolve L for the trapezoidal rule (the data's V check):
-            # refine where the trapezoid and the collocation's Simpson rule disagree.
-            simpson, trapezoid = _interval_integrals(t, y, fun)
-            gap = np.abs(trapezoid - simpson)
-            budget = 0.5 * quadrature_tol * simpson.sum()
-            if gap.sum() > budget:
-                quadrature = _inserts(gap / (budget / gap.size), _TRAPEZOID_ORDER)
-                inserts = np.maximum(inserts, quadrature)
+            inserts = np.maximum(inserts, quadrature_inserts(t, y, fun, quadrature_tol))
         if not inserts.any():
             return result(True, "converged", float(res.max()), refinement)
-        t_new, y_new = _refine(t, y, fun, inserts)
+        t_new, y_new = refine(t, y, fun, inserts)
         if t_new.size > max_nodes:
             message = f"the mesh would exceed max_nodes={max_nodes}"
             return result(False, message, float(res.max()), refinement)
