@@ -172,6 +172,28 @@ def test_the_command_line_check_and_the_pyfunc_model(release, tmp_path, capsys):
     np.testing.assert_allclose(np.asarray(u), shipped.controller.control(x), rtol=1e-12)
 
 
+def test_the_command_line_refuses_what_it_cannot_check(release, tmp_path, capsys):
+    """A trial not in the release, a size that is not a number, and a release that ships no
+    Monte Carlo set yet: one line each, exit status 2."""
+    import shutil
+
+    import src.trial.reevaluate as cli
+
+    root, _ = release
+    bare = tmp_path / "experiments"
+    shutil.copytree(root / "van_der_pol", bare / "van_der_pol")
+    (bare / "van_der_pol" / "models" / "monte_carlo.npz").unlink()
+    for argv, said in (
+        (["van_der_pol", "u_qrnet", "4", "0", "--root", str(root)], "no record of trial"),
+        (["van_der_pol", "u_qrnet", "three", "0", "--root", str(root)], "must be non-negative"),
+        (["van_der_pol", "u_qrnet", "3", "0", "--root", str(bare)], "ships no Monte Carlo set"),
+    ):
+        with pytest.raises(SystemExit) as stopped:
+            cli.main(argv)
+        assert stopped.value.code == 2
+        assert said in capsys.readouterr().err
+
+
 @pytest.mark.slow
 def test_the_release_data_are_rebuilt_bit_for_bit_on_this_processor(tmp_path):
     """The Van der Pol test set that a shipped trial (made on an AMD processor) was evaluated

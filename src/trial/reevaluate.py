@@ -18,6 +18,7 @@ import argparse
 import time
 from pathlib import Path
 
+from src.cli import exit_invalid
 from src.trial.shipped import (
     EXPERIMENTS,
     load_shipped,
@@ -43,9 +44,14 @@ def main(argv: list[str] | None = None) -> None:
     if len(args.trial) != 4:
         parser.error("give problem, arch, ntraj and seed")
     problem, arch, ntraj, seed = args.trial
+    if not (ntraj.isdigit() and seed.isdigit()):
+        parser.error(f"ntraj and seed must be non-negative integers, got {ntraj!r}, {seed!r}")
     start = time.perf_counter()
-    shipped = load_shipped(problem, arch, int(ntraj), int(seed), args.root)
-    again = reevaluate(shipped, args.root, cache_dir=args.cache_dir)
+    try:  # no such trial, or nothing shipped to check it with
+        shipped = load_shipped(problem, arch, int(ntraj), int(seed), args.root)
+        again = reevaluate(shipped, args.root, cache_dir=args.cache_dir)
+    except (LookupError, FileNotFoundError, ValueError) as exc:
+        exit_invalid(exc)
     commit = shipped.record["code"]["commit"][:12]
     print(f"{shipped.record['name']} ({shipped.path.name}, commit {commit})")
     for metric, (recorded, recomputed) in again.items():

@@ -113,6 +113,11 @@ def save_monte_carlo(folder: str | Path, monte_carlo: MonteCarloSet) -> Path:
 def shipped_monte_carlo(folder: str | Path) -> MonteCarloSet:
     """The Monte Carlo set shipped in ``folder``, verified against its sidecar."""
     path = Path(folder) / MONTE_CARLO_FILE
+    if not path.exists():
+        raise FileNotFoundError(
+            f"{path}: this release ships no Monte Carlo set yet (python -m "
+            "src.trial.reevaluate --ship-monte-carlo <problem> ships it from the data cache)"
+        )
     arrays = load_npz(path, ("x0", "V0"))
     sidecar = json.loads(path.with_suffix(".json").read_text())
     meta = {"radius": sidecar.get("radius"), "seed": sidecar.get("seed")}
