@@ -199,9 +199,12 @@ def integrate(
         loop.end(idx[reached], st.y[reached], st.t[reached], Status.TIME_LIMIT)
         loop.z[idx[failed]], loop.t[idx[failed]] = st.y[failed], st.t[failed]
         loop.n_steps[idx] = base[st.index] + st.n_steps
-        gone = integrator.take_out(reached | stopped)
+        done = reached | stopped
+        if not done.any():
+            continue
+        gone = integrator.take_out(done)
         if stopped.any():
-            gone = gone.take(reached[reached | stopped])
+            gone = gone.take(reached[done])
         gone.t[:] = integrator.t_bound  # a hair before it, after equal steps
         parked.append(gone)
     integrator.put_back(parked)
