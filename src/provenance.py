@@ -93,16 +93,9 @@ def environment() -> dict[str, Any]:
     import scipy
     import torch
 
-    from src.runtime import instruction_sets_in_force
+    from src.runtime import cpuinfo, instruction_sets_in_force
 
-    cpu = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
+    cpu = cpuinfo("model name") or platform.processor() or platform.machine()
     return {
         "cpu": cpu,
         "cpu_capability": torch.backends.cpu.get_cpu_capability(),

@@ -44,17 +44,23 @@ from typing import Any
 log = logging.getLogger(__name__)
 
 
-def processor_vendor() -> str:
-    """The x86 vendor string of this machine (``GenuineIntel``, ``AuthenticAMD``; empty if
-    ``/proc/cpuinfo`` does not say)."""
+def cpuinfo(field: str) -> str:
+    """The first ``field`` of ``/proc/cpuinfo`` (``vendor_id``, ``model name``); empty where
+    it does not say (another OS)."""
     try:
-        with open("/proc/cpuinfo") as cpuinfo:
-            for line in cpuinfo:
-                if line.startswith("vendor_id"):
+        with open("/proc/cpuinfo") as info:
+            for line in info:
+                if line.startswith(field):
                     return line.split(":", 1)[1].strip()
     except OSError:
         pass
     return ""
+
+
+def processor_vendor() -> str:
+    """The x86 vendor string of this machine (``GenuineIntel``, ``AuthenticAMD``; empty if
+    ``/proc/cpuinfo`` does not say)."""
+    return cpuinfo("vendor_id")
 
 
 def mkl_branch(vendor: str) -> str:
