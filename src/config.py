@@ -135,14 +135,6 @@ def check_clean_tree(params: Mapping[str, Any], name: str = "require_clean_tree"
         )
 
 
-def check_jobs(params: Mapping[str, Any], name: str = "n_jobs") -> int:
-    """A worker count: a positive integer, or ``-1`` for every core."""
-    n = check_scalar(params, name, int)
-    if n == 0 or n < -1:
-        raise setting_error(name, f"must be a positive integer or -1 (every core), got {n}")
-    return n
-
-
 class CheckJobs(Callback):
     """A multirun's check before any job starts: every job's config, composed as the launcher
     will compose it, is checked by the function ``check`` names (dotted path; it raises

@@ -20,8 +20,9 @@ import json
 import logging
 import os
 import sys
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
@@ -33,14 +34,12 @@ from src.config import (
     CheckJobs,
     check_buildable,
     check_clean_tree,
-    check_jobs,
     check_paths,
-    check_scalar,
     config_dict,
 )
 from src.files import atomic_write
 from src.progress import SweepProgress
-from src.settings import SettingsError, check_known
+from src.settings import check_fields, require, require_workers, top_level_settings
 from src.tracking import Tracker, check_store, tracking_from_config
 from src.tracking.tags import COMMAND_TAG, PARENT_TAG, SOURCE_ENV, SWEEP_TAG
 from src.trial import TrialOutcome, TrialRuntime, TrialSpec, run_trial
@@ -53,14 +52,37 @@ OUTCOME_FILE = "outcome.json"
 SWEEP_FILE = "sweep.json"
 #: The entry point, as MLflow's ``mlflow.source.name`` of every run it makes.
 SOURCE = "python -m src.run"
-#: The settings of ``conf/config.yaml``: its groups and its own keys.
-GROUPS = ("problem", "arch", "solver", "train", "eval", "tracking", "paths")
-RUN_SETTINGS = ("ntraj", "seed", "threads", "n_jobs", "progress", "require_clean_tree")
 #: The folders of the ``paths`` group a trial uses, and whether it writes there (a read-only
 #: cache serves a trial whose sets are all in it).
 TRIAL_PATHS = {"cache_dir": False, "models_dir": True, "records_dir": True}
 #: What a sweep's summary counts.
 STATUSES = ("finished", "skipped", "running", "failed")
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """The top-level keys of ``conf/config.yaml``: its groups (checked by the objects they
+    build) and the job's own settings."""
+
+    config_path: ClassVar[str] = ""
+    problem: dict[str, Any]
+    arch: dict[str, Any]
+    solver: dict[str, Any]
+    train: dict[str, Any]
+    eval: dict[str, Any]
+    tracking: dict[str, Any]
+    paths: dict[str, Any]
+    ntraj: int
+    seed: int
+    threads: int
+    n_jobs: int
+    progress: bool
+    require_clean_tree: bool
+
+    def __post_init__(self) -> None:
+        check_fields(self)
+        require(self.threads >= 1, self, "threads", "must be at least 1")
+        require_workers(self)
 
 
 def spec_from_config(cfg: DictConfig) -> TrialSpec:
@@ -76,12 +98,8 @@ def check_config(cfg: DictConfig) -> TrialSpec:
     usable, the MLflow store readable. A refused setting is a
     :class:`~src.settings.SettingsError` naming it."""
     params = config_dict(cfg)
-    check_known(params, (*GROUPS, *RUN_SETTINGS), "top-level")
-    spec = spec_from_config(cfg)
-    if check_scalar(params, "threads", int) < 1:
-        raise SettingsError(f"threads: must be at least 1, got {params['threads']}")
-    check_jobs(params)
-    check_scalar(params, "progress", bool)
+    top_level_settings(RunConfig, params)
+    spec = spec_from_params(params)
     check_clean_tree(params)
     check_paths(params, TRIAL_PATHS)
     check_buildable(spec.problem, spec.arch)

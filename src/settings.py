@@ -6,6 +6,11 @@ whichever way the object was made — from a config (:func:`settings_from_dict`)
 Errors are :class:`SettingsError`, whose message starts with the setting's name as a user
 writes it on the command line (``train.max_iter``, ``eval.simulation.rtol``): each class
 names its config group in ``config_path``.
+
+A config file's own top-level keys are a settings dataclass too (``config_path = ""``: its
+settings are named bare, ``ntraj``), built by :func:`top_level_settings`: its fields are the
+one list of the keys the file may hold, the groups typed ``dict[str, Any]`` and checked by
+their own classes where they are read.
 """
 
 from __future__ import annotations
@@ -52,6 +57,12 @@ def check_value(value: Any, kind: Any, setting: str) -> Any:
         (inner, *_) = typing.get_args(kind)
         items = [check_value(v, inner, f"{setting}[{i}]") for i, v in enumerate(value)]
         return origin(items)
+    if origin is dict or kind is dict:
+        if not isinstance(value, Mapping):
+            raise setting_error(setting, f"must be a group of settings, got {_describe(value)}")
+        return dict(value)
+    if dataclasses.is_dataclass(kind) and isinstance(value, Mapping):
+        return settings_from_dict(kind, value, setting)
     if kind is bool:
         if not isinstance(value, bool):
             raise setting_error(setting, f"must be true or false, got {_describe(value)}")
@@ -78,21 +89,32 @@ def _field_types(cls: type) -> dict[str, Any]:
     return typing.get_type_hints(cls)
 
 
+def setting_name(obj: Any, name: str) -> str:
+    """The setting ``name`` of the settings object ``obj`` as a user writes it:
+    ``<config_path>.<name>``, or ``name`` alone for a config's top level."""
+    prefix = getattr(obj, "config_path", type(obj).__name__)
+    return f"{prefix}.{name}" if prefix else name
+
+
 def check_fields(obj: Any) -> None:
     """Check every field of the (possibly frozen) dataclass ``obj`` against its annotation,
-    storing the normalised value; the setting is named ``<obj.config_path>.<field>``."""
-    prefix = getattr(obj, "config_path", type(obj).__name__)
+    storing the normalised value; the setting is named by :func:`setting_name`."""
     hints = _field_types(type(obj))
     for f in dataclasses.fields(obj):
-        value = check_value(getattr(obj, f.name), hints[f.name], f"{prefix}.{f.name}")
+        value = check_value(getattr(obj, f.name), hints[f.name], setting_name(obj, f.name))
         object.__setattr__(obj, f.name, value)
 
 
 def require(condition: bool, obj: Any, name: str, message: str) -> None:
     """Raise a :class:`SettingsError` naming ``obj``'s setting ``name`` unless ``condition``."""
     if not condition:
-        prefix = getattr(obj, "config_path", type(obj).__name__)
-        raise setting_error(f"{prefix}.{name}", f"{message}, got {getattr(obj, name)!r}")
+        raise setting_error(setting_name(obj, name), f"{message}, got {getattr(obj, name)!r}")
+
+
+def require_workers(obj: Any, name: str = "n_jobs") -> None:
+    """A worker count: a positive integer, or ``-1`` for every core."""
+    n = getattr(obj, name)
+    require(n >= 1 or n == -1, obj, name, "must be a positive integer or -1 (every core)")
 
 
 def check_known(params: Mapping[str, Any], known: Iterable[str], what: str) -> None:
@@ -116,6 +138,19 @@ def settings_from_dict(cls: type[T], params: Mapping[str, Any], what: str | None
         raise setting_error(what, f"must be a group of settings, got {_describe(params)}")
     check_known(params, [f.name for f in dataclasses.fields(cls)], what)
     return cls(**params)
+
+
+def top_level_settings(cls: type[T], params: Mapping[str, Any]) -> T:
+    """A config's top level as the settings dataclass ``cls`` (``config_path = ""``): no key
+    that is not one of its fields, every field given and checked by type."""
+    missing = [f.name for f in dataclasses.fields(cls) if f.name not in params and _required(f)]
+    if missing:
+        raise SettingsError(f"missing top-level settings: {', '.join(missing)}")
+    return settings_from_dict(cls, params, "top-level")
+
+
+def _required(f: dataclasses.Field) -> bool:
+    return f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
 
 
 def constructor_parameters(cls: type, exclude: tuple[str, ...] = ()) -> dict[str, Any]:

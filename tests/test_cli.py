@@ -149,3 +149,39 @@ def test_bad_input_exits_2_naming_the_setting_and_leaves_nothing(tmp_path):
         if list(folder.glob("multirun/*/*/*/0")):
             problems.append(f"{what}: a sweep job started")
     assert not problems, "\n\n".join(problems)
+
+
+@pytest.mark.parametrize(
+    ("config_name", "schema"),
+    [
+        ("config", "src.run:RunConfig"),
+        ("data", "src.data.__main__:DataConfig"),
+        ("analysis", "src.analysis.__main__:AnalysisConfig"),
+        ("max_error", "src.analysis.section5.inputs:MaxErrorConfig"),
+    ],
+)
+def test_each_config_s_top_level_is_its_settings_dataclass(config_name, schema):
+    """The dataclass is the one list of a config's top-level keys: the composed config holds
+    exactly its required fields, a key more or less is refused by name, a group that is not a
+    group and a scalar of the wrong type too."""
+    import dataclasses
+    import importlib
+
+    from src.config import compose_config, config_dict
+    from src.settings import SettingsError, top_level_settings
+
+    module, name = schema.split(":")
+    cls = getattr(importlib.import_module(module), name)
+    params = config_dict(compose_config(config_name, []))
+    required = {f.name for f in dataclasses.fields(cls) if f.default is dataclasses.MISSING}
+    assert set(params) == required
+    top_level_settings(cls, params)
+    with pytest.raises(SettingsError, match=r"^unknown top-level settings: foo \(known: "):
+        top_level_settings(cls, {**params, "foo": 1})
+    with pytest.raises(SettingsError, match=r"^missing top-level settings: paths$"):
+        top_level_settings(cls, {k: v for k, v in params.items() if k != "paths"})
+    with pytest.raises(SettingsError, match=r"^paths: must be a group of settings, got 3"):
+        top_level_settings(cls, {**params, "paths": 3})
+    scalar = next(k for k, v in params.items() if isinstance(v, bool | int | float | str))
+    with pytest.raises(SettingsError, match=rf"^{scalar}: must be"):
+        top_level_settings(cls, {**params, scalar: [1]})

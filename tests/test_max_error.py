@@ -71,10 +71,9 @@ def test_the_empirical_f_and_the_probability_of_the_proposition(uniform_errors):
 def test_every_section_5_experiment_composes_with_known_settings(problem):
     """``python -m src.analysis.section5 experiment=ultimate_bound_<problem>``: what the
     experiment brings from its sweep is known to the CLI, and its settings are valid."""
-    from src.analysis.section5.inputs import EXPERIMENT_SETTINGS, SETTINGS, check_settings
+    from src.analysis.section5.inputs import MaxErrorConfig
     from src.config import compose_config, config_dict
-    from src.settings import check_known
+    from src.settings import top_level_settings
 
     params = config_dict(compose_config("max_error", [f"experiment=ultimate_bound_{problem}"]))
-    check_known(params, (*SETTINGS, *EXPERIMENT_SETTINGS), "top-level")
-    assert check_settings(params)["radii"]
+    assert top_level_settings(MaxErrorConfig, params).radii

@@ -13,7 +13,6 @@ import pytest
 import torch
 from conftest import small_trial_spec
 
-from src.analysis.section5.__main__ import _searched
 from src.analysis.section5.bound import UltimateBound
 from src.analysis.section5.inputs import check_settings
 from src.analysis.section5.prediction import model_row, prediction_summary
@@ -91,13 +90,13 @@ def test_the_search_takes_the_chosen_sizes_seed_and_architectures():
     def record(arch: str, ntraj: int = 8, seed: int = 0) -> dict:
         return {"params": {"arch": {"name": arch}, "ntraj": ntraj, "seed": seed}}
 
-    every = _search_settings()["search"]
-    assert _searched(record("u_nn"), every) and _searched(record("v_nn"), every)
-    assert not _searched(record("u_nn", ntraj=16), every)
-    assert not _searched(record("u_nn", seed=1), every)
-    chosen = _search_settings(archs=["u_qrnet"])["search"]
-    assert _searched(record("u_qrnet"), chosen) and not _searched(record("u_nn"), chosen)
-    assert not _searched(record("u_qrnet"), _search_settings(budget=0)["search"])
+    every = _search_settings().search
+    assert every.searches(record("u_nn")) and every.searches(record("v_nn"))
+    assert not every.searches(record("u_nn", ntraj=16))
+    assert not every.searches(record("u_nn", seed=1))
+    chosen = _search_settings(archs=["u_qrnet"]).search
+    assert chosen.searches(record("u_qrnet")) and not chosen.searches(record("u_nn"))
+    assert not _search_settings(budget=0).search.searches(record("u_qrnet"))
     with pytest.raises(SettingsError, match=r"search\.archs"):
         _search_settings(archs="u_qrnet")
     with pytest.raises(SettingsError, match=r"search\.archs: unknown architectures \['u_qrnt'\]"):

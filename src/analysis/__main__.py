@@ -22,7 +22,9 @@ import json
 import logging
 import sys
 import tempfile
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any, ClassVar
 
 import pandas as pd
 from omegaconf import DictConfig
@@ -56,12 +58,11 @@ from src.cli import command
 from src.config import (
     check_folder,
     check_paths,
-    check_scalar,
     config_dict,
 )
 from src.files import atomic_write
 from src.problems import PROBLEMS
-from src.settings import SettingsError, check_known, setting_error, settings_from_dict
+from src.settings import SettingsError, check_fields, setting_error, top_level_settings
 from src.simulation.events import Status
 from src.tracking import Tracker, TrackingSettings, flatten, tracking_from_config
 from src.tracking.results import trials_table
@@ -75,8 +76,22 @@ def _write_text(text: str, path: Path) -> None:
     atomic_write(path, lambda f: f.write(data))
 
 
-#: The settings of ``conf/analysis.yaml``.
-SETTINGS = ("problem", "tracking", "paths", "out_dir", "claims", "allow_edited_code")
+@dataclass(frozen=True)
+class AnalysisConfig:
+    """The top-level keys of ``conf/analysis.yaml``: whose trials (``problem``, only its name
+    is read), where they are (``tracking``, ``paths.records_dir``), where the results go, the
+    claims check's thresholds, and whether trials of edited code may be aggregated."""
+
+    config_path: ClassVar[str] = ""
+    problem: dict[str, Any]
+    tracking: dict[str, Any]
+    paths: dict[str, Any]
+    out_dir: str
+    claims: ClaimSettings
+    allow_edited_code: bool
+
+    def __post_init__(self) -> None:
+        check_fields(self)
 
 
 def _store(tracking: TrackingSettings, records_dir: Path | None) -> Tracker | None:
@@ -139,13 +154,11 @@ def analyse(cfg: DictConfig) -> Path:
     """Write the tables, figures and claims report of the finished trials of
     ``cfg.problem`` (its records and its runs in the store); return ``out_dir``."""
     params = config_dict(cfg)
-    check_known(params, SETTINGS, "top-level")
-    problem = params["problem"].get("name")
+    top = top_level_settings(AnalysisConfig, params)
+    problem = top.problem.get("name")
     if problem not in PROBLEMS:
         raise setting_error("problem.name", f"unknown problem {problem!r}")
-    claim_settings = settings_from_dict(ClaimSettings, params["claims"])
-    allow_edited = check_scalar(params, "allow_edited_code", bool)
-    out = check_folder("out_dir", params["out_dir"])
+    out = check_folder("out_dir", top.out_dir)
     records_dir = check_paths(params, {"records_dir": False})["records_dir"]
     tracking = tracking_from_config(cfg)
     tracker = _store(tracking, records_dir)
@@ -158,11 +171,11 @@ def analyse(cfg: DictConfig) -> Path:
         )
         raise SettingsError(f"problem: no finished trials of {problem!r} in {where}")
     check_one_protocol(table)
-    check_committed_code(table, allow_edited)
+    check_committed_code(table, top.allow_edited_code)
     clock = training_clock(table)
     stats = trial_statistics(table, clock) if clock else pd.DataFrame()
     summary = architecture_summary(table)
-    claims = check_claims(table, claim_settings)
+    claims = check_claims(table, top.claims)
     _write_text(table.to_csv(index=False), out / "results.csv")
     _write_text(stats.to_csv(index=False), out / "training_time.csv")
     _write_text(summary.to_csv(index=False), out / "summary.csv")

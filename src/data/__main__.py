@@ -17,7 +17,8 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Mapping
-from typing import Any
+from dataclasses import dataclass
+from typing import Any, ClassVar
 
 from hydra.core.hydra_config import HydraConfig
 from hydra.core.override_parser.overrides_parser import OverridesParser
@@ -25,35 +26,54 @@ from hydra.utils import to_absolute_path
 from omegaconf import DictConfig
 
 from src.cli import command
-from src.config import (
-    check_jobs,
-    check_paths,
-    check_scalar,
-    config_dict,
-)
+from src.config import check_paths, config_dict
 from src.data.cache import DatasetCache
 from src.data.dataset import MONTE_CARLO_SPLIT, DatasetSpec
 from src.data.solver import solver_settings_from_dict
 from src.problems import problem_from_config
-from src.settings import SettingsError, check_known, check_value
+from src.settings import (
+    SettingsError,
+    check_fields,
+    check_value,
+    require_workers,
+    top_level_settings,
+)
 
 log = logging.getLogger("src.data")
 
-#: The settings of ``conf/data.yaml``.
-SETTINGS = (
-    "problem",
-    "solver",
-    "split",
-    "seed",
-    "ntraj",
-    "radius",
-    "n_jobs",
-    "paths",
-    "progress",
-)
-#: What an experiment adds (``eval`` names its test and Monte Carlo sets; ``train``,
-#: ``tracking`` and ``require_clean_tree`` are its sweep's, not read here).
-EXPERIMENT_SETTINGS = ("eval", "train", "tracking", "require_clean_tree")
+
+@dataclass(frozen=True)
+class DataConfig:
+    """The top-level keys of ``conf/data.yaml``: the set's problem, solver and cache folder
+    (groups, checked by what they build) and which set."""
+
+    config_path: ClassVar[str] = ""
+    problem: dict[str, Any]
+    solver: dict[str, Any]
+    paths: dict[str, Any]
+    split: str
+    seed: int
+    ntraj: int
+    radius: float | None
+    n_jobs: int
+    progress: bool
+
+    def __post_init__(self) -> None:
+        check_fields(self)
+        require_workers(self)
+
+
+@dataclass(frozen=True)
+class ExperimentDataConfig(DataConfig):
+    """``conf/data.yaml`` with an experiment: ``eval`` names its test and Monte Carlo sets;
+    ``train``, ``tracking`` and ``require_clean_tree`` are its sweep's, not read here."""
+
+    eval: dict[str, Any] | None = None
+    train: dict[str, Any] | None = None
+    tracking: dict[str, Any] | None = None
+    require_clean_tree: bool | None = None
+
+
 #: The settings an experiment decides for itself.
 SET_SETTINGS = ("split", "seed", "ntraj", "radius")
 #: The integer settings of ``eval`` that name the test and Monte Carlo sets.
@@ -66,14 +86,12 @@ def check_config(cfg: DictConfig) -> list[tuple[DatasetCache, int]]:
     params = config_dict(cfg)
     hydra_node = _hydra_node(cfg)
     experiment = hydra_node.runtime.choices.get("experiment")
-    check_known(params, (*SETTINGS, *(EXPERIMENT_SETTINGS if experiment else ())), "top-level")
+    top = top_level_settings(ExperimentDataConfig if experiment else DataConfig, params)
     problem = problem_from_config(params["problem"])
     settings = solver_settings_from_dict(params["solver"])
-    check_scalar(params, "progress", bool)
-    check_jobs(params)
     root = to_absolute_path(check_paths(params, {"cache_dir": False})["cache_dir"])
     if experiment is None:
-        requests = [_set_request(params)]
+        requests = [_set_request(top)]
     else:
         requests = _experiment_requests(experiment, params, hydra_node)
     return [
@@ -82,12 +100,11 @@ def check_config(cfg: DictConfig) -> list[tuple[DatasetCache, int]]:
     ]
 
 
-def _set_request(params: Mapping[str, Any]) -> tuple[Any, Any, int, float | None]:
+def _set_request(top: DataConfig) -> tuple[str, int, int, float | None]:
     """The one set of ``split``, ``seed``, ``ntraj`` and ``radius``."""
-    if check_scalar(params, "ntraj", int) < 1:
-        raise SettingsError(f"ntraj: must be a positive integer, got {params['ntraj']}")
-    check_scalar(params, "radius", float | None)
-    return params["split"], params["seed"], params["ntraj"], params["radius"]
+    if top.ntraj < 1:
+        raise SettingsError(f"ntraj: must be a positive integer, got {top.ntraj}")
+    return top.split, top.seed, top.ntraj, top.radius
 
 
 def _hydra_node(cfg: DictConfig) -> DictConfig:

@@ -1,10 +1,12 @@
 """What a claim is (:class:`Claim`, :class:`Verdict`), the settings every check reads
-(:class:`ClaimSettings`), the architecture families the paper names, and the helpers the
-checks share: complete sizes, stable models, LQR's figures, counts."""
+(:class:`ClaimSettings`), the architecture families the paper names, a check as data
+(:func:`claim`: where the paper makes it, what it says, which trials it needs, and its
+judgement) and the helpers the judgements share: stable models, LQR's figures, counts."""
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import functools
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from enum import StrEnum
 from typing import Any, ClassVar
@@ -93,12 +95,52 @@ def lqr_figure(table: pd.DataFrame, column: str) -> float | None:
     return float(rows.iloc[0]) if len(rows) else None
 
 
-def undecided(name: str, section: str, statement: str, why: str) -> Claim:
-    return Claim(name, section, statement, Verdict.UNDECIDED, {"missing": why})
+@dataclass(frozen=True)
+class Judgement:
+    """What a judgement found: whether the claim holds, the figures behind it, and the paper's
+    own figure beside ours where the paper gives one."""
+
+    holds: bool
+    figures: dict[str, Any]
+    paper: str = ""
+    ours: str = ""
 
 
-def verdict_of(holds: bool) -> Verdict:
-    return Verdict.HOLDS if holds else Verdict.FAILS
+@dataclass(frozen=True)
+class Undecided:
+    """A judgement that cannot be made from the table, and why."""
+
+    why: str
+
+
+#: A claim's judgement over the table and its complete sizes.
+Judge = Callable[[pd.DataFrame, list[int], "ClaimSettings"], Judgement | Undecided]
+#: A claim check: the table and the thresholds in, the claim out.
+Check = Callable[[pd.DataFrame, "ClaimSettings"], Claim]
+
+
+def claim(
+    section: str, statement: str, archs: Sequence[str], missing: str, min_sizes: int = 1
+) -> Callable[[Judge], Check]:
+    """The check of the claim a judgement judges, named after it: made in the paper's
+    ``section``, saying ``statement`` (a template of the settings, ``{s.alpha:g}``), about
+    ``archs``. Undecided (``missing``) unless at least ``min_sizes`` sizes are complete (every
+    one of ``archs`` has ``min_trials`` trials there); the judgement sees those sizes."""
+
+    def check_of(judge: Judge) -> Check:
+        @functools.wraps(judge)
+        def check(table: pd.DataFrame, s: ClaimSettings) -> Claim:
+            name, text = judge.__name__, statement.format(s=s)
+            sizes = complete_sizes(table, archs, s.min_trials)
+            found = Undecided(missing) if len(sizes) < min_sizes else judge(table, sizes, s)
+            if isinstance(found, Undecided):
+                return Claim(name, section, text, Verdict.UNDECIDED, {"missing": found.why})
+            verdict = Verdict.HOLDS if found.holds else Verdict.FAILS
+            return Claim(name, section, text, verdict, found.figures, found.paper, found.ours)
+
+        return check
+
+    return check_of
 
 
 def stable_counts(rows: pd.DataFrame, column: str) -> tuple[int, int]:

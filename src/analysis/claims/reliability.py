@@ -14,26 +14,28 @@ from src.analysis.claims.base import (
     ERROR,
     JAC_NETWORKS,
     PLAIN_NETWORKS,
-    Claim,
     ClaimSettings,
-    complete_sizes,
+    Judgement,
+    Undecided,
+    claim,
     fractions_text,
     is_stable,
     lqr_figure,
     stable_counts,
     trials_of,
-    undecided,
-    verdict_of,
 )
 
+STABILITY = "sec: numerical semi-global stability"
 
-def equilibrium_networks_stable(table: pd.DataFrame, s: ClaimSettings) -> Claim:
+
+@claim(
+    STABILITY,
+    "every λ-QRnet and u-QRnet model is locally and Monte Carlo stable, at every size",
+    EQUILIBRIUM_NETWORKS,
+    "no size with all λ-/u-QRnet trials",
+)
+def equilibrium_networks_stable(table: pd.DataFrame, sizes: list[int], s: ClaimSettings):
     """λ-QRnet and u-QRnet: every model locally and Monte Carlo stable, at every size."""
-    name, section = "equilibrium_networks_stable", "sec: numerical semi-global stability"
-    statement = "every λ-QRnet and u-QRnet model is locally and Monte Carlo stable, at every size"
-    sizes = complete_sizes(table, EQUILIBRIUM_NETWORKS, s.min_trials)
-    if not sizes:
-        return undecided(name, section, statement, "no size with all λ-/u-QRnet trials")
     rows = trials_of(table, EQUILIBRIUM_NETWORKS, sizes)
     stable = is_stable(rows)
     figures = {
@@ -43,21 +45,19 @@ def equilibrium_networks_stable(table: pd.DataFrame, s: ClaimSettings) -> Claim:
         "mc_stable": int((rows["mc_stable"] == 1.0).sum()),
         "unstable": sorted(rows.loc[~stable, "name"].tolist()),
     }
-    return Claim(name, section, statement, verdict_of(bool(stable.all())), figures)
+    return Judgement(bool(stable.all()), figures)
 
 
-def qrnet_mostly_stable(table: pd.DataFrame, s: ClaimSettings) -> Claim:
+@claim(
+    STABILITY,
+    "every QRnet model is locally stable, and all but about {s.qrnet_paper_failures:g} of 50 "
+    "are Monte Carlo stable (failures per 50 models within {s.qrnet_failure_tolerance:g} of "
+    "{s.qrnet_paper_failures:g})",
+    ("qrnet",),
+    "no size with all QRnet trials",
+)
+def qrnet_mostly_stable(table: pd.DataFrame, sizes: list[int], s: ClaimSettings):
     """QRnet: every model locally stable; Monte Carlo stable in all but about 2 of 50."""
-    name, section = "qrnet_mostly_stable", "sec: numerical semi-global stability"
-    statement = (
-        "every QRnet model is locally stable, and all but about "
-        f"{s.qrnet_paper_failures:g} of 50 are Monte Carlo stable (failures per 50 models "
-        f"within {s.qrnet_failure_tolerance:g} of {s.qrnet_paper_failures:g})"
-    )
-    paper = f"about {s.qrnet_paper_failures:g} of 50 fail the Monte Carlo test"
-    sizes = complete_sizes(table, ("qrnet",), s.min_trials)
-    if not sizes:
-        return undecided(name, section, statement, "no size with all QRnet trials")
     rows = trials_of(table, ("qrnet",), sizes)
     local, total = stable_counts(rows, "locally_stable")
     mc, _ = stable_counts(rows, "mc_stable")
@@ -73,29 +73,25 @@ def qrnet_mostly_stable(table: pd.DataFrame, s: ClaimSettings) -> Claim:
         if close
         else ("fewer" if per_50 < s.qrnet_paper_failures else "more"),
     }
-    ours = f"{total - mc} of {total} fail"
-    return Claim(
-        name, section, statement, verdict_of(local == total and close), figures, paper, ours
-    )
+    paper = f"about {s.qrnet_paper_failures:g} of 50 fail the Monte Carlo test"
+    return Judgement(local == total and close, figures, paper, f"{total - mc} of {total} fail")
 
 
-def qrnet_nonzero_steady_states(table: pd.DataFrame, s: ClaimSettings) -> Claim:
+@claim(
+    STABILITY,
+    "stable QRnet models settle at non-zero equilibria: their median worst final norm is at "
+    "least {s.well_above:g}× that of the stable λ-/u-QRnet models",
+    ("qrnet", *EQUILIBRIUM_NETWORKS),
+    "no size with all QRnet, λ-/u-QRnet trials",
+)
+def qrnet_nonzero_steady_states(table: pd.DataFrame, sizes: list[int], s: ClaimSettings):
     """QRnet's steady states are non-zero: its worst final norms well above λ-/u-QRnet's."""
-    name, section = "qrnet_nonzero_steady_states", "sec: numerical semi-global stability"
-    statement = (
-        "stable QRnet models settle at non-zero equilibria: their median worst final norm is "
-        f"at least {s.well_above:g}× that of the stable λ-/u-QRnet models"
-    )
-    archs = ("qrnet", *EQUILIBRIUM_NETWORKS)
-    sizes = complete_sizes(table, archs, s.min_trials)
-    if not sizes:
-        return undecided(name, section, statement, "no size with all QRnet, λ-/u-QRnet trials")
-    rows = trials_of(table, archs, sizes)
+    rows = trials_of(table, ("qrnet", *EQUILIBRIUM_NETWORKS), sizes)
     rows = rows[is_stable(rows)]
     qrnet = rows[rows["arch"] == "qrnet"]["worst_final_norm"]
     others = rows[rows["arch"] != "qrnet"]["worst_final_norm"]
     if qrnet.empty or others.empty:
-        return undecided(name, section, statement, "no stable models to compare")
+        return Undecided("no stable models to compare")
     ratio = float(qrnet.median() / others.median())
     figures = {
         "sizes": sizes,
@@ -103,41 +99,41 @@ def qrnet_nonzero_steady_states(table: pd.DataFrame, s: ClaimSettings) -> Claim:
         "median_worst_final_norm_lambda_u_qrnet": float(others.median()),
         "ratio": ratio,
     }
-    return Claim(name, section, statement, verdict_of(ratio >= s.well_above), figures)
+    return Judgement(ratio >= s.well_above, figures)
 
 
-def equilibrium_networks_reach_zero(table: pd.DataFrame, s: ClaimSettings) -> Claim:
+@claim(
+    STABILITY,
+    "the steady states of λ-/u-QRnet are zero up to integration tolerance: every worst final "
+    "norm at most {s.zero_factor:g}× LQR's",
+    EQUILIBRIUM_NETWORKS,
+    "no size with all λ-/u-QRnet trials",
+)
+def equilibrium_networks_reach_zero(table: pd.DataFrame, sizes: list[int], s: ClaimSettings):
     """λ-/u-QRnet steady states are zero up to integration tolerance."""
-    name, section = "equilibrium_networks_reach_zero", "sec: numerical semi-global stability"
-    statement = (
-        "the steady states of λ-/u-QRnet are zero up to integration tolerance: every worst "
-        f"final norm at most {s.zero_factor:g}× LQR's"
-    )
-    sizes = complete_sizes(table, EQUILIBRIUM_NETWORKS, s.min_trials)
     lqr = lqr_figure(table, "worst_final_norm")
-    if not sizes or lqr is None:
-        missing = "no LQR run" if lqr is None else "no size with all λ-/u-QRnet trials"
-        return undecided(name, section, statement, missing)
+    if lqr is None:
+        return Undecided("no LQR run")
     rows = trials_of(table, EQUILIBRIUM_NETWORKS, sizes)
     rows = rows[is_stable(rows)]
     if rows.empty:
-        return undecided(name, section, statement, "no stable λ-/u-QRnet model")
+        return Undecided("no stable λ-/u-QRnet model")
     worst = float(rows["worst_final_norm"].max())
     figures = {"sizes": sizes, "max_worst_final_norm": worst, "lqr_worst_final_norm": lqr}
-    return Claim(name, section, statement, verdict_of(worst <= s.zero_factor * lqr), figures)
+    return Judgement(worst <= s.zero_factor * lqr, figures)
 
 
-def plain_networks_need_data(table: pd.DataFrame, s: ClaimSettings) -> Claim:
+@claim(
+    "sec: local stability",
+    "V-NN and u-NN must be trained on more data before they are stable: for each, the "
+    "fractions locally and Monte Carlo stable are higher at the largest size than at the "
+    "smallest",
+    PLAIN_NETWORKS,
+    "fewer than two sizes with all trials",
+    min_sizes=2,
+)
+def plain_networks_need_data(table: pd.DataFrame, sizes: list[int], s: ClaimSettings):
     """V-NN and u-NN: the fractions locally and Monte Carlo stable rise with the data size."""
-    name, section = "plain_networks_need_data", "sec: local stability"
-    statement = (
-        "V-NN and u-NN must be trained on more data before they are stable: for each, the "
-        "fractions locally and Monte Carlo stable are higher at the largest size than at the "
-        "smallest"
-    )
-    sizes = complete_sizes(table, PLAIN_NETWORKS, s.min_trials)
-    if len(sizes) < 2:
-        return undecided(name, section, statement, "fewer than two sizes with all trials")
     smallest, largest = sizes[0], sizes[-1]
     figures: dict[str, Any] = {"sizes": sizes}
     holds = True
@@ -149,19 +145,18 @@ def plain_networks_need_data(table: pd.DataFrame, s: ClaimSettings) -> Claim:
             )
             figures[f"{arch}_{test}"] = {str(smallest): low, str(largest): high}
             holds &= high > low
-    return Claim(name, section, statement, verdict_of(holds), figures)
+    return Judgement(holds, figures)
 
 
-def accurate_plain_networks_fail(table: pd.DataFrame, s: ClaimSettings) -> Claim:
+@claim(
+    STABILITY,
+    "some accurate plain networks still fail the Monte Carlo test: a V-NN or u-NN model "
+    "locally stable and with a test error at most its architecture's median fails it",
+    PLAIN_NETWORKS,
+    "no size with all V-NN and u-NN trials",
+)
+def accurate_plain_networks_fail(table: pd.DataFrame, sizes: list[int], s: ClaimSettings):
     """Some accurate plain networks still fail the Monte Carlo test."""
-    name, section = "accurate_plain_networks_fail", "sec: numerical semi-global stability"
-    statement = (
-        "some accurate plain networks still fail the Monte Carlo test: a V-NN or u-NN model "
-        "locally stable and with a test error at most its architecture's median fails it"
-    )
-    sizes = complete_sizes(table, PLAIN_NETWORKS, s.min_trials)
-    if not sizes:
-        return undecided(name, section, statement, "no size with all V-NN and u-NN trials")
     rows = trials_of(table, PLAIN_NETWORKS, sizes)
     median = rows.groupby("arch")[ERROR].transform("median")
     accurate = rows[(rows["locally_stable"] == 1.0) & (rows[ERROR] <= median)]
@@ -171,7 +166,7 @@ def accurate_plain_networks_fail(table: pd.DataFrame, s: ClaimSettings) -> Claim
         "accurate_locally_stable": len(accurate),
         "failing_monte_carlo": sorted(failing["name"].tolist()),
     }
-    return Claim(name, section, statement, verdict_of(len(failing) > 0), figures)
+    return Judgement(len(failing) > 0, figures)
 
 
 def _fisher(a: pd.DataFrame, b: pd.DataFrame, column: str, alternative: str) -> dict[str, Any]:
@@ -180,38 +175,35 @@ def _fisher(a: pd.DataFrame, b: pd.DataFrame, column: str, alternative: str) -> 
     return {"fractions": [sa / na, sb / nb], "p_value": float(p)}
 
 
-def u_nn_as_unstable_as_v_nn(table: pd.DataFrame, s: ClaimSettings) -> Claim:
+@claim(
+    STABILITY,
+    "u-NN is as likely to be unstable as V-NN (the benefit comes from the LQR structure, not "
+    "from modelling u): Fisher's exact test finds no difference at {s.alpha:g}, locally or in "
+    "the Monte Carlo test",
+    PLAIN_NETWORKS,
+    "no size with all V-NN and u-NN trials",
+)
+def u_nn_as_unstable_as_v_nn(table: pd.DataFrame, sizes: list[int], s: ClaimSettings):
     """u-NN is as likely to be unstable as V-NN: the benefit comes from the LQR structure."""
-    name, section = "u_nn_as_unstable_as_v_nn", "sec: numerical semi-global stability"
-    statement = (
-        "u-NN is as likely to be unstable as V-NN (the benefit comes from the LQR structure, "
-        f"not from modelling u): Fisher's exact test finds no difference at {s.alpha:g}, "
-        "locally or in the Monte Carlo test"
-    )
-    sizes = complete_sizes(table, PLAIN_NETWORKS, s.min_trials)
-    if not sizes:
-        return undecided(name, section, statement, "no size with all V-NN and u-NN trials")
     u, v = (trials_of(table, (a,), sizes) for a in ("u_nn", "v_nn"))
     figures: dict[str, Any] = {"sizes": sizes}
     holds = True
     for test in ("locally_stable", "mc_stable"):
         figures[test] = _fisher(u, v, test, "two-sided")
         holds &= figures[test]["p_value"] >= s.alpha
-    return Claim(name, section, statement, verdict_of(holds), figures)
+    return Judgement(holds, figures)
 
 
-def sqrnet_no_more_reliable(table: pd.DataFrame, s: ClaimSettings) -> Claim:
+@claim(
+    "sec: QRnet",
+    "sQRnet's closed loop is no better than a plain network's: its fraction Monte Carlo "
+    "stable is not higher than the more reliable plain network's (one-sided Fisher, "
+    "{s.alpha:g})",
+    ("sqrnet", *PLAIN_NETWORKS),
+    "no size with all sQRnet and plain trials",
+)
+def sqrnet_no_more_reliable(table: pd.DataFrame, sizes: list[int], s: ClaimSettings):
     """sQRnet is no more reliable than a plain network (`sec: QRnet`)."""
-    name, section = "sqrnet_no_more_reliable", "sec: QRnet"
-    statement = (
-        "sQRnet's closed loop is no better than a plain network's: its fraction Monte Carlo "
-        f"stable is not higher than the more reliable plain network's (one-sided Fisher, "
-        f"{s.alpha:g})"
-    )
-    archs = ("sqrnet", *PLAIN_NETWORKS)
-    sizes = complete_sizes(table, archs, s.min_trials)
-    if not sizes:
-        return undecided(name, section, statement, "no size with all sQRnet and plain trials")
     sqrnet = trials_of(table, ("sqrnet",), sizes)
     plain = max(
         (trials_of(table, (a,), sizes) for a in PLAIN_NETWORKS), key=lambda r: r["mc_stable"].mean()
@@ -220,42 +212,39 @@ def sqrnet_no_more_reliable(table: pd.DataFrame, s: ClaimSettings) -> Claim:
     figures = {"sizes": sizes, "against": plain["arch"].iloc[0], **test}
     ours = fractions_text(test["fractions"], ("sQRnet", str(figures["against"])))
     paper = "no better than a plain network"
-    holds = test["p_value"] >= s.alpha
-    return Claim(name, section, statement, verdict_of(holds), figures, paper, ours)
+    return Judgement(test["p_value"] >= s.alpha, figures, paper, ours)
 
 
-def sqrnet_worse_than_qrnet(table: pd.DataFrame, s: ClaimSettings) -> Claim:
+@claim(
+    "sec: QRnet",
+    "sQRnet's closed loop is significantly worse than QRnet's: its fraction Monte Carlo "
+    "stable is lower (one-sided Fisher, p < {s.alpha:g})",
+    ("sqrnet", "qrnet"),
+    "no size with all sQRnet and QRnet trials",
+)
+def sqrnet_worse_than_qrnet(table: pd.DataFrame, sizes: list[int], s: ClaimSettings):
     """sQRnet is significantly worse than QRnet (`sec: QRnet`)."""
-    name, section = "sqrnet_worse_than_qrnet", "sec: QRnet"
-    statement = (
-        "sQRnet's closed loop is significantly worse than QRnet's: its fraction Monte Carlo "
-        f"stable is lower (one-sided Fisher, p < {s.alpha:g})"
-    )
-    sizes = complete_sizes(table, ("sqrnet", "qrnet"), s.min_trials)
-    if not sizes:
-        return undecided(name, section, statement, "no size with all sQRnet and QRnet trials")
     sqrnet, qrnet = (trials_of(table, (a,), sizes) for a in ("sqrnet", "qrnet"))
     test = _fisher(sqrnet, qrnet, "mc_stable", "less")
     figures = {"sizes": sizes, **test}
     ours = fractions_text(test["fractions"], ("sQRnet", "QRnet"))
     paper = "significantly worse than QRnet"
-    holds = test["p_value"] < s.alpha
-    return Claim(name, section, statement, verdict_of(holds), figures, paper, ours)
+    return Judgement(test["p_value"] < s.alpha, figures, paper, ours)
 
 
-def jac_networks_match_lqr(table: pd.DataFrame, s: ClaimSettings) -> Claim:
+@claim(
+    "qrlab extension (sec: new QRnet architecture)",
+    "λ-jac-QRnet and u-jac-QRnet linearise to LQR at x_f: every model's most positive "
+    "closed-loop eigenvalue equals A - BK's (within {s.eigenvalue_tol:g}, relative)",
+    JAC_NETWORKS,
+    "no size with all jac-QRnet trials",
+)
+def jac_networks_match_lqr(table: pd.DataFrame, sizes: list[int], s: ClaimSettings):
     """(qrlab's extension) λ-/u-jac-QRnet linearise to LQR at ``x_f``: same eigenvalues."""
-    name, section = "jac_networks_match_lqr", "qrlab extension (sec: new QRnet architecture)"
-    statement = (
-        "λ-jac-QRnet and u-jac-QRnet linearise to LQR at x_f: every model's most positive "
-        f"closed-loop eigenvalue equals A - BK's (within {s.eigenvalue_tol:g}, relative)"
-    )
-    sizes = complete_sizes(table, JAC_NETWORKS, s.min_trials)
     lqr = lqr_figure(table, "max_real_eigenvalue")
-    if not sizes or lqr is None:
-        why = "no LQR run" if lqr is None else "no size with all jac-QRnet trials"
-        return undecided(name, section, statement, why)
+    if lqr is None:
+        return Undecided("no LQR run")
     rows = trials_of(table, JAC_NETWORKS, sizes)
     deviation = float((rows["max_real_eigenvalue"] - lqr).abs().max() / abs(lqr))
     figures = {"sizes": sizes, "models": len(rows), "lqr": lqr, "max_relative_deviation": deviation}
-    return Claim(name, section, statement, verdict_of(deviation <= s.eigenvalue_tol), figures)
+    return Judgement(deviation <= s.eigenvalue_tol, figures)

@@ -50,10 +50,8 @@ from omegaconf import DictConfig
 
 from src.analysis.figures import save_figure
 from src.analysis.section5.inputs import (
-    EXPERIMENT_SETTINGS,
-    SEARCH_METHOD,
-    SETTINGS,
-    check_settings,
+    MaxErrorConfig,
+    Section5Settings,
     earlier_rows,
     model_file,
     rows_of,
@@ -87,7 +85,7 @@ from src.files import atomic_write
 from src.keys import digest
 from src.models.io import load_controller_with_extra
 from src.problems import problem_from_config
-from src.settings import check_known, setting_error
+from src.settings import setting_error, top_level_settings
 from src.simulation.closed_loop import ClosedLoop
 from src.simulation.simulate import SimulationSettings, simulate
 from src.tracking import TrackedRun, Tracker, tracking_from_config
@@ -99,7 +97,7 @@ log = logging.getLogger("src.analysis.section5")
 VERDICT = ("mc_stable", "worst_final_norm", "locally_stable", "u_relative_mean_l2")
 
 
-def _lemma_constants(records, cache_dir: Path, settings: Mapping[str, Any], out: Path):
+def _lemma_constants(records, cache_dir: Path, settings: Section5Settings, out: Path):
     """The lemma's constants ``δ⁺(r)`` from every optimal sample of the experiment (its test
     set and its largest training set per seed), written with the estimate of ``k3`` against
     the number of samples: ``(problem, solver, lqr, test set, largest sizes, bounds, table)``."""
@@ -120,9 +118,9 @@ def _lemma_constants(records, cache_dir: Path, settings: Mapping[str, Any], out:
     samples = [test_set] + [data_set("train", s, n) for s, n in sorted(largest.items())]
     x = np.concatenate([d.x for d in samples])
     u = np.concatenate([d.u for d in samples])
-    bounds = bounds_at(problem, lqr, x, u, settings["radii"])
-    table_of_bounds = bound_table(bounds, settings["theta"])
-    convergence = k3_convergence(problem, lqr, x, u, settings["radii"], np.random.default_rng(0))
+    bounds = bounds_at(problem, lqr, x, u, settings.radii)
+    table_of_bounds = bound_table(bounds, settings.theta)
+    convergence = k3_convergence(problem, lqr, x, u, settings.radii, np.random.default_rng(0))
     _write_csv(table_of_bounds, out / "delta_plus.csv")
     _write_csv(convergence, out / "k3_convergence.csv")
     title = f"{problem.name}: {len(x):,} optimal samples (test set and training sets)"
@@ -168,13 +166,12 @@ def analyse(cfg: DictConfig) -> Path:
     """Write the tables and figures of section 5 for the experiment's models; return
     ``out_dir``."""
     params = config_dict(cfg)
-    check_known(params, (*SETTINGS, *EXPERIMENT_SETTINGS), "top-level")
-    settings = check_settings(params)
+    settings = top_level_settings(MaxErrorConfig, params)
     paths = check_paths(params, {"cache_dir": False, "models_dir": False, "records_dir": False})
     if paths["records_dir"] is None:
         raise setting_error("paths.records_dir", "the records to analyse are needed")
-    out = check_folder("out_dir", params["out_dir"])
-    records = trained_records(paths["records_dir"], params["problem"]["name"])
+    out = check_folder("out_dir", settings.out_dir)
+    records = trained_records(paths["records_dir"], settings.problem.get("name"))
     tracking = tracking_from_config(cfg)
     path = tracking.sqlite_path
     tracker = None if path is not None and not path.exists() else Tracker(tracking, create=False)
@@ -182,12 +179,10 @@ def analyse(cfg: DictConfig) -> Path:
     problem, solver, lqr, test_set, largest, bounds, table_of_bounds = _lemma_constants(
         records, paths["cache_dir"], settings, out
     )
-    theta = settings["theta"]
-    judged_by = {k: settings[k] for k in ("radii", "theta")}
+    theta = settings.theta
+    judged_by = {"radii": settings.radii, "theta": settings.theta}
     settings_key = digest({**judged_by, "test_set": test_set.metadata["key"], "samples": largest})
-    search_key = digest(
-        {"model_rows": settings_key, **{k: settings["search"][k] for k in SEARCH_METHOD}}
-    )
+    search_key = digest({"model_rows": settings_key, **settings.search.method()})
     # a model's rows are written as they come and kept by a rerun with the same settings
     predicted = earlier_rows(out / "prediction.csv", settings_key)
     searched = earlier_rows(out / "search.csv", search_key)
@@ -196,7 +191,7 @@ def analyse(cfg: DictConfig) -> Path:
     keys, missing, retrained = [r["key"] for r in records], [], []
     with tempfile.TemporaryDirectory() as work:
         for i, record in enumerate(records):
-            search = _searched(record, settings["search"])
+            search = settings.search.searches(record)
             if record["key"] in predicted and (not search or record["key"] in searched):
                 continue
             model_path = model_file(record, paths["models_dir"], tracker, Path(work))
@@ -216,7 +211,7 @@ def analyse(cfg: DictConfig) -> Path:
                 found = _worst_case(record, controller, errors, norms, context, settings)
                 searched[record["key"]] = [r | {"settings": search_key} for r in found]
                 _write_csv(rows_of(searched, keys), out / "search.csv")
-            if settings["curve_seed"] == record["params"]["seed"]:
+            if settings.curve_seed == record["params"]["seed"]:
                 _curves(record, row, errors, norms, test_set.traj, bounds, theta, out, run)
             if run is not None:
                 _log_to_run(run, row)
@@ -272,25 +267,15 @@ def _curves(record, row, errors, norms, traj, bounds, theta, out, run) -> None:
         run.log_figure(figure, "ultimate_bound/convergence.png")
 
 
-def _searched(record: Mapping[str, Any], search: Mapping[str, Any]) -> bool:
-    p = record["params"]
-    return (
-        bool(search["budget"])
-        and p["ntraj"] in search["sizes"]
-        and p["seed"] == search["model_seed"]
-        and (search["archs"] is None or p["arch"]["name"] in search["archs"])
-    )
-
-
 def _worst_case(record, controller, errors, norms, context, settings) -> list[dict[str, Any]]:
     """Search and sampling at equal budget, each seed, on the sphere of ``search.radius``
     (the records' Monte Carlo radius where null): the largest error along the optimal
     trajectories inside the ball, against ``δ_N`` there and ``δ⁺``; the closed loop from the
     worst initial condition found; the solved trajectories kept as a set in the cache."""
     problem, lqr, solver, bounds, theta, cache_dir, out, model_run = context
-    search = settings["search"]
+    search = settings.search
     p = record["params"]
-    radius = search["radius"] or float(p["eval"]["mc_radius"])
+    radius = search.radius or float(p["eval"]["mc_radius"])
 
     def inside_error(trajectory) -> float:
         inside = problem.norm(trajectory.x) <= radius
@@ -304,9 +289,9 @@ def _worst_case(record, controller, errors, norms, context, settings) -> list[di
     simulation_settings = SimulationSettings(**p["eval"]["simulation"])
     closed_loop = ClosedLoop.feedback(problem, controller)
     runs, rows = [], []
-    for seed in search["seeds"]:
+    for seed in search.seeds:
         for method in (worst_case_search, sample):
-            run = method(problem, objective, radius, search["budget"], seed)
+            run = method(problem, objective, radius, search.budget, seed)
             runs.append(run)
             largest, x0 = run.evaluations.best
             final = simulate(closed_loop, x0[None, :], simulation_settings)
@@ -330,7 +315,7 @@ def _worst_case(record, controller, errors, norms, context, settings) -> list[di
                     "x0": json.dumps([float(v) for v in x0]),
                 }
             )
-    title = f"{record['name']}: search against sampling, {search['budget']} solves each"
+    title = f"{record['name']}: search against sampling, {search.budget} solves each"
     figure = search_figure(runs, title)
     save_figure(figure, out / "search" / f"{record['name']}.png")
     if model_run is not None:

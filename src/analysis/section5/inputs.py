@@ -6,75 +6,109 @@ from __future__ import annotations
 
 import json
 from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import pandas as pd
 
 from src.keys import digest
 from src.models import ARCHITECTURES
 from src.models.io import MODEL_SUFFIX
-from src.settings import check_known, check_value, setting_error
+from src.settings import check_fields, require, setting_error, settings_from_dict
 from src.tracking import Tracker
 from src.tracking.records import read_records
 
-#: The settings of ``conf/max_error.yaml``.
-SETTINGS = ("problem", "tracking", "paths", "radii", "theta", "curve_seed", "search", "out_dir")
-SEARCH_SETTINGS = ("budget", "seeds", "sizes", "model_seed", "archs", "radius")
-#: The search settings that decide a searched model's rows (the rest choose the models).
-SEARCH_METHOD = ("budget", "seeds", "radius")
-#: The sweep's settings an experiment brings beside its problem and records folder, not read
-#: here: the records name the problem's parameters, the solver and the test set.
-EXPERIMENT_SETTINGS = ("eval", "train", "progress", "n_jobs", "threads", "require_clean_tree")
 
+@dataclass(frozen=True)
+class SearchSettings:
+    """The worst-case error search (``search``, :mod:`src.analysis.section5.worst_case`):
+    ``budget`` open-loop solves per search and per sampling (0: no search), from each of
+    ``seeds``, on the sphere of ``radius`` (None: the records' Monte Carlo radius); the models
+    searched are those of sizes ``sizes``, seed ``model_seed`` and architectures ``archs``
+    (None: every one)."""
 
-def check_settings(params: Mapping[str, Any]) -> dict[str, Any]:
-    """The analysis's own settings checked by type and value, the radii sorted; a refused
-    one is a :class:`~src.settings.SettingsError` naming it."""
-    radii = check_value(params["radii"], list[float], "radii")
-    if not radii or any(r <= 0 for r in radii):
-        raise setting_error("radii", f"must be a non-empty list of positive radii, got {radii}")
-    theta = check_value(params["theta"], float, "theta")
-    if not 0.0 < theta < 1.0:
-        raise setting_error("theta", f"must lie in (0, 1), got {theta}")
-    seed = check_value(params["curve_seed"], int | None, "curve_seed")
-    if seed is not None and seed < 0:
-        raise setting_error("curve_seed", f"must be a non-negative integer or null, got {seed}")
-    search = params["search"]
-    if not isinstance(search, Mapping):
-        raise setting_error("search", f"must be a mapping, got {search!r}")
-    check_known(search, SEARCH_SETTINGS, "search")
-    budget = check_value(search["budget"], int, "search.budget")
-    if budget < 0:
-        raise setting_error("search.budget", f"must be a non-negative integer, got {budget}")
-    seeds = check_value(search["seeds"], list[int], "search.seeds")
-    sizes = check_value(search["sizes"], list[int], "search.sizes")
-    model_seed = check_value(search["model_seed"], int, "search.model_seed")
-    archs = check_value(search["archs"], list[str] | None, "search.archs")
-    unknown = sorted(set(archs or ()) - set(ARCHITECTURES))
-    if unknown:
-        raise setting_error(
-            "search.archs",
-            f"unknown architectures {unknown}; available: {', '.join(sorted(ARCHITECTURES))}",
+    config_path: ClassVar[str] = "search"
+    budget: int
+    seeds: list[int]
+    sizes: list[int]
+    model_seed: int
+    archs: list[str] | None
+    radius: float | None
+
+    def __post_init__(self) -> None:
+        check_fields(self)
+        require(self.budget >= 0, self, "budget", "must be a non-negative integer")
+        unknown = sorted(set(self.archs or ()) - set(ARCHITECTURES))
+        if unknown:
+            raise setting_error(
+                "search.archs",
+                f"unknown architectures {unknown}; available: {', '.join(sorted(ARCHITECTURES))}",
+            )
+        require(self.radius is None or self.radius > 0, self, "radius", "must be positive or null")
+        if self.budget and not self.seeds:
+            raise setting_error("search.seeds", "a search needs at least one seed")
+
+    def method(self) -> dict[str, Any]:
+        """The settings that decide a searched model's rows (the others choose the models)."""
+        return {"budget": self.budget, "seeds": self.seeds, "radius": self.radius}
+
+    def searches(self, record: Mapping[str, Any]) -> bool:
+        """Whether the model of ``record`` is one to search."""
+        p = record["params"]
+        return (
+            bool(self.budget)
+            and p["ntraj"] in self.sizes
+            and p["seed"] == self.model_seed
+            and (self.archs is None or p["arch"]["name"] in self.archs)
         )
-    search_radius = check_value(search["radius"], float | None, "search.radius")
-    if search_radius is not None and search_radius <= 0:
-        raise setting_error("search.radius", f"must be positive or null, got {search_radius}")
-    if budget and not seeds:
-        raise setting_error("search.seeds", "a search needs at least one seed")
-    return {
-        "radii": sorted(set(radii)),
-        "theta": theta,
-        "curve_seed": seed,
-        "search": {
-            "budget": budget,
-            "seeds": seeds,
-            "sizes": sizes,
-            "model_seed": model_seed,
-            "archs": archs,
-            "radius": search_radius,
-        },
-    }
+
+
+@dataclass(frozen=True)
+class Section5Settings:
+    """What the analysis judges with: the balls ``B_r`` of the lemma (``radii``, sorted, in
+    the problem's norm), ``θ`` of the ultimate bound error condition, the seed whose models
+    get δ_N-against-N figures (None: none) and the search."""
+
+    config_path: ClassVar[str] = ""
+    radii: list[float]
+    theta: float
+    curve_seed: int | None
+    search: SearchSettings
+
+    def __post_init__(self) -> None:
+        check_fields(self)
+        positive = bool(self.radii) and all(r > 0 for r in self.radii)
+        require(positive, self, "radii", "must be a non-empty list of positive radii")
+        object.__setattr__(self, "radii", sorted(set(self.radii)))
+        require(0.0 < self.theta < 1.0, self, "theta", "must lie in (0, 1)")
+        seed_ok = self.curve_seed is None or self.curve_seed >= 0
+        require(seed_ok, self, "curve_seed", "must be a non-negative integer or null")
+
+
+@dataclass(frozen=True)
+class MaxErrorConfig(Section5Settings):
+    """The top-level keys of ``conf/max_error.yaml``: the analysis's settings, whose records
+    (``problem``, only its name; ``paths``) and where the results go; then what an experiment
+    brings from its sweep beside them, not read here (the records name the problem's
+    parameters, the solver and the test set)."""
+
+    problem: dict[str, Any]
+    tracking: dict[str, Any]
+    paths: dict[str, Any]
+    out_dir: str
+    eval: dict[str, Any] | None = None
+    train: dict[str, Any] | None = None
+    progress: bool | None = None
+    n_jobs: int | None = None
+    threads: int | None = None
+    require_clean_tree: bool | None = None
+
+
+def check_settings(params: Mapping[str, Any]) -> Section5Settings:
+    """The analysis's own settings (``radii``, ``theta``, ``curve_seed``, ``search``) checked
+    by type and value; a refused one is a :class:`~src.settings.SettingsError` naming it."""
+    return settings_from_dict(Section5Settings, params, "top-level")
 
 
 def trained_records(records_dir: Path, problem: str) -> list[dict[str, Any]]:
