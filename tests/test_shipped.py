@@ -18,9 +18,10 @@ from src.models.io import CorruptModelFile, load_controller_with_extra, save_con
 from src.problems import make_problem
 from src.runtime import limited_threads
 from src.tracking import Tracker, TrackingSettings
+from src.tracking.records import read_record, seal, write_record
 from src.training import TrainSettings
 from src.trial import TrialRuntime, TrialSpec, load_shipped, reevaluate, run_trial
-from src.trial.shipped import save_monte_carlo, shipped_monte_carlo
+from src.trial.shipped import save_monte_carlo, ship_monte_carlo, shipped_monte_carlo
 
 EVALUATION = EvaluationSpec(test_ntraj=4, mc_count=5)
 
@@ -192,6 +193,30 @@ def test_the_command_line_refuses_what_it_cannot_check(release, tmp_path, capsys
             cli.main(argv)
         assert stopped.value.code == 2
         assert said in capsys.readouterr().err
+
+
+def test_a_monte_carlo_set_ships_only_if_it_is_the_records(release, tmp_path):
+    """Shipping solves (or reads) the set the records name and writes it; a set whose digest
+    is not the one every record names is refused, the shipped file left as it was."""
+    import shutil
+
+    root, cache = release
+    copy = tmp_path / "experiments"
+    shutil.copytree(root / "van_der_pol", copy / "van_der_pol")
+    models = copy / "van_der_pol" / "models"
+    shipped = shipped_monte_carlo(models)
+    (models / "monte_carlo.npz").unlink()
+    ship_monte_carlo("van_der_pol", cache, copy)
+    again = shipped_monte_carlo(models)
+    assert np.array_equal(again.x0, shipped.x0) and np.array_equal(again.V0, shipped.V0)
+    before = (models / "monte_carlo.npz").read_bytes()
+    path = sorted((copy / "van_der_pol" / "trials").glob("*.json"))[0]
+    record = read_record(path)
+    record["data"]["monte_carlo"] = "0" * 64  # another machine's set
+    write_record(path.parent, seal(record))
+    with pytest.raises(ValueError, match="is not the one the records of van_der_pol name"):
+        ship_monte_carlo("van_der_pol", cache, copy)
+    assert (models / "monte_carlo.npz").read_bytes() == before
 
 
 @pytest.mark.slow

@@ -77,7 +77,12 @@ def make_record(result: Mapping[str, Any], run_id: str | None, code: Mapping[str
         "eigenvalues": result["eigenvalues"],
         "monte_carlo": mc,
     }
-    body = json.loads(json.dumps(body, default=_jsonable))  # plain lists and floats
+    return seal(json.loads(json.dumps(body, default=_jsonable)))  # plain lists and floats
+
+
+def seal(body: Mapping[str, Any]) -> dict[str, Any]:
+    """``body`` with the checksum :func:`read_record` verifies."""
+    body = {k: v for k, v in body.items() if k != "sha256"}
     return {**body, "sha256": _digest(body)}
 
 

@@ -15,6 +15,7 @@ re-evaluation reads.
 from __future__ import annotations
 
 import argparse
+import math
 import time
 from pathlib import Path
 
@@ -39,7 +40,12 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--root", default=str(EXPERIMENTS), help="the release's experiments/")
     args = parser.parse_args(argv)
     if args.ship_monte_carlo:
-        print(ship_monte_carlo(args.ship_monte_carlo, args.cache_dir or "data/cache", args.root))
+        try:  # no records, or a set solved here that is not the one they name
+            cache_dir = args.cache_dir or "data/cache"
+            path = ship_monte_carlo(args.ship_monte_carlo, cache_dir, args.root)
+        except (LookupError, ValueError) as exc:
+            exit_invalid(exc)
+        print(path)
         return
     if len(args.trial) != 4:
         parser.error("give problem, arch, ntraj and seed")
@@ -55,7 +61,8 @@ def main(argv: list[str] | None = None) -> None:
     commit = shipped.record["code"]["commit"][:12]
     print(f"{shipped.record['name']} ({shipped.path.name}, commit {commit})")
     for metric, (recorded, recomputed) in again.items():
-        same = "same" if recorded == recomputed else f"differs by {recomputed - recorded:+.3g}"
+        equal = recorded == recomputed or (math.isnan(recorded) and math.isnan(recomputed))
+        same = "same" if equal else f"differs by {recomputed - recorded:+.3g}"
         print(f"  {metric:28s} recorded {recorded:<12.6g} recomputed {recomputed:<12.6g} {same}")
     print(f"  {time.perf_counter() - start:.1f} s, no training")
     if args.pyfunc:

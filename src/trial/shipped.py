@@ -168,9 +168,8 @@ def reevaluate(
 def ship_monte_carlo(problem: str, cache_dir: str | Path, root: str | Path = EXPERIMENTS) -> Path:
     """Write ``<root>/<problem>/models/monte_carlo.npz`` from the data cache: the Monte Carlo
     set the problem's records were tested on (read from the first record's settings; solved
-    where the cache lacks it)."""
-    from src.data.cache import monte_carlo_set
-
+    where the cache lacks it). Refused (nothing written) unless the set's digest is the one
+    every record names, so a set solved on another machine ships only if it is the same bits."""
     records = sorted((Path(root) / problem / "trials").glob("*.json"))
     if not records:
         raise LookupError(f"no records of {problem} in {root}")
@@ -178,5 +177,12 @@ def ship_monte_carlo(problem: str, cache_dir: str | Path, root: str | Path = EXP
     plant = problem_from_config(spec.problem)
     ev = spec.evaluation
     mc_spec = DatasetSpec.monte_carlo(plant, ev.mc_seed, spec.solver, ev.mc_radius)
-    mc = monte_carlo_set(cache_dir, mc_spec, ev.mc_count, progress=False)
-    return save_monte_carlo(Path(root) / problem / "models", mc)
+    dataset, path = DatasetCache(cache_dir, mc_spec).get(ev.mc_count, progress=False)
+    named = {read_record(r).get("data", {}).get("monte_carlo") for r in records}
+    digest = digest_arrays(dataset.arrays())
+    if named != {digest}:
+        raise ValueError(
+            f"{path}: its digest {digest[:12]} is not the one the records of {problem} name "
+            f"({', '.join(sorted(str(d)[:12] for d in named))})"
+        )
+    return save_monte_carlo(Path(root) / problem / "models", MonteCarloSet.from_dataset(dataset))
