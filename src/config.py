@@ -16,6 +16,7 @@ import itertools
 import json
 import os
 import sys
+import tempfile
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
@@ -70,9 +71,22 @@ def check_folder(setting: str, value: Any, writable: bool = True) -> Path:
         existing = existing.parent
     if not existing.is_dir():
         raise setting_error(setting, f"{existing} is a file, not a folder")
-    if writable and not os.access(existing, os.W_OK | os.X_OK):
-        raise setting_error(setting, f"{existing} is not writable")
+    why = _unwritable(existing) if writable else None
+    if why is not None:
+        raise setting_error(setting, f"{existing} is not writable ({why})")
     return path
+
+
+def _unwritable(folder: Path) -> str | None:
+    """Why a file cannot be created and removed in ``folder``, or ``None`` if it can: tried,
+    since permission bits say yes to root under /proc and /sys, and on a read-only mount."""
+    try:
+        fd, name = tempfile.mkstemp(prefix=".qrlab-probe-", dir=folder)
+        os.close(fd)
+        os.unlink(name)
+    except OSError as exc:
+        return exc.strerror or type(exc).__name__
+    return None
 
 
 #: The ``paths`` group (``conf/paths/default.yaml``): the folders the commands share.
@@ -116,7 +130,10 @@ def _problem_and_lqr(problem_json: str) -> tuple[Any, Any]:
     from src.problems import problem_from_config
 
     problem = problem_from_config(json.loads(problem_json))
-    return problem, solve_lqr(problem)
+    try:
+        return problem, solve_lqr(problem)
+    except ValueError as exc:  # parameters that describe an ill-posed problem
+        raise setting_error("problem", f"{exc}; its settings: {problem_json}") from exc
 
 
 def check_clean_tree(params: Mapping[str, Any], name: str = "require_clean_tree") -> None:

@@ -74,8 +74,8 @@ def check_value(value: Any, kind: Any, setting: str) -> Any:
     if kind is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise setting_error(setting, f"must be a number, got {_describe(value)}")
-        if math.isnan(value):
-            raise setting_error(setting, "must be a number, got NaN")
+        if not math.isfinite(value):  # no setting takes inf as "no limit"
+            raise setting_error(setting, f"must be a finite number, got {value}")
         return float(value)
     if kind is str:
         if not isinstance(value, str):

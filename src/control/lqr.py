@@ -82,6 +82,13 @@ def solve_lqr(problem: OptimalControlProblem) -> LQR:
             f"no stabilising Riccati solution for {problem.name}: is (A, B) stabilisable "
             f"and (A, Q^1/2) detectable? ({exc})"
         ) from exc
+    A_r, B_r = T.T @ A @ T, T.T @ B
+    closed = np.linalg.eigvals(A_r - B_r @ np.linalg.solve(R, B_r.T @ P_r)).real.max()
+    if not closed < 0.0:  # scipy returns a huge P rather than fail on some unstabilisable pairs
+        raise ValueError(
+            f"no stabilising Riccati solution for {problem.name}: A - BK has an eigenvalue "
+            f"with real part {closed:.3g} (is (A, B) stabilisable?)"
+        )
     P = T @ (0.5 * (P_r + P_r.T)) @ T.T
     K = np.linalg.solve(R, B.T @ P)
     return LQR(A=A, B=B, Q=Q, R=R, P=P, K=K, x_f=problem.x_f.copy(), u_f=problem.u_f.copy())

@@ -51,8 +51,8 @@ class TrialSpec:
             object.__setattr__(self, name, int(value))
         if self.ntraj < 1:
             raise SettingsError(f"ntraj: must be a positive integer, got {self.ntraj}")
-        if self.seed < 0:
-            raise SettingsError(f"seed: must be non-negative, got {self.seed}")
+        if not 0 <= self.seed < 2**64:  # what torch's generator takes
+            raise SettingsError(f"seed: must lie in [0, 2**64), got {self.seed}")
 
     @property
     def name(self) -> str:
