@@ -24,3 +24,7 @@ paths:
 hydra:
   job:
     name: analysis
+  callbacks:
+    check:  # the settings checked before Hydra makes the run's folder
+      _target_: src.config.CheckJobs
+      check: src.analysis.__main__.check_config

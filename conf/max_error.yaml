@@ -27,3 +27,7 @@ paths:
 hydra:
   job:
     name: max_error
+  callbacks:
+    check:  # the settings checked before Hydra makes the run's folder
+      _target_: src.config.CheckJobs
+      check: src.analysis.section5.__main__.check_config

@@ -6,7 +6,9 @@ main over it; the process set up once (:func:`~src.runtime.reuse_freed_memory`);
 that describes nothing runnable, raised as a :class:`~src.settings.SettingsError` by the
 command or as any ``ValueError``/``TypeError`` by its ``check``, refused in one line with
 exit status 2 and nothing recorded; and Hydra's own composition errors (an unknown config
-group option, a malformed override) refused the same way (:func:`hydra_cli`).
+group option, a malformed override) refused the same way (:func:`hydra_cli`). SIGTERM ends
+every command as an interrupt (its runs ``KILLED``, exit status 143), and a sweep's worker
+ends once its launcher is gone (:mod:`src.lifetime`).
 """
 
 from __future__ import annotations
@@ -41,9 +43,20 @@ def hydra_cli(main: Callable[[], Any]) -> None:
         OverrideParseException,
     )
 
+    from src.lifetime import EXIT_TERMINATED, Terminated, mark_launcher, terminate_as_interrupt
+
     os.environ["HYDRA_FULL_ERROR"] = "1"
+    keyless = [a for a in sys.argv[1:] if a.startswith("=")]
+    if keyless:  # Hydra takes "=3" for a config group with no name, and fails with a traceback
+        print(f"invalid settings: {keyless[0]!r}: an override is key=value", file=sys.stderr)
+        sys.exit(EXIT_INVALID)
+    terminate_as_interrupt()
+    mark_launcher()
     try:
         main()
+    except Terminated as exc:
+        print(f"stopped: {exc}", file=sys.stderr)
+        sys.exit(EXIT_TERMINATED)
     except (ConfigCompositionException, MissingConfigException, OverrideParseException) as exc:
         message = str(exc).strip()
         if exc.__cause__ is not None:
@@ -61,12 +74,23 @@ def command(
     import hydra
 
     from src.config import CONF_DIR
+    from src.lifetime import EXIT_TERMINATED, in_worker, terminate_as_interrupt, watch_launcher
     from src.runtime import reuse_freed_memory
     from src.settings import SettingsError
 
     def decorate(job: Callable[..., Any]) -> Callable[[], None]:
         @hydra.main(config_path=str(CONF_DIR), config_name=config_name, version_base="1.3")
         def main(cfg: Any) -> Any:
+            terminate_as_interrupt()  # in a sweep's worker too
+            watch_launcher()
+            try:
+                return _job(cfg)
+            except KeyboardInterrupt:
+                if in_worker():  # unwound (its run KILLED): a stopped worker takes no more jobs
+                    os._exit(EXIT_TERMINATED)
+                raise
+
+        def _job(cfg: Any) -> Any:
             try:
                 checked = None if check is None else check(cfg)
             except (ValueError, TypeError) as exc:  # nothing done, nothing written

@@ -1,5 +1,5 @@
-"""The Hydra configs of ``conf/``: what the three CLIs share to check them, and composing them
-from Python.
+"""The Hydra configs of ``conf/``: what the CLIs share to check them (their top-level keys are
+in :mod:`src.schema`), and composing them from Python.
 
 The rule every CLI follows (:mod:`src.cli`): a setting that describes nothing runnable is
 refused before any work, with one message that names it and exit status 2, and nothing is
@@ -16,7 +16,6 @@ import itertools
 import json
 import os
 import sys
-import tempfile
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
@@ -26,8 +25,14 @@ from omegaconf import DictConfig, ListConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from src.cli import EXIT_INVALID
+from src.files import check_folder
 from src.provenance import code_version
-from src.settings import SettingsError, check_known, check_value, setting_error
+from src.settings import (
+    SettingsError,
+    check_known,
+    check_value,
+    setting_error,
+)
 
 #: The configs' folder (``conf/`` of the checkout).
 CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
@@ -59,36 +64,6 @@ def check_scalar(params: Mapping[str, Any], name: str, kind: Any) -> Any:
     return check_value(params.get(name), kind, name)
 
 
-def check_folder(setting: str, value: Any, writable: bool = True) -> Path:
-    """The folder a path setting names (relative to where the command runs), refused if it
-    or a parent is a file, or (``writable``) if it cannot be created or written to."""
-    path = Path(check_value(value, str, setting))
-    path = path if path.is_absolute() else Path(os.getcwd(), path)
-    if path.exists() and not path.is_dir():
-        raise setting_error(setting, f"{path} is a file, not a folder")
-    existing = path
-    while not existing.exists():
-        existing = existing.parent
-    if not existing.is_dir():
-        raise setting_error(setting, f"{existing} is a file, not a folder")
-    why = _unwritable(existing) if writable else None
-    if why is not None:
-        raise setting_error(setting, f"{existing} is not writable ({why})")
-    return path
-
-
-def _unwritable(folder: Path) -> str | None:
-    """Why a file cannot be created and removed in ``folder``, or ``None`` if it can: tried,
-    since permission bits say yes to root under /proc and /sys, and on a read-only mount."""
-    try:
-        fd, name = tempfile.mkstemp(prefix=".qrlab-probe-", dir=folder)
-        os.close(fd)
-        os.unlink(name)
-    except OSError as exc:
-        return exc.strerror or type(exc).__name__
-    return None
-
-
 #: The ``paths`` group (``conf/paths/default.yaml``): the folders the commands share.
 PATHS = ("cache_dir", "models_dir", "records_dir", "log_dir", "sweep_dir")
 
@@ -100,7 +75,8 @@ def check_paths(params: Mapping[str, Any], used: Mapping[str, bool]) -> dict[str
     paths = params["paths"]
     check_known(paths, PATHS, "paths")
     folders: dict[str, Path | None] = {}
-    for name, writable in used.items():
+    # every command's Hydra folder goes under log_dir (a run) or sweep_dir (a multirun)
+    for name, writable in {**used, "log_dir": True, "sweep_dir": True}.items():
         value = paths[name]
         optional = name == "records_dir" and value is None
         folders[name] = None if optional else check_folder(f"paths.{name}", value, writable)
@@ -153,12 +129,12 @@ def check_clean_tree(params: Mapping[str, Any], name: str = "require_clean_tree"
 
 
 class CheckJobs(Callback):
-    """A multirun's check before any job starts: every job's config, composed as the launcher
-    will compose it, is checked by the function ``check`` names (dotted path; it raises
-    ``ValueError`` or ``TypeError`` on a refused setting). One invalid job stops the multirun
-    with status 2, each refusal on standard error. Only for Hydra's basic sweeper, which
-    expands the sweep up front; under another sweeper the jobs check themselves as they
-    start."""
+    """A command's check before any work, by the function ``check`` names (dotted path; it
+    raises ``ValueError`` or ``TypeError`` on a refused setting): a run's config before Hydra
+    makes the run's folder; a multirun's every job's config, composed as the launcher will
+    compose it, before any job starts. One invalid job stops the multirun with status 2, each
+    refusal on standard error. Only for Hydra's basic sweeper, which expands the sweep up
+    front; under another sweeper the jobs check themselves as they start."""
 
     def __init__(self, check: str) -> None:
         self.check = check
@@ -166,7 +142,19 @@ class CheckJobs(Callback):
         #: sweeper).
         self.checked: list[Any] = []
 
+    def on_run_start(self, config: DictConfig, **kwargs: Any) -> None:
+        """A single run's check, before Hydra makes the run's folder: a refused invocation
+        leaves nothing behind."""
+        from hydra.utils import get_method
+
+        try:
+            get_method(self.check)(config)
+        except (ValueError, TypeError) as exc:
+            print(f"invalid settings: {exc}", file=sys.stderr)
+            sys.exit(EXIT_INVALID)
+
     def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
+        check_launcher(config)
         try:
             self._check_every_job(config)
         except Exception as exc:  # Hydra would warn and launch the jobs unchecked
@@ -187,6 +175,18 @@ class CheckJobs(Callback):
         for error in errors:
             print(f"invalid settings: {error}", file=sys.stderr)
         if errors:
+            sys.exit(EXIT_INVALID)
+
+
+def check_launcher(config: DictConfig) -> None:
+    """Refuse (exit status 2) a launcher setting that would fail once the sweep has begun: the
+    joblib launcher's worker count must be a non-zero integer (-1: every core)."""
+    launcher = config.hydra.launcher
+    if str(launcher.get("_target_", "")).endswith("JoblibLauncher"):
+        n_jobs = launcher.get("n_jobs")
+        if isinstance(n_jobs, bool) or not isinstance(n_jobs, int) or n_jobs == 0:
+            message = f"must be a non-zero integer (-1: every core), got {n_jobs!r}"
+            print(f"invalid settings: hydra.launcher.n_jobs: {message}", file=sys.stderr)
             sys.exit(EXIT_INVALID)
 
 

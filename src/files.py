@@ -1,5 +1,5 @@
 """Atomic file writes and lock files, shared by the dataset cache, the model files and the
-MLflow store."""
+MLflow store, and the check that a folder setting names a folder a command can write to."""
 
 from __future__ import annotations
 
@@ -11,7 +11,9 @@ import os
 import tempfile
 from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import BinaryIO
+from typing import Any, BinaryIO
+
+from src.settings import check_value, setting_error
 
 log = logging.getLogger(__name__)
 
@@ -66,3 +68,33 @@ def file_sha256(path: str | Path) -> str:
         for block in iter(lambda: f.read(1 << 20), b""):
             h.update(block)
     return h.hexdigest()
+
+
+def check_folder(setting: str, value: Any, writable: bool = True) -> Path:
+    """The folder a path setting names (relative to where the command runs), refused if it
+    or a parent is a file, or (``writable``) if it cannot be created or written to."""
+    path = Path(check_value(value, str, setting))
+    path = path if path.is_absolute() else Path(os.getcwd(), path)
+    if path.exists() and not path.is_dir():
+        raise setting_error(setting, f"{path} is a file, not a folder")
+    existing = path
+    while not existing.exists():
+        existing = existing.parent
+    if not existing.is_dir():
+        raise setting_error(setting, f"{existing} is a file, not a folder")
+    why = _unwritable(existing) if writable else None
+    if why is not None:
+        raise setting_error(setting, f"{existing} is not writable ({why})")
+    return path
+
+
+def _unwritable(folder: Path) -> str | None:
+    """Why a file cannot be created and removed in ``folder``, or ``None`` if it can: tried,
+    since permission bits say yes to root under /proc and /sys, and on a read-only mount."""
+    try:
+        fd, name = tempfile.mkstemp(prefix=".qrlab-probe-", dir=folder)
+        os.close(fd)
+        os.unlink(name)
+    except OSError as exc:
+        return exc.strerror or type(exc).__name__
+    return None

@@ -15,14 +15,14 @@ ETA (:mod:`src.progress`).
 
 from __future__ import annotations
 
+import atexit
 import hashlib
 import json
 import logging
 import os
 import sys
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import Any
 
 from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
@@ -38,8 +38,10 @@ from src.config import (
     config_dict,
 )
 from src.files import atomic_write
+from src.lifetime import ending_error
 from src.progress import SweepProgress
-from src.settings import check_fields, require, require_workers, top_level_settings
+from src.schema import RunConfig
+from src.settings import top_level_settings
 from src.tracking import Tracker, check_store, tracking_from_config
 from src.tracking.tags import COMMAND_TAG, PARENT_TAG, SOURCE_ENV, SWEEP_TAG
 from src.trial import TrialOutcome, TrialRuntime, TrialSpec, run_trial
@@ -57,32 +59,6 @@ SOURCE = "python -m src.run"
 TRIAL_PATHS = {"cache_dir": False, "models_dir": True, "records_dir": True}
 #: What a sweep's summary counts.
 STATUSES = ("finished", "skipped", "running", "failed")
-
-
-@dataclass(frozen=True)
-class RunConfig:
-    """The top-level keys of ``conf/config.yaml``: its groups (checked by the objects they
-    build) and the job's own settings."""
-
-    config_path: ClassVar[str] = ""
-    problem: dict[str, Any]
-    arch: dict[str, Any]
-    solver: dict[str, Any]
-    train: dict[str, Any]
-    eval: dict[str, Any]
-    tracking: dict[str, Any]
-    paths: dict[str, Any]
-    ntraj: int
-    seed: int
-    threads: int
-    n_jobs: int
-    progress: bool
-    require_clean_tree: bool
-
-    def __post_init__(self) -> None:
-        check_fields(self)
-        require(self.threads >= 1, self, "threads", "must be at least 1")
-        require_workers(self)
 
 
 def spec_from_config(cfg: DictConfig) -> TrialSpec:
@@ -240,6 +216,7 @@ class SweepCallback(CheckJobs):
         self.parent = self.tracker.open_sweep(
             identity, f"sweep-{identity[:8]}", {COMMAND_TAG: command, "jobs": jobs or "?"}
         )
+        atexit.register(self._abandon_parent)  # a launch that raises or is stopped
         sweep_dir = Path(config.hydra.sweep.dir)
         sweep_dir.mkdir(parents=True, exist_ok=True)
         sweep = {"sweep_id": identity, "parent_run_id": self.parent.run_id, "command": command}
@@ -277,8 +254,16 @@ class SweepCallback(CheckJobs):
             self.parent.log_metrics({f"trials_{status}": count for status, count in counts.items()})
             self.parent.log_json(summary, "summary.json")
             self.tracker.close(self.parent, failed)
+            self.parent = None
         if failed:
             sys.exit(1)
+
+    def _abandon_parent(self) -> None:
+        """At exit, a parent run still open ends ``KILLED`` (SIGTERM, Ctrl-C) or ``FAILED``
+        (the launcher raised: an unusable launcher setting, a full disk), with the error."""
+        if self.tracker is not None and self.parent is not None:
+            self.tracker.abandon(self.parent, ending_error())
+            self.parent = None
 
 
 if __name__ == "__main__":

@@ -1,7 +1,7 @@
 """Bad input to the CLIs (src.run, src.data, src.analysis, src.tracking.export), as a user
 types it: each case must exit with status 2, name the setting in its message, print no
-traceback, and leave nothing behind — no MLflow store or run, no data set, no records. Real
-subprocesses, several at once."""
+traceback, and leave nothing behind — no MLflow store or run, no data set, no records, not even
+Hydra's folder. Real subprocesses, several at once."""
 
 import os
 import subprocess
@@ -62,7 +62,15 @@ CASES = [
     ("src.run", ["seed=18446744073709551616"], "seed", None),
     ("src.run", ["paths.models_dir=/sys/qrlab"], "paths.models_dir", None),
     ("src.run", ["paths.records_dir=/proc/qrlab"], "paths.records_dir", None),
+    ("src.run", ["paths.log_dir=a_file"], "paths.log_dir", None),
+    ("src.run", ["tracking.uri=a_file"], "tracking.uri", None),
+    ("src.run", ["tracking.uri=sqlite:mlflow.db"], "tracking.uri", None),
+    ("src.run", ["tracking.uri=http://127.0.0.1:9"], "tracking.uri", None),
+    ("src.run", ["tracking.artifact_location=a_file"], "tracking.artifact_location", None),
+    ("src.run", ["=3"], "'=3'", None),
     ("src.run", ["-m", "seed=0,1.5"], "seed", None),
+    ("src.run", ["-m", "seed=0,1", "paths.sweep_dir=a_file"], "paths.sweep_dir", None),
+    ("src.run", ["-m", "seed=0,1", "hydra.launcher.n_jobs=0"], "hydra.launcher.n_jobs", None),
     ("src.run", ["-m", "arch=lqr,u_qrnet", "arch.neurons=8,0"], "neurons", None),
     ("src.run", ["-m", "arch=lqr,u_qrnet"], "tracking.uri", "empty"),
     ("src.data", ["split=../../escape"], "split", None),
@@ -158,15 +166,17 @@ def test_bad_input_exits_2_naming_the_setting_and_leaves_nothing(tmp_path):
             problems.append(f"{what}: records written")
         if list(folder.glob("multirun/*/*/*/0")):
             problems.append(f"{what}: a sweep job started")
+        if (folder / "outputs").exists() or (folder / "multirun").exists():
+            problems.append(f"{what}: Hydra's folder made for a refused invocation")
     assert not problems, "\n\n".join(problems)
 
 
 @pytest.mark.parametrize(
     ("config_name", "schema"),
     [
-        ("config", "src.run:RunConfig"),
-        ("data", "src.data.__main__:DataConfig"),
-        ("analysis", "src.analysis.__main__:AnalysisConfig"),
+        ("config", "src.schema:RunConfig"),
+        ("data", "src.schema:DataConfig"),
+        ("analysis", "src.schema:AnalysisConfig"),
         ("max_error", "src.analysis.section5.inputs:MaxErrorConfig"),
     ],
 )

@@ -12,7 +12,7 @@ SRC = Path(__file__).resolve().parents[1] / "src"
 #: Entry points (``__main__`` modules, ``src.run``, the config helpers and any module run as
 #: a script) form the top unit, ``cli``.
 LAYERS = (
-    ("src", "settings", "keys", "files", "progress", "runtime", "provenance"),
+    ("src", "settings", "keys", "files", "progress", "runtime", "lifetime", "provenance"),
     ("problems",),
     ("control",),
     ("data",),
@@ -41,7 +41,7 @@ def _modules() -> dict[str, Path]:
 def _unit(module: str, paths: dict[str, Path]) -> str:
     path = paths.get(module)
     script = path is not None and '__name__ == "__main__"' in path.read_text()
-    if module.endswith(".__main__") or module in ("src.run", "src.config") or script:
+    if module.endswith(".__main__") or module in ("src.run", "src.config", "src.schema") or script:
         return "cli"
     return module.split(".")[1] if module.count(".") else "src"
 

@@ -22,9 +22,7 @@ import json
 import logging
 import sys
 import tempfile
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, ClassVar
 
 import pandas as pd
 from omegaconf import DictConfig
@@ -46,7 +44,6 @@ from src.analysis import (
     trial_statistics,
 )
 from src.analysis.claims import (
-    ClaimSettings,
     check_claims,
     claims_json,
     claims_markdown,
@@ -55,14 +52,11 @@ from src.analysis.claims import (
 )
 from src.analysis.fig1 import example_run, example_source, keep_model, replay
 from src.cli import command
-from src.config import (
-    check_folder,
-    check_paths,
-    config_dict,
-)
-from src.files import atomic_write
+from src.config import check_paths, config_dict
+from src.files import atomic_write, check_folder
 from src.problems import PROBLEMS
-from src.settings import SettingsError, check_fields, setting_error, top_level_settings
+from src.schema import AnalysisConfig
+from src.settings import SettingsError, setting_error, top_level_settings
 from src.simulation.events import Status
 from src.tracking import Tracker, TrackingSettings, flatten, tracking_from_config
 from src.tracking.results import trials_table
@@ -74,24 +68,6 @@ log = logging.getLogger("src.analysis")
 def _write_text(text: str, path: Path) -> None:
     data = text.encode()
     atomic_write(path, lambda f: f.write(data))
-
-
-@dataclass(frozen=True)
-class AnalysisConfig:
-    """The top-level keys of ``conf/analysis.yaml``: whose trials (``problem``, only its name
-    is read), where they are (``tracking``, ``paths.records_dir``), where the results go, the
-    claims check's thresholds, and whether trials of edited code may be aggregated."""
-
-    config_path: ClassVar[str] = ""
-    problem: dict[str, Any]
-    tracking: dict[str, Any]
-    paths: dict[str, Any]
-    out_dir: str
-    claims: ClaimSettings
-    allow_edited_code: bool
-
-    def __post_init__(self) -> None:
-        check_fields(self)
 
 
 def _store(tracking: TrackingSettings, records_dir: Path | None) -> Tracker | None:
@@ -150,18 +126,23 @@ def check_committed_code(table: pd.DataFrame, allowed: bool) -> None:
     )
 
 
+def check_config(cfg: DictConfig) -> tuple[AnalysisConfig, Path, Path | None, Tracker | None]:
+    """The settings checked (before Hydra makes the run's folder: ``conf/analysis.yaml``'s
+    check callback), the results folder, the records folder and the store to read."""
+    params = config_dict(cfg)
+    top = top_level_settings(AnalysisConfig, params)
+    if top.problem.get("name") not in PROBLEMS:
+        raise setting_error("problem.name", f"unknown problem {top.problem.get('name')!r}")
+    out = check_folder("out_dir", top.out_dir)
+    records_dir = check_paths(params, {"records_dir": False})["records_dir"]
+    return top, out, records_dir, _store(tracking_from_config(cfg), records_dir)
+
+
 def analyse(cfg: DictConfig) -> Path:
     """Write the tables, figures and claims report of the finished trials of
     ``cfg.problem`` (its records and its runs in the store); return ``out_dir``."""
-    params = config_dict(cfg)
-    top = top_level_settings(AnalysisConfig, params)
-    problem = top.problem.get("name")
-    if problem not in PROBLEMS:
-        raise setting_error("problem.name", f"unknown problem {problem!r}")
-    out = check_folder("out_dir", top.out_dir)
-    records_dir = check_paths(params, {"records_dir": False})["records_dir"]
-    tracking = tracking_from_config(cfg)
-    tracker = _store(tracking, records_dir)
+    top, out, records_dir, tracker = check_config(cfg)
+    problem, tracking = top.problem["name"], tracking_from_config(cfg)
     table = trials_table(tracker, records_dir)
     if not table.empty:
         table = problem_trials(table, problem)

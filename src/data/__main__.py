@@ -17,8 +17,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Mapping
-from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import Any
 
 from hydra.core.hydra_config import HydraConfig
 from hydra.core.override_parser.overrides_parser import OverridesParser
@@ -31,47 +30,14 @@ from src.data.cache import DatasetCache
 from src.data.dataset import MONTE_CARLO_SPLIT, DatasetSpec
 from src.data.solver import solver_settings_from_dict
 from src.problems import problem_from_config
+from src.schema import DataConfig, ExperimentDataConfig
 from src.settings import (
     SettingsError,
-    check_fields,
     check_value,
-    require_workers,
     top_level_settings,
 )
 
 log = logging.getLogger("src.data")
-
-
-@dataclass(frozen=True)
-class DataConfig:
-    """The top-level keys of ``conf/data.yaml``: the set's problem, solver and cache folder
-    (groups, checked by what they build) and which set."""
-
-    config_path: ClassVar[str] = ""
-    problem: dict[str, Any]
-    solver: dict[str, Any]
-    paths: dict[str, Any]
-    split: str
-    seed: int
-    ntraj: int
-    radius: float | None
-    n_jobs: int
-    progress: bool
-
-    def __post_init__(self) -> None:
-        check_fields(self)
-        require_workers(self)
-
-
-@dataclass(frozen=True)
-class ExperimentDataConfig(DataConfig):
-    """``conf/data.yaml`` with an experiment: ``eval`` names its test and Monte Carlo sets;
-    ``train``, ``tracking`` and ``require_clean_tree`` are its sweep's, not read here."""
-
-    eval: dict[str, Any] | None = None
-    train: dict[str, Any] | None = None
-    tracking: dict[str, Any] | None = None
-    require_clean_tree: bool | None = None
 
 
 #: The settings an experiment decides for itself.

@@ -18,7 +18,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--out", required=True, help="the records folder")
     args = parser.parse_args(argv)
     from src.cli import exit_invalid
-    from src.config import check_folder
+    from src.files import check_folder
     from src.tracking.location import TrackingSettings
     from src.tracking.records import export_records
     from src.tracking.store import Tracker

@@ -9,12 +9,18 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, ClassVar
-from urllib.parse import urlparse
+from urllib.parse import unquote, urlparse
 
+from src.files import check_folder
 from src.settings import check_fields, setting_error, settings_from_dict
 
-#: URI schemes MLflow has tracking stores for.
-_SCHEMES = ("sqlite", "file", "http", "https", "postgresql", "mysql", "mssql", "databricks")
+#: The database stores (SQLAlchemy URLs) and servers MLflow tracks to; MLflow 3 refuses to
+#: write to a folder store (``./mlruns``, ``file:``), so a path is not a tracking URI here.
+_DATABASES = ("sqlite", "postgresql", "mysql", "mssql")
+_SERVERS = ("http", "https")
+_SCHEMES = (*_DATABASES, *_SERVERS, "databricks")
+#: Seconds a tracking server has to answer the health probe before any work.
+HEALTH_TIMEOUT = 5.0
 
 
 def tracking_from_config(cfg: Any) -> TrackingSettings:
@@ -40,13 +46,21 @@ class TrackingSettings:
 
     def __post_init__(self) -> None:
         check_fields(self)
-        scheme = urlparse(self.uri).scheme
-        if scheme and scheme not in _SCHEMES and "+" not in scheme:
+        scheme = urlparse(self.uri).scheme.split("+")[0]
+        if scheme in ("", "file"):
+            raise setting_error(
+                "tracking.uri",
+                f"{self.uri!r} names a folder store, which MLflow 3 no longer writes to; "
+                "name a database (sqlite:///mlflow.db) or a server (http://host:5000)",
+            )
+        if scheme not in _SCHEMES:
             raise setting_error(
                 "tracking.uri",
                 f"no MLflow tracking store for scheme {scheme!r} in {self.uri!r} "
                 f"(known: {', '.join(_SCHEMES)})",
             )
+        if scheme in _DATABASES:
+            _check_database_url(self.uri)
         if not self.experiment.strip():
             raise setting_error("tracking.experiment", "must be a non-empty name")
 
@@ -70,10 +84,51 @@ class TrackingSettings:
         return cls(uri, settings.experiment, artifacts)
 
 
+def _check_database_url(uri: str) -> None:
+    """A database store's URI as SQLAlchemy parses it; SQLite's as ``sqlite:///<file>``."""
+    from sqlalchemy.engine import make_url
+    from sqlalchemy.exc import ArgumentError
+
+    try:
+        url = make_url(uri)
+    except ArgumentError as exc:
+        raise setting_error("tracking.uri", f"{uri!r} is not a database URL ({exc})") from exc
+    if url.get_backend_name() == "sqlite" and not (url.database and uri.startswith("sqlite:///")):
+        raise setting_error(
+            "tracking.uri",
+            f"{uri!r}: an SQLite store is sqlite:///<relative path> or sqlite:////<absolute path>",
+        )
+
+
+def check_server(uri: str, timeout: float = HEALTH_TIMEOUT) -> None:
+    """Refuse a tracking server that does not answer MLflow's health probe within
+    ``timeout`` seconds (MLflow's own client would retry for minutes before failing)."""
+    import urllib.error
+    import urllib.request
+
+    probe = uri.rstrip("/") + "/health"
+    try:
+        with urllib.request.urlopen(probe, timeout=timeout) as answer:
+            status = answer.status
+    except (urllib.error.URLError, OSError) as exc:
+        reason = getattr(exc, "reason", exc)
+        raise setting_error(
+            "tracking.uri", f"no MLflow server answers at {uri} ({reason})"
+        ) from exc
+    if status != 200:
+        raise setting_error("tracking.uri", f"{probe} answered HTTP {status}, not 200")
+
+
 def check_store(settings: TrackingSettings, create: bool = True) -> None:
-    """Refuse an SQLite store that exists but is empty or unreadable, or (``create`` off) one
-    that does not exist; a message naming ``tracking.uri`` says which and what to do. Other
-    stores are checked when first used."""
+    """Refuse what would fail once work is done: a server that does not answer, a local
+    artifact root that is not a writable folder, an SQLite store that exists but is empty or
+    unreadable, or (``create`` off) one that does not exist; a message naming the setting says
+    which and what to do. Other databases are checked when first used."""
+    if urlparse(settings.uri).scheme in _SERVERS:
+        check_server(settings.uri)
+    artifacts = settings.artifact_location
+    if artifacts and urlparse(artifacts).scheme == "file":
+        check_folder("tracking.artifact_location", unquote(urlparse(artifacts).path))
     path = settings.sqlite_path
     if path is None:
         return

@@ -353,3 +353,12 @@ class Tracker:
         """End ``run``: ``FAILED`` or ``FINISHED``."""
         status = RunStatus.FAILED if failed else RunStatus.FINISHED
         self.client.set_terminated(run.run_id, RunStatus.to_string(status))
+
+    def abandon(self, run: TrackedRun, error: BaseException | None) -> None:
+        """End ``run`` that its process could not finish: ``KILLED`` after an interrupt or
+        SIGTERM, else ``FAILED``, with the error as its tag."""
+        killed = isinstance(error, KeyboardInterrupt)
+        message = f"{type(error).__name__}: {error}" if error is not None else "the process ended"
+        self.client.set_tag(run.run_id, ERROR_TAG, message[:5000])
+        status = RunStatus.KILLED if killed else RunStatus.FAILED
+        self.client.set_terminated(run.run_id, RunStatus.to_string(status))

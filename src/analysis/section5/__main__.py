@@ -74,14 +74,14 @@ from src.analysis.section5.prediction import (
 from src.analysis.section5.worst_case import sample, solve_and_score
 from src.analysis.section5.worst_case import search as worst_case_search
 from src.cli import command
-from src.config import check_folder, check_paths, config_dict
+from src.config import check_paths, config_dict
 from src.control import solve_lqr
 from src.data.cache import DatasetCache, assemble
 from src.data.dataset import DatasetSpec, save_dataset
 from src.data.generate import SolvedTrajectory
 from src.data.solver import make_solver, solver_settings_from_dict
 from src.evaluation.monte_carlo import STABILITY_THRESHOLD
-from src.files import atomic_write
+from src.files import atomic_write, check_folder
 from src.keys import digest
 from src.models.io import load_controller_with_extra
 from src.problems import problem_from_config
@@ -162,15 +162,21 @@ def _report(problem, table, searches, missing, retrained, theta, table_of_bounds
     )
 
 
-def analyse(cfg: DictConfig) -> Path:
-    """Write the tables and figures of section 5 for the experiment's models; return
-    ``out_dir``."""
+def check_config(cfg: DictConfig) -> tuple[MaxErrorConfig, dict[str, Path | None], Path]:
+    """The settings checked (before Hydra makes the run's folder: ``conf/max_error.yaml``'s
+    check callback), the folders read and the results folder."""
     params = config_dict(cfg)
     settings = top_level_settings(MaxErrorConfig, params)
     paths = check_paths(params, {"cache_dir": False, "models_dir": False, "records_dir": False})
     if paths["records_dir"] is None:
         raise setting_error("paths.records_dir", "the records to analyse are needed")
-    out = check_folder("out_dir", settings.out_dir)
+    return settings, paths, check_folder("out_dir", settings.out_dir)
+
+
+def analyse(cfg: DictConfig) -> Path:
+    """Write the tables and figures of section 5 for the experiment's models; return
+    ``out_dir``."""
+    settings, paths, out = check_config(cfg)
     records = trained_records(paths["records_dir"], settings.problem.get("name"))
     tracking = tracking_from_config(cfg)
     path = tracking.sqlite_path

@@ -1,0 +1,139 @@
+"""How a qrlab process ends when it is told to, or when the process that started it is gone.
+
+:func:`terminate_as_interrupt`: SIGTERM (``kill``, SLURM's ``scancel``) unwinds the process as
+Ctrl-C does (:class:`Terminated` is a ``KeyboardInterrupt``), so that a trial's run is marked
+``KILLED`` and its lock released on the way out, instead of the process vanishing with its run
+left ``RUNNING``. A launcher told to stop stops its workers first (:func:`stop_children`) and
+waits for them to unwind; a worker whose job was interrupted takes no further job.
+
+:func:`watch_launcher`: a sweep's joblib workers are the launcher's children. Killed with
+SIGKILL, a launcher cannot stop them, and they would go on running every job already handed
+to them. A worker watches its parent instead: once it is no longer the launcher (the worker
+was reparented), the worker sends itself SIGTERM, so that its trial unwinds as interrupted,
+and exits after :data:`GRACE` seconds whatever the trial does; a later job handed to it ends
+the worker at once. The launcher names itself to its workers in :data:`LAUNCHER_ENV`
+(:func:`mark_launcher`); a process that is not its direct child (a SLURM job, which inherits
+the submitting environment on another machine) watches nothing.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+
+#: The launcher's pid, inherited by the workers it starts.
+LAUNCHER_ENV = "QRLAB_LAUNCHER_PID"
+#: Seconds between two looks at the parent.
+WATCH_PERIOD = 0.5
+#: Seconds an orphaned worker's trial has to unwind before the worker exits anyway.
+GRACE = 30.0
+#: Exit status of a process ended by SIGTERM (128 + 15, as a shell reports it).
+EXIT_TERMINATED = 128 + signal.SIGTERM
+
+_orphaned = threading.Event()
+_watching = threading.Lock()
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread so that the process unwinds as interrupted."""
+
+
+_terminated = threading.Event()
+
+
+def _raise_terminated(signum: int, frame: object) -> None:
+    _terminated.set()
+    if os.environ.get(LAUNCHER_ENV) == str(os.getpid()):
+        stop_children()  # a sweep's workers first, so that they mark their runs
+    raise Terminated(f"terminated by signal {signum}")
+
+
+def _children() -> list[int]:
+    """This process's children (from ``/proc``: Linux)."""
+    me, found = os.getpid(), []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        with contextlib.suppress(OSError, ValueError, IndexError):
+            if int(stat.read_text().rsplit(")", 1)[1].split()[1]) == me:
+                found.append(int(stat.parent.name))
+    return found
+
+
+def _ends_on_sigterm(pid: int) -> bool:
+    """Whether process ``pid`` is alive (not a zombie) and does not ignore SIGTERM."""
+    try:
+        fields = dict(
+            line.split(":", 1) for line in Path(f"/proc/{pid}/status").read_text().splitlines()
+        )
+    except OSError:
+        return False
+    ignored = int(fields.get("SigIgn", "0").strip(), 16)
+    return not fields.get("State", "").strip().startswith("Z") and not (
+        ignored >> (signal.SIGTERM - 1) & 1
+    )
+
+
+def stop_children(timeout: float = GRACE) -> None:
+    """SIGTERM to every child that would end on it, then wait (up to ``timeout`` seconds)
+    until they have: a sweep's workers unwind their trials before the launcher goes."""
+    children = [pid for pid in _children() if _ends_on_sigterm(pid)]
+    for pid in children:
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(pid, signal.SIGTERM)
+    deadline = time.monotonic() + timeout
+    while any(_ends_on_sigterm(pid) for pid in children) and time.monotonic() < deadline:
+        time.sleep(0.1)
+
+
+def ending_error() -> BaseException | None:
+    """Why this process is ending, read at exit: :class:`Terminated` after SIGTERM, else the
+    exception that escaped the program (``None`` on a normal exit)."""
+    if _terminated.is_set():
+        return Terminated("terminated by SIGTERM")
+    return getattr(sys, "last_value", None)
+
+
+def terminate_as_interrupt() -> None:
+    """Make SIGTERM raise :class:`Terminated` in the main thread (a no-op off it)."""
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _raise_terminated)
+
+
+def mark_launcher() -> None:
+    """Name this process as the launcher of the workers it will start."""
+    os.environ[LAUNCHER_ENV] = str(os.getpid())
+
+
+def in_worker() -> bool:
+    """Whether this process runs a launcher's jobs for it (a sweep's joblib worker)."""
+    launcher = os.environ.get(LAUNCHER_ENV, "")
+    return launcher.isdigit() and int(launcher) != os.getpid()
+
+
+def watch_launcher() -> None:
+    """In a direct child of the launcher, end this process once the launcher is gone (see the
+    module docstring); a worker whose launcher is already gone exits at once. One watch per
+    process; nothing outside a launcher's direct children."""
+    if _orphaned.is_set():
+        os._exit(EXIT_TERMINATED)
+    launcher = os.environ.get(LAUNCHER_ENV, "")
+    if not launcher.isdigit() or int(launcher) in (os.getpid(), 0):
+        return
+    if os.getppid() != int(launcher) or not _watching.acquire(blocking=False):
+        return
+    threading.Thread(
+        target=_watch, args=(int(launcher),), name="launcher-watch", daemon=True
+    ).start()
+
+
+def _watch(launcher: int) -> None:
+    while os.getppid() == launcher:
+        time.sleep(WATCH_PERIOD)
+    _orphaned.set()
+    os.kill(os.getpid(), signal.SIGTERM)
+    time.sleep(GRACE)
+    os._exit(EXIT_TERMINATED)
