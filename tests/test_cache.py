@@ -96,6 +96,21 @@ def test_corrupt_dataset_file_is_never_loaded(tmp_path, caplog):
     _same(again, good)
 
 
+def test_key_json_that_names_another_set_is_reported_and_written_again(tmp_path, caplog):
+    cache = _cache(tmp_path)
+    cache.get(2, progress=False)
+    key_file = cache.directory / "key.json"
+    assert json.loads(key_file.read_text()) == json.loads(json.dumps(cache.key))
+    key_file.write_text(json.dumps({**cache.key, "split": "test"}))
+    cache.get(3, progress=False)
+    assert "names another set" in caplog.text
+    assert json.loads(key_file.read_text()) == json.loads(json.dumps(cache.key))
+    key_file.write_bytes(b"\xff not json")
+    cache.get(4, progress=False)
+    assert "is unreadable" in caplog.text
+    assert json.loads(key_file.read_text()) == json.loads(json.dumps(cache.key))
+
+
 def test_bad_ntraj_is_a_clear_error(tmp_path):
     for bad in (0, -3, 8.5, True, "4"):
         with pytest.raises(ValueError, match="ntraj: must be a positive integer"):

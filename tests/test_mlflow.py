@@ -3,6 +3,8 @@ controller as a ``pyfunc`` model, its data sets as dataset inputs, MLflow's stan
 experiment's kind; the sweep bookkeeping (ids, progress) and the analysis's headline metrics."""
 
 import json
+import os
+import subprocess
 import sys
 from pathlib import Path
 
@@ -35,12 +37,53 @@ def test_the_pyfunc_controller_reproduces_the_controller(tmp_path, arch):
     controller = make_controller(arch, problem, lqr, scaling, seed=3)
     save_controller_model(controller, tmp_path / "controller", x[:3])
     loaded = mlflow.pyfunc.load_model(str(tmp_path / "controller"))
-    for n in (1, 7, 40):  # exported once, from 3 states: any batch size
-        np.testing.assert_allclose(
-            loaded.predict(x[:n]), controller.control(x[:n]), rtol=0, atol=1e-12
-        )
+    for n in (1, 7, 40):  # rebuilt from its model file: the same computation, any batch
+        np.testing.assert_array_equal(loaded.predict(x[:n]), controller.control(x[:n]))
     inputs = loaded.metadata.get_input_schema().inputs[0]
     assert inputs.type == np.dtype("float64") and inputs.shape == (-1, problem.n_states)
+
+
+#: Loads the pyfunc model at argv[1] with every pickle loader (and torch's) made to raise.
+NO_PICKLE = """
+import pickle, sys
+import numpy as np
+import torch
+
+def refuse(*args, **kwargs):
+    raise RuntimeError("pickle used")
+
+class Refusing(pickle.Unpickler):
+    def __init__(self, *args, **kwargs):
+        refuse()
+
+
+pickle.load = pickle.loads = torch.load = refuse
+pickle.Unpickler = Refusing
+import mlflow
+
+model = mlflow.pyfunc.load_model(sys.argv[1])
+print(model.predict(np.zeros((2, 2))).shape)
+"""
+
+
+def test_loading_the_pyfunc_controller_runs_no_pickle(tmp_path):
+    problem = make_problem("van_der_pol")
+    lqr = solve_lqr(problem)
+    x = problem.sample_initial_conditions(np.random.default_rng(0), 10)
+    scaling = Scaling.from_data(x, 2.0 * x @ lqr.P, lqr.control(x), lqr.value(x))
+    controller = make_controller("u_qrnet", problem, lqr, scaling, seed=3)
+    save_controller_model(controller, tmp_path / "controller", x[:3])
+    env = {**os.environ, "MLFLOW_DISABLE_TELEMETRY": "true"}
+    done = subprocess.run(
+        [sys.executable, "-c", NO_PICKLE, str(tmp_path / "controller")],
+        cwd=tmp_path,  # outside the checkout
+        env={k: v for k, v in env.items() if k != "PYTHONPATH"},
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert done.stdout.strip().endswith("(2, 1)")
 
 
 @pytest.fixture(scope="module")

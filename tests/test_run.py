@@ -2,6 +2,7 @@
 in a subprocess), a real MLflow SQLite store in a temporary folder, real BVP data (Van der
 Pol, small sets)."""
 
+import dataclasses
 import json
 import os
 import re
@@ -313,6 +314,33 @@ def test_a_corrupt_model_file_is_trained_again(tmp_path, cache_dir, caplog):
     assert outcome.status == "finished" and outcome.metrics["train_iterations"] > 0
     assert "training again" in caplog.text
     assert path.stat().st_size > 1000
+
+
+def test_a_finished_trial_s_damaged_model_file_is_restored_from_its_run_or_reported(
+    tmp_path, cache_dir, caplog
+):
+    """The skip path checks the kept model file against the sha256 its record (or its run)
+    names: a damaged one is restored from the run's copy; where the store has none, the trial
+    is reported failed and the file left as it is."""
+    from src.files import file_sha256
+    from src.trial.model_store import model_path
+
+    spec = _small_spec("lqr")
+    tracker = _tracker(tmp_path)
+    runtime = TrialRuntime(cache_dir, tmp_path / "models", tmp_path / "records", progress=False)
+    assert run_trial(spec, tracker, runtime).status == "finished"
+    path = model_path(spec, runtime.models_dir)
+    good = file_sha256(path)
+    for where in (runtime, dataclasses.replace(runtime, records_dir=None)):  # record, store
+        path.write_bytes(path.read_bytes()[:-1] + b"x")
+        again = run_trial(spec, tracker, where)
+        assert again.status == "skipped" and file_sha256(path) == good
+        assert "restored from its run's copy" in caplog.text
+    path.write_bytes(b"damaged")
+    elsewhere = Tracker(TrackingSettings(f"sqlite:///{tmp_path}/other.db"))  # no copy there
+    reported = run_trial(spec, elsewhere, runtime)
+    assert reported.status == "failed" and "damaged" in reported.error
+    assert path.read_bytes() == b"damaged"
 
 
 def test_a_run_left_running_by_a_dead_process_is_marked_killed(tmp_path, cache_dir):

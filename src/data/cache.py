@@ -17,6 +17,7 @@ many sweep jobs need it.
 
 from __future__ import annotations
 
+import json
 import logging
 import time
 from pathlib import Path
@@ -122,11 +123,27 @@ class DatasetCache:
             return None
         return dataset
 
+    def _check_key_file(self) -> None:
+        """``key.json`` (for people reading the cache: the folder's digest is what the code
+        goes by) written where missing; one that is unreadable or names another set is
+        reported and written again."""
+        path = self.directory / "key.json"
+        expected = json.loads(json.dumps(self.key))  # as JSON reads it back
+        try:
+            if json.loads(path.read_text()) == expected:
+                return
+            log.warning("%s names another set than its folder's; written again", path)
+        except FileNotFoundError:
+            pass
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            log.warning("%s is unreadable (%s); written again", path, exc)
+        save_json(path, self.key)
+
     def _solve_and_assemble(
         self, ntraj: int, path: Path, n_jobs: int, progress: bool
     ) -> tuple[Dataset, Path]:
         spec = self.spec
-        save_json(self.directory / "key.json", self.key)
+        self._check_key_file()
         solved: dict[int, SolvedTrajectory] = {}
         for i in range(ntraj):
             cached = self.trajectories.load(i)

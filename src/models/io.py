@@ -30,7 +30,7 @@ from src.files import atomic_write
 from src.models import make_controller
 from src.models.base import Controller
 from src.models.scaling import Scaling
-from src.problems import problem_identity
+from src.problems import problem_from_config, problem_identity
 from src.problems.base import OptimalControlProblem
 
 FORMAT_VERSION = 3
@@ -177,3 +177,13 @@ def load_controller_with_extra(
     model.load_state_dict(payload["state_dict"], strict=True)  # float32 weights: exact
     arrays = {k: v.numpy() for k, v in payload["arrays"].items()}
     return model, {**payload["extra"], "arrays": arrays}
+
+
+def load_model_file(path: str | Path) -> Controller:
+    """The controller saved at ``path``, for the problem the file names (verified as
+    :func:`load_controller` does)."""
+    try:
+        problem = _read(Path(path))["problem"]
+    except (OSError, SafetensorError, KeyError, ValueError, TypeError) as exc:
+        raise CorruptModelFile(f"{path} is not a readable controller file: {exc}") from exc
+    return load_controller(path, problem_from_config(problem))

@@ -316,6 +316,15 @@ class Tracker:
             raise
         self.client.set_terminated(run.info.run_id, RunStatus.to_string(RunStatus.FINISHED))
 
+    def download(self, run_id: str, artifact: str, folder: Path) -> Path | None:
+        """The artifact ``artifact`` of run ``run_id`` copied into ``folder``; ``None`` where
+        the store has no such run or artifact."""
+        try:
+            return Path(self.client.download_artifacts(run_id, artifact, str(folder)))
+        except (MlflowException, OSError) as exc:
+            log.info("no artifact %s of run %s here: %s", artifact, run_id, exc)
+            return None
+
     def attach(self, run_id: str) -> TrackedRun | None:
         """An existing run (finished or not), to log more to it: an analysis of the run's
         model logs its figures there. ``None`` where this store has no such run (a trial

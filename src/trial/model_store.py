@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import os
+import tempfile
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -11,6 +14,7 @@ import numpy as np
 
 from src.control.lqr import LQR
 from src.data.dataset import Dataset
+from src.files import file_sha256
 from src.models import Controller, Scaling, make_controller
 from src.models.io import MODEL_SUFFIX, load_controller_with_extra, save_controller
 from src.problems.base import OptimalControlProblem
@@ -25,6 +29,34 @@ TRAINING_FINGERPRINT = ("iterations", "evaluations", "initial_loss", "final_loss
 #: What a training record holds that the model file leaves out: the times (another run,
 #: another clock: the file would not be reproducible) and the loss history (an array there).
 NOT_IN_MODEL_FILE = ("seconds", "cpu_seconds", "loss_history")
+
+
+def model_path(spec: TrialSpec, models_dir: str | Path) -> Path:
+    """Where the model of ``spec`` is kept: ``<models_dir>/<name>-<model key>.safetensors``."""
+    return Path(models_dir) / f"{spec.name}-{spec.model_key()}{MODEL_SUFFIX}"
+
+
+def verify_kept_model(
+    path: Path, sha256: str, restore: Callable[[Path], Path | None] | None = None
+) -> str | None:
+    """``None`` where the model file at ``path`` is absent or is the one its run recorded
+    (``sha256``), after restoring it from ``restore`` (the run's copy, written into the
+    folder it is given) where it was not; else why it is damaged. A damaged file is never
+    left in place of a good copy, and never deleted: it is the only one there is."""
+    if not path.exists() or file_sha256(path) == sha256:
+        return None
+    log.warning("%s is not the model file its run recorded (sha256)", path)
+    if restore is not None:
+        with tempfile.TemporaryDirectory(dir=path.parent) as work:
+            copy = restore(Path(work))
+            if copy is not None and file_sha256(copy) == sha256:
+                os.replace(copy, path)
+                log.warning("%s restored from its run's copy", path)
+                return None
+    return (
+        f"{path}: damaged (its sha256 is not the {sha256[:12]}… its run recorded) and no "
+        "good copy in the store; delete it (and the trial's record and run) to train again"
+    )
 
 
 def is_recorded_model(extra: dict[str, Any], training: dict[str, Any]) -> bool:
@@ -46,7 +78,7 @@ def trained_model(
     was reused: from ``models_dir`` if a previous run trained it (an unreadable file is
     reported and trained again; a reused model's record has no times); a new one is trained
     on the caller's threads."""
-    path = Path(models_dir) / f"{spec.name}-{spec.model_key()}{MODEL_SUFFIX}"
+    path = model_path(spec, models_dir)
     arch = dict(spec.arch)
     name = arch.pop("name")
     if path.exists():

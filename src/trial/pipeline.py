@@ -8,9 +8,11 @@ trials each with different random initial conditions (and weight initialisations
 from __future__ import annotations
 
 import functools
+import json
 import logging
 import tempfile
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -31,7 +33,7 @@ from src.tracking import TrackedRun, Tracker, run_metrics
 from src.tracking.controller_model import save_controller_model
 from src.tracking.records import find_record, make_record, write_record
 from src.tracking.tags import KIND_TAG, PROCESS_TAG
-from src.trial.model_store import trained_model
+from src.trial.model_store import model_path, trained_model, verify_kept_model
 from src.trial.spec import TrialSpec
 
 log = logging.getLogger(__name__)
@@ -64,8 +66,8 @@ class TrialRuntime:
 @dataclass
 class TrialOutcome:
     """``status``: ``finished`` (run now), ``skipped`` (a finished run of the key exists),
-    ``running`` (a live process elsewhere runs it) or ``failed`` (recorded as a failed run;
-    ``error`` says why)."""
+    ``running`` (a live process elsewhere runs it) or ``failed`` (recorded as a failed run,
+    or finished before but its kept model file damaged beyond repair; ``error`` says why)."""
 
     name: str
     key: str
@@ -106,11 +108,15 @@ def _run_unless_done(
     record = None if records_dir is None else find_record(records_dir, spec.name, key)
     if record is not None:
         log.info("%s: recorded before (%s), skipped", spec.name, records_dir)
-        return TrialOutcome(spec.name, key, "skipped", record["run_id"], record["metrics"])
+        damage = _damaged_model(spec, tracker, runtime, record["run_id"], record["model"])
+        status = "failed" if damage else "skipped"
+        return TrialOutcome(spec.name, key, status, record["run_id"], record["metrics"], damage)
     done = tracker.finished_run(key)
     if done is not None:
         log.info("%s: finished before (run %s), skipped", spec.name, done.info.run_id)
-        return TrialOutcome(spec.name, key, "skipped", done.info.run_id, run_metrics(done))
+        damage = _damaged_model(spec, tracker, runtime, done.info.run_id)
+        status = "failed" if damage else "skipped"
+        return TrialOutcome(spec.name, key, status, done.info.run_id, run_metrics(done), damage)
     live = tracker.running_run(key)
     if live is not None:
         where = live.data.tags.get(PROCESS_TAG, "?")
@@ -136,6 +142,32 @@ def _run_unless_done(
         run_id = None if run is None else run.run_id
         return TrialOutcome(spec.name, key, "failed", run_id, error=f"{type(exc).__name__}: {exc}")
     return TrialOutcome(spec.name, key, "finished", run.run_id, result["metrics"])
+
+
+def _damaged_model(
+    spec: TrialSpec,
+    tracker: Tracker,
+    runtime: TrialRuntime,
+    run_id: str | None,
+    model: Mapping[str, Any] | None = None,
+) -> str | None:
+    """Why the finished trial's kept model file is damaged, or ``None`` (intact, absent, or
+    restored from its run's copy): checked against the sha256 its record or its run's
+    ``result.json`` names."""
+    path = model_path(spec, runtime.models_dir)
+    if not path.exists() or run_id is None:
+        return None
+    if model is None:
+        with tempfile.TemporaryDirectory() as work:
+            result = tracker.download(run_id, "result.json", Path(work))
+            model = json.loads(result.read_text()).get("model") if result else None
+    if not model or "sha256" not in model:
+        return None  # nothing to check it against
+
+    def restore(folder: Path) -> Path | None:
+        return tracker.download(run_id, f"model/{path.name}", folder)
+
+    return verify_kept_model(path, model["sha256"], restore)
 
 
 @functools.lru_cache(maxsize=3)
