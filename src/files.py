@@ -4,6 +4,7 @@ MLflow store, and the check that a folder setting names a folder a command can w
 from __future__ import annotations
 
 import contextlib
+import errno
 import fcntl
 import hashlib
 import logging
@@ -30,8 +31,12 @@ def atomic_write(path: Path, write: Callable[[BinaryIO], object]) -> None:
     on any error the temporary file is removed and ``path`` is untouched. The file gets the
     permissions of an ordinary new file (``mkstemp``'s are owner-only)."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    except OSError as exc:
+        _raise_if_full(exc, path)
+        raise
     try:
         with os.fdopen(fd, "wb") as f:
             write(f)
@@ -39,9 +44,18 @@ def atomic_write(path: Path, write: Callable[[BinaryIO], object]) -> None:
             os.fsync(f.fileno())
         os.chmod(tmp, _default_mode())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         Path(tmp).unlink(missing_ok=True)
+        if isinstance(exc, OSError):
+            _raise_if_full(exc, path)
         raise
+
+
+def _raise_if_full(exc: OSError, path: Path) -> None:
+    """A full disk's error with the folder said (its ``write`` names no file)."""
+    if exc.errno == errno.ENOSPC:
+        message = f"no space left on the device of {path.parent}"
+        raise OSError(errno.ENOSPC, message, str(path)) from exc
 
 
 @contextlib.contextmanager

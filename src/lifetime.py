@@ -13,7 +13,8 @@ was reparented), the worker sends itself SIGTERM, so that its trial unwinds as i
 and exits after :data:`GRACE` seconds whatever the trial does; a later job handed to it ends
 the worker at once. The launcher names itself to its workers in :data:`LAUNCHER_ENV`
 (:func:`mark_launcher`); a process that is not its direct child (a SLURM job, which inherits
-the submitting environment on another machine) watches nothing.
+the submitting environment on another machine) watches nothing. A BVP solver's pool worker
+watches its parent the same way (:func:`watch_parent`) and simply exits.
 """
 
 from __future__ import annotations
@@ -121,19 +122,29 @@ def watch_launcher() -> None:
     if _orphaned.is_set():
         os._exit(EXIT_TERMINATED)
     launcher = os.environ.get(LAUNCHER_ENV, "")
-    if not launcher.isdigit() or int(launcher) in (os.getpid(), 0):
-        return
-    if os.getppid() != int(launcher) or not _watching.acquire(blocking=False):
-        return
-    threading.Thread(
-        target=_watch, args=(int(launcher),), name="launcher-watch", daemon=True
-    ).start()
+    if launcher.isdigit() and int(launcher) not in (os.getpid(), 0):
+        if os.getppid() == int(launcher):
+            _start_watch(unwind=True)
 
 
-def _watch(launcher: int) -> None:
-    while os.getppid() == launcher:
+def watch_parent() -> None:
+    """In a pool worker that holds nothing of its own (a BVP solver's), exit at once when the
+    process that started it is gone, instead of solving on for nobody. One watch per
+    process."""
+    _start_watch(unwind=False)
+
+
+def _start_watch(unwind: bool) -> None:
+    if _watching.acquire(blocking=False):
+        parent = os.getppid()
+        threading.Thread(target=_watch, args=(parent, unwind), daemon=True).start()
+
+
+def _watch(parent: int, unwind: bool) -> None:
+    while os.getppid() == parent:
         time.sleep(WATCH_PERIOD)
     _orphaned.set()
-    os.kill(os.getpid(), signal.SIGTERM)
-    time.sleep(GRACE)
+    if unwind:  # the job unwinds as interrupted (its run KILLED), then the process ends
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(GRACE)
     os._exit(EXIT_TERMINATED)

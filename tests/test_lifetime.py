@@ -4,8 +4,10 @@ runs are marked KILLED and the trials' locks released, so the next launch runs t
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
+import sqlite3
 import subprocess
 import sys
 import time
@@ -76,20 +78,10 @@ def _launch_and_wait_for_trials(cwd: Path, cache: Path) -> tuple[subprocess.Pope
     command = [sys.executable, "-m", "src.run", "-m", *LONG_SWEEP, f"paths.cache_dir={cache}"]
     with open(cwd / "sweep.log", "ab") as log:  # the launcher keeps its own copy
         launcher = subprocess.Popen(command, cwd=cwd, env=ENV, stdout=log, stderr=log)
-    db = cwd / "mlflow.db"
     deadline = time.monotonic() + 300
     while time.monotonic() < deadline:
-        if db.exists() and db.stat().st_size:
-            tracker = Tracker(TrackingSettings(f"sqlite:///{db}"), create=False)
-            running = [
-                r
-                for r in tracker.client.search_runs(
-                    [tracker.experiment_id], filter_string="attributes.status = 'RUNNING'"
-                )
-                if r.data.tags.get("qrlab.kind") == "trial"
-            ]
-            if len(running) == 2:
-                break
+        if _running_trials(cwd / "mlflow.db") == 2:
+            break
         assert launcher.poll() is None, (cwd / "sweep.log").read_text()[-3000:]
         time.sleep(1.0)
     else:
@@ -98,6 +90,20 @@ def _launch_and_wait_for_trials(cwd: Path, cache: Path) -> tuple[subprocess.Pope
     workers = [pid for pid in _children_of(launcher.pid) if b"LokyProcess" in _cmdline(pid)]
     assert len(workers) == 2
     return launcher, workers
+
+
+def _running_trials(db: Path) -> int:
+    """The trial runs marked running, read straight from SQLite (an MLflow client would race
+    the launcher's creation of the store's tables)."""
+    query = (
+        "select count(*) from runs r join tags t on r.run_uuid = t.run_uuid "
+        "where t.key = 'qrlab.kind' and t.value = 'trial' and r.status = 'RUNNING'"
+    )
+    try:
+        with contextlib.closing(sqlite3.connect(f"{db.as_uri()}?mode=ro", uri=True)) as con:
+            return con.execute(query).fetchone()[0]
+    except sqlite3.Error:
+        return 0
 
 
 def _children_of(pid: int) -> list[int]:

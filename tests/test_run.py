@@ -343,6 +343,26 @@ def test_a_finished_trial_s_damaged_model_file_is_restored_from_its_run_or_repor
     assert path.read_bytes() == b"damaged"
 
 
+def test_a_recorded_trial_s_run_left_running_by_a_dead_process_is_marked_finished(
+    tmp_path, cache_dir
+):
+    """Killed between writing its record and marking its run: the rerun finds the record
+    and marks the run FINISHED (everything was logged), not KILLED and not left RUNNING."""
+    tracker = _tracker(tmp_path)
+    spec = _small_spec("lqr")
+    runtime = TrialRuntime(cache_dir, tmp_path / "models", tmp_path / "records", progress=False)
+    run_id = run_trial(spec, tracker, runtime).run_id
+    gone = subprocess.run(
+        [sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True
+    )
+    tracker.client.update_run(run_id, "RUNNING")
+    tracker.client.set_tag(
+        run_id, PROCESS_TAG, f"{this_process().split(':')[0]}:{int(gone.stdout)}:1"
+    )
+    assert run_trial(spec, tracker, runtime).status == "skipped"
+    assert tracker.client.get_run(run_id).info.status == FINISHED
+
+
 def test_a_run_left_running_by_a_dead_process_is_marked_killed(tmp_path, cache_dir):
     tracker = _tracker(tmp_path)
     spec = _small_spec("lqr")

@@ -22,6 +22,7 @@ from src.control.lqr import LQR
 from src.data.dataset import DatasetSpec
 from src.data.solver import SolverSettings, TrajectorySolver, make_solver
 from src.data.trajectory import BVPFailure, Trajectory
+from src.lifetime import watch_parent
 from src.problems import problem_identity
 from src.problems.base import OptimalControlProblem
 from src.runtime import limited_threads, reuse_freed_memory
@@ -106,7 +107,9 @@ def solve_many(
         for i in indices:
             yield solve_one(spec, lqr, i)
         return
-    from joblib import Parallel, delayed
+    from joblib import Parallel, delayed, parallel_config
 
-    parallel = Parallel(n_jobs=n_jobs, return_as="generator_unordered")
-    yield from parallel(delayed(_solve_in_worker)(spec, lqr, i) for i in indices)
+    # each worker, as it starts, watches its parent: a killed trial's solvers do not solve on
+    with parallel_config(backend="loky", initializer=watch_parent):
+        parallel = Parallel(n_jobs=n_jobs, return_as="generator_unordered")
+        yield from parallel(delayed(_solve_in_worker)(spec, lqr, i) for i in indices)

@@ -316,6 +316,19 @@ class Tracker:
             raise
         self.client.set_terminated(run.info.run_id, RunStatus.to_string(RunStatus.FINISHED))
 
+    def finish_recorded(self, run_id: str | None) -> None:
+        """Mark ``FINISHED`` the run of a trial whose record (its last step) was written by a
+        process that died before it could mark the run; a live one is left alone."""
+        if run_id is None:
+            return
+        try:
+            run = self.client.get_run(run_id)
+        except MlflowException:  # a record made beside another store
+            return
+        running = run.info.status == RunStatus.to_string(RunStatus.RUNNING)
+        if running and process_gone(run.data.tags.get(PROCESS_TAG, "")):
+            self.client.set_terminated(run_id, RunStatus.to_string(RunStatus.FINISHED))
+
     def download(self, run_id: str, artifact: str, folder: Path) -> Path | None:
         """The artifact ``artifact`` of run ``run_id`` copied into ``folder``; ``None`` where
         the store has no such run or artifact."""

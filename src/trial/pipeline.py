@@ -108,6 +108,7 @@ def _run_unless_done(
     record = None if records_dir is None else find_record(records_dir, spec.name, key)
     if record is not None:
         log.info("%s: recorded before (%s), skipped", spec.name, records_dir)
+        tracker.finish_recorded(record["run_id"])
         damage = _damaged_model(spec, tracker, runtime, record["run_id"], record["model"])
         status = "failed" if damage else "skipped"
         return TrialOutcome(spec.name, key, status, record["run_id"], record["metrics"], damage)
