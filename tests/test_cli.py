@@ -97,6 +97,7 @@ CASES = [
     ("src.analysis", ["+foo=1"], "foo", "valid"),
     ("src.analysis", ["problem=pendulum"], "problem", "valid"),
     ("src.analysis", ["paths.records_dir=a_file"], "paths.records_dir", "valid"),
+    ("src.analysis", ["paths.records_dir=bad_records"], "paths.records_dir", "valid"),
     ("src.tracking.export", ["--store", "sqlite:///mlflow.db"], "tracking.uri", None),
     ("src.tracking.export", ["--store", "sqlite:///mlflow.db"], "tracking.uri", "empty"),
     (
@@ -112,6 +113,8 @@ def _prepare(folder: Path, store: str | None) -> bytes | None:
     """A folder with a plain file ``a_file`` and the store of the case; the store's bytes."""
     folder.mkdir()
     (folder / "a_file").write_text("not a folder")
+    (folder / "bad_records").mkdir()
+    (folder / "bad_records" / "garbage.json").write_text("not a record")
     db = folder / "mlflow.db"
     if store == "empty":
         db.touch()

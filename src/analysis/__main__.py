@@ -59,6 +59,7 @@ from src.schema import AnalysisConfig
 from src.settings import SettingsError, setting_error, top_level_settings
 from src.simulation.events import Status
 from src.tracking import Tracker, TrackingSettings, flatten, tracking_from_config
+from src.tracking.records import readable_records
 from src.tracking.results import trials_table
 from src.tracking.tags import COMMAND_TAG, KIND_TAG
 
@@ -135,6 +136,8 @@ def check_config(cfg: DictConfig) -> tuple[AnalysisConfig, Path, Path | None, Tr
         raise setting_error("problem.name", f"unknown problem {top.problem.get('name')!r}")
     out = check_folder("out_dir", top.out_dir)
     records_dir = check_paths(params, {"records_dir": False})["records_dir"]
+    if records_dir is not None:
+        readable_records(records_dir)
     return top, out, records_dir, _store(tracking_from_config(cfg), records_dir)
 
 

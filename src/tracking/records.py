@@ -26,6 +26,7 @@ import numpy as np
 
 from src.evaluation.monte_carlo import worst_index
 from src.files import atomic_write
+from src.settings import setting_error
 
 log = logging.getLogger(__name__)
 
@@ -131,6 +132,16 @@ def read_records(directory: str | Path) -> list[dict[str, Any]]:
     if not directory.is_dir():
         return []
     return [read_record(p) for p in sorted(directory.glob("*.json"))]
+
+
+def readable_records(directory: str | Path) -> list[dict[str, Any]]:
+    """:func:`read_records`, a file that is not a verified record being a refused
+    ``paths.records_dir`` (a command reading the folder checks it before any work)."""
+    try:
+        return read_records(directory)
+    except RecordError as exc:
+        message = f"{exc}; move it out of the records folder"
+        raise setting_error("paths.records_dir", message) from exc
 
 
 def run_code_version(tags: Mapping[str, str]) -> dict[str, Any]:

@@ -162,22 +162,22 @@ def _report(problem, table, searches, missing, retrained, theta, table_of_bounds
     )
 
 
-def check_config(cfg: DictConfig) -> tuple[MaxErrorConfig, dict[str, Path | None], Path]:
+def check_config(cfg: DictConfig) -> tuple[MaxErrorConfig, dict[str, Path | None], Path, list]:
     """The settings checked (before Hydra makes the run's folder: ``conf/max_error.yaml``'s
-    check callback), the folders read and the results folder."""
+    check callback), the folders read, the results folder and the records to analyse."""
     params = config_dict(cfg)
     settings = top_level_settings(MaxErrorConfig, params)
     paths = check_paths(params, {"cache_dir": False, "models_dir": False, "records_dir": False})
     if paths["records_dir"] is None:
         raise setting_error("paths.records_dir", "the records to analyse are needed")
-    return settings, paths, check_folder("out_dir", settings.out_dir)
+    out = check_folder("out_dir", settings.out_dir)
+    return settings, paths, out, trained_records(paths["records_dir"], settings.problem["name"])
 
 
 def analyse(cfg: DictConfig) -> Path:
     """Write the tables and figures of section 5 for the experiment's models; return
     ``out_dir``."""
-    settings, paths, out = check_config(cfg)
-    records = trained_records(paths["records_dir"], settings.problem.get("name"))
+    settings, paths, out, records = check_config(cfg)
     tracking = tracking_from_config(cfg)
     path = tracking.sqlite_path
     tracker = None if path is not None and not path.exists() else Tracker(tracking, create=False)

@@ -17,7 +17,7 @@ from src.models import ARCHITECTURES
 from src.models.io import MODEL_SUFFIX
 from src.settings import check_fields, require, setting_error, settings_from_dict
 from src.tracking import Tracker
-from src.tracking.records import read_records
+from src.tracking.records import readable_records
 
 
 @dataclass(frozen=True)
@@ -116,7 +116,7 @@ def trained_records(records_dir: Path, problem: str) -> list[dict[str, Any]]:
     experiment), whose solver and evaluation settings the analysis then reads from them."""
     records = [
         r
-        for r in read_records(records_dir)
+        for r in readable_records(records_dir)
         if r["params"]["problem"]["name"] == problem and r["params"]["arch"]["name"] != "lqr"
     ]
     if not records:
