@@ -37,8 +37,10 @@ from src.config import (
     check_paths,
     config_dict,
 )
+from src.data.solver import check_method
 from src.files import atomic_write
 from src.lifetime import ending_error
+from src.problems import problem_from_config
 from src.progress import SweepProgress
 from src.schema import RunConfig
 from src.settings import top_level_settings
@@ -79,6 +81,7 @@ def check_config(cfg: DictConfig) -> TrialSpec:
     check_clean_tree(params)
     check_paths(params, TRIAL_PATHS)
     check_buildable(spec.problem, spec.arch)
+    check_method(problem_from_config(spec.problem), spec.solver)
     check_store(tracking_from_config(cfg))
     return spec
 

@@ -9,7 +9,7 @@ from src.data.checks import trajectory_failures
 from src.data.collocation import initial_layer, solve_collocation
 from src.data.indirect import IndirectSettings
 from src.data.solver import make_solver, solver_settings_from_dict
-from src.data.trajectory import lqr_warm_start
+from src.data.trajectory import BVPFailure, lqr_warm_start
 from src.problems import make_problem
 
 REFERENCE = reference_costs()
@@ -109,6 +109,33 @@ def test_direct_and_indirect_agree_on_van_der_pol_unsaturated():
     assert a.V[0] == pytest.approx(b.V[0], rel=1e-6)
     np.testing.assert_allclose(a.lam[0], b.lam[0], rtol=1e-4, atol=1e-6)
     np.testing.assert_allclose(a.u[0], b.u[0], rtol=1e-4, atol=1e-6)
+
+
+def test_the_direct_defaults_pass_their_checks_on_van_der_pol_test_conditions():
+    """conf/solver_defaults/direct/van_der_pol.yaml: the direct solver accepts the test set's
+    first initial conditions (its Hamiltonian and quadrature checks) and agrees with the
+    indirect solver on V(x0); 60 intervals, the default, rejects most of them."""
+    from src.data.dataset import DatasetSpec
+    from src.data.generate import trajectory_rng
+
+    p = make_problem("van_der_pol")
+    lqr = solve_lqr(p)
+    spec = DatasetSpec(p, "test", 0, solver_settings("van_der_pol"))
+    x0s = [spec.initial_condition(trajectory_rng(0, "test", i)) for i in range(5)]
+    indirect = make_solver(p, lqr, solver_settings("van_der_pol"))
+    direct = make_solver(p, lqr, solver_settings("van_der_pol", "direct"))
+    assert direct.settings.intervals == 360
+    for x0 in x0s:
+        a, b = indirect.solve(x0), direct.solve(x0)  # b: accepted, or BVPFailure
+        assert b.V[0] == pytest.approx(a.V[0], rel=1e-6)
+    coarse = make_solver(p, lqr, solver_settings("van_der_pol", "direct", intervals=60))
+    rejected = 0
+    for x0 in x0s:
+        try:
+            coarse.solve(x0)
+        except BVPFailure:
+            rejected += 1
+    assert rejected >= 3
 
 
 def test_riccati_and_scipy_backends_agree():

@@ -82,6 +82,8 @@ CASES = [
     ("src.data", ["+foo=1"], "foo", None),
     ("src.data", ["solver.steady_tol=-1"], "solver.steady_tol", None),
     ("src.data", ["solver.method=shooting"], "solver.method", None),
+    ("src.data", ["problem=satellite", "solver=direct"], "solver.method", None),
+    ("src.run", ["problem=satellite", "solver=direct"], "solver.method", None),
     ("src.data", ["paths.cache_dir=a_file"], "paths.cache_dir", None),
     ("src.data", ["n_jobs=1.5"], "n_jobs", None),
     ("src.data", ["-m", "seed=0,1.5"], "seed", None),

@@ -42,10 +42,13 @@ def test_a_problems_solver_default_is_in_the_dataset_and_trial_keys(tmp_path):
 
 
 def test_another_methods_settings_are_in_no_key(tmp_path):
-    conf = _edited_conf(tmp_path, "solver/direct.yaml", "intervals", 80)
+    conf = _edited_conf(tmp_path, "solver/direct.yaml", "horizon", 80.0)
     assert _keys(conf) == _keys(CONF_DIR)  # indirect data, trial and model: unchanged
     assert _keys(conf, "direct") != _keys(CONF_DIR, "direct")  # the direct ones change
     assert "intervals" not in solver_settings("van_der_pol").to_dict()
+    # the problem's own direct default (conf/solver_defaults/direct/) wins over the base's
+    edited = _edited_conf(tmp_path / "b", "solver/direct.yaml", "intervals", 80)
+    assert _keys(edited, "direct") == _keys(CONF_DIR, "direct")
 
 
 def test_training_precision_and_tolerances_are_in_the_keys():

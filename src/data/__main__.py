@@ -28,7 +28,7 @@ from src.cli import command
 from src.config import check_paths, config_dict
 from src.data.cache import DatasetCache
 from src.data.dataset import MONTE_CARLO_SPLIT, DatasetSpec
-from src.data.solver import solver_settings_from_dict
+from src.data.solver import check_method, solver_settings_from_dict
 from src.problems import problem_from_config
 from src.schema import DataConfig, ExperimentDataConfig
 from src.settings import (
@@ -55,6 +55,7 @@ def check_config(cfg: DictConfig) -> list[tuple[DatasetCache, int]]:
     top = top_level_settings(ExperimentDataConfig if experiment else DataConfig, params)
     problem = problem_from_config(params["problem"])
     settings = solver_settings_from_dict(params["solver"])
+    check_method(problem, settings)
     root = to_absolute_path(check_paths(params, {"cache_dir": False})["cache_dir"])
     if experiment is None:
         requests = [_set_request(top)]

@@ -79,7 +79,10 @@ def geometric_mesh(horizon: float, intervals: int, first: float) -> np.ndarray:
     """``intervals + 1`` nodes on ``[0, horizon]`` whose steps grow geometrically from ``first``."""
     if first * intervals >= horizon:
         return np.linspace(0.0, horizon, intervals + 1)
-    ratio = brentq(lambda r: first * (r**intervals - 1) / (r - 1) - horizon, 1 + 1e-12, 10.0)
+    # the root is at most (horizon / first)^(1 / (intervals - 1)); [1, 10] is kept where 10
+    # to the power intervals is finite, so that the meshes made so far keep their bits
+    upper = 10.0 if intervals <= 300 else (horizon / first) ** (1.0 / (intervals - 1))
+    ratio = brentq(lambda r: first * (r**intervals - 1) / (r - 1) - horizon, 1 + 1e-12, upper)
     steps = first * ratio ** np.arange(intervals)
     return np.concatenate([[0.0], np.cumsum(steps) * horizon / steps.sum()])
 

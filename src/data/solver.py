@@ -53,6 +53,17 @@ class TrajectorySolver(Protocol):
         trajectory from a nearby initial condition, may start the solve."""
 
 
+def check_method(problem: OptimalControlProblem, settings: SolverSettings) -> None:
+    """Refuse a method that cannot solve ``problem``: the direct one transcribes the problem's
+    symbolic dynamics, which not every problem writes (the satellite does not)."""
+    written = type(problem).symbolic_dynamics is not OptimalControlProblem.symbolic_dynamics
+    if isinstance(settings, DirectSettings) and not written:
+        raise setting_error(
+            "solver.method",
+            f"{problem.name} has no symbolic dynamics for the direct method; use solver=indirect",
+        )
+
+
 def make_solver(
     problem: OptimalControlProblem, lqr: LQR, settings: SolverSettings
 ) -> TrajectorySolver:
