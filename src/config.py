@@ -93,11 +93,23 @@ def check_buildable(problem: Mapping[str, Any], arch: Mapping[str, Any]) -> None
 def _check_buildable(problem_json: str, arch_json: str) -> None:
     # kept per process (a sweep's jobs share problems and architectures); here, not in the
     # CLI's own module, which Hydra's joblib workers receive as __main__ by value
+    import numpy as np
+
     from src.models import make_controller
 
     problem, lqr = _problem_and_lqr(problem_json)
     params = json.loads(arch_json)
-    make_controller(params.pop("name"), problem, lqr, **params)
+    name = params.pop("name")
+    controller = make_controller(name, problem, lqr, **params)
+    x = problem.sample_initial_conditions(np.random.default_rng(0), 4)
+    with np.errstate(all="ignore"):
+        finite = np.isfinite(controller.control(x)).all()
+    if not finite:  # a parameter beyond what the model computes in (u_max = 1e308)
+        raise setting_error(
+            "problem",
+            f"an untrained {name} gives non-finite controls at the problem's own initial "
+            f"conditions: a parameter out of range? (its settings: {problem_json})",
+        )
 
 
 @functools.cache

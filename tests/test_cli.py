@@ -55,6 +55,7 @@ CASES = [
     ("src.run", [], "tracking.uri", "empty"),
     ("src.run", [], "tracking.uri", "truncated"),
     ("src.run", ["problem.u_max=inf"], "problem.u_max", None),
+    ("src.run", ["problem.u_max=1e308"], "problem", None),
     ("src.run", ["problem.mu=inf"], "problem.mu", None),
     ("src.run", ["problem.b=0"], "problem", None),
     ("src.run", ["eval.mc_radius=inf"], "eval.mc_radius", None),
