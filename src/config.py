@@ -27,12 +27,7 @@ from omegaconf.errors import OmegaConfBaseException
 from src.cli import EXIT_INVALID
 from src.files import check_folder
 from src.provenance import code_version
-from src.settings import (
-    SettingsError,
-    check_known,
-    check_value,
-    setting_error,
-)
+from src.settings import SettingsError, check_known, check_value, setting_error
 
 #: The configs' folder (``conf/`` of the checkout).
 CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
