@@ -1,7 +1,7 @@
-"""Bad input to the CLIs (src.run, src.data, src.analysis, src.tracking.export), as a user
-types it: each case must exit with status 2, name the setting in its message, print no
-traceback, and leave nothing behind — no MLflow store or run, no data set, no records, not even
-Hydra's folder. Real subprocesses, several at once."""
+"""Bad input to the CLIs (src.run, src.data, src.analysis, src.analysis.section5,
+src.tracking.export), as a user types it: each case must exit with status 2, name the setting
+in its message, print no traceback, and leave nothing behind — no MLflow store or run, no data
+set, no records, not even Hydra's folder. Real subprocesses, several at once."""
 
 import os
 import subprocess
@@ -22,6 +22,7 @@ BASE = {
     "src.data": ["problem=van_der_pol", "ntraj=2"],
     "src.analysis": [],
     "src.tracking.export": ["--out", "trials"],
+    "src.analysis.section5": [],
 }
 #: (CLI, overrides, what the message must name, the store the case starts with).
 CASES = [
@@ -101,6 +102,15 @@ CASES = [
     ("src.analysis", ["problem=pendulum"], "problem", "valid"),
     ("src.analysis", ["paths.records_dir=a_file"], "paths.records_dir", "valid"),
     ("src.analysis", ["paths.records_dir=bad_records"], "paths.records_dir", "valid"),
+    ("src.analysis.section5", ["out_dir=/sys/qrlab"], "out_dir", None),
+    ("src.analysis.section5", ["theta=1.5"], "theta", None),
+    ("src.analysis.section5", ["paths.records_dir=bad_records"], "paths.records_dir", None),
+    (
+        "src.tracking.export",
+        ["--store", "sqlite:///mlflow.db", "--out", "/proc/qrlab"],
+        "--out",
+        "valid",
+    ),
     ("src.tracking.export", ["--store", "sqlite:///mlflow.db"], "tracking.uri", None),
     ("src.tracking.export", ["--store", "sqlite:///mlflow.db"], "tracking.uri", "empty"),
     (
