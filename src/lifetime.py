@@ -54,17 +54,17 @@ def _raise_terminated(signum: int, frame: object) -> None:
     raise Terminated(f"terminated by signal {signum}")
 
 
-def _children() -> list[int]:
-    """This process's children (from ``/proc``: Linux)."""
-    me, found = os.getpid(), []
+def children(pid: int | None = None) -> list[int]:
+    """The children of process ``pid`` (default: this one), from ``/proc`` (Linux)."""
+    parent, found = os.getpid() if pid is None else pid, []
     for stat in Path("/proc").glob("[0-9]*/stat"):
         with contextlib.suppress(OSError, ValueError, IndexError):
-            if int(stat.read_text().rsplit(")", 1)[1].split()[1]) == me:
+            if int(stat.read_text().rsplit(")", 1)[1].split()[1]) == parent:
                 found.append(int(stat.parent.name))
     return found
 
 
-def _ends_on_sigterm(pid: int) -> bool:
+def ends_on_sigterm(pid: int) -> bool:
     """Whether process ``pid`` is alive (not a zombie) and does not ignore SIGTERM."""
     try:
         fields = dict(
@@ -81,12 +81,12 @@ def _ends_on_sigterm(pid: int) -> bool:
 def stop_children(timeout: float = GRACE) -> None:
     """SIGTERM to every child that would end on it, then wait (up to ``timeout`` seconds)
     until they have: a sweep's workers unwind their trials before the launcher goes."""
-    children = [pid for pid in _children() if _ends_on_sigterm(pid)]
-    for pid in children:
+    stopping = [pid for pid in children() if ends_on_sigterm(pid)]
+    for pid in stopping:
         with contextlib.suppress(ProcessLookupError):
             os.kill(pid, signal.SIGTERM)
     deadline = time.monotonic() + timeout
-    while any(_ends_on_sigterm(pid) for pid in children) and time.monotonic() < deadline:
+    while any(ends_on_sigterm(pid) for pid in stopping) and time.monotonic() < deadline:
         time.sleep(0.1)
 
 

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from src.lifetime import Terminated, _children, _ends_on_sigterm, terminate_as_interrupt
+from src.lifetime import Terminated, children, ends_on_sigterm, terminate_as_interrupt
 from src.tracking import Tracker, TrackingSettings
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -40,11 +40,11 @@ def test_the_children_that_would_end_on_sigterm_are_found():
     ignoring = subprocess.Popen([sys.executable, "-c", code])
     try:
         time.sleep(1.0)
-        assert {plain.pid, ignoring.pid} <= set(_children())
-        assert _ends_on_sigterm(plain.pid) and not _ends_on_sigterm(ignoring.pid)
+        assert {plain.pid, ignoring.pid} <= set(children())
+        assert ends_on_sigterm(plain.pid) and not ends_on_sigterm(ignoring.pid)
         plain.kill()
         plain.wait()
-        assert not _ends_on_sigterm(plain.pid)  # reaped: gone
+        assert not ends_on_sigterm(plain.pid)  # reaped: gone
     finally:
         for p in (plain, ignoring):
             p.kill()
@@ -87,7 +87,7 @@ def _launch_and_wait_for_trials(cwd: Path, cache: Path) -> tuple[subprocess.Pope
     else:
         launcher.kill()
         pytest.fail("the trials did not start: " + (cwd / "sweep.log").read_text()[-3000:])
-    workers = [pid for pid in _children_of(launcher.pid) if b"LokyProcess" in _cmdline(pid)]
+    workers = [pid for pid in children(launcher.pid) if b"LokyProcess" in _cmdline(pid)]
     assert len(workers) == 2
     return launcher, workers
 
@@ -104,17 +104,6 @@ def _running_trials(db: Path) -> int:
             return con.execute(query).fetchone()[0]
     except sqlite3.Error:
         return 0
-
-
-def _children_of(pid: int) -> list[int]:
-    found = []
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            if int(stat.read_text().rsplit(")", 1)[1].split()[1]) == pid:
-                found.append(int(stat.parent.name))
-        except (OSError, ValueError, IndexError):
-            continue
-    return found
 
 
 def _cmdline(pid: int) -> bytes:
