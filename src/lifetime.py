@@ -48,6 +48,8 @@ _terminated = threading.Event()
 
 
 def _raise_terminated(signum: int, frame: object) -> None:
+    if _terminated.is_set():  # a second SIGTERM (the watch's, the launcher's) must not cut
+        return  # short the unwinding of the first: the run's status is written last
     _terminated.set()
     if os.environ.get(LAUNCHER_ENV) == str(os.getpid()):
         stop_children()  # a sweep's workers first, so that they mark their runs
