@@ -6,6 +6,7 @@ import json
 import os
 import subprocess
 import sys
+import warnings
 from pathlib import Path
 
 import mlflow
@@ -39,8 +40,34 @@ def test_the_pyfunc_controller_reproduces_the_controller(tmp_path, arch):
     loaded = mlflow.pyfunc.load_model(str(tmp_path / "controller"))
     for n in (1, 7, 40):  # rebuilt from its model file: the same computation, any batch
         np.testing.assert_array_equal(loaded.predict(x[:n]), controller.control(x[:n]))
-    inputs = loaded.metadata.get_input_schema().inputs[0]
-    assert inputs.type == np.dtype("float64") and inputs.shape == (-1, problem.n_states)
+    inputs = loaded.metadata.get_input_schema().inputs
+    assert [c.type.name for c in inputs] == ["double"] * problem.n_states
+    outputs = loaded.metadata.get_output_schema().inputs
+    assert len(outputs) == problem.n_controls
+
+
+def test_the_pyfunc_controller_takes_a_batch_in_every_form(tmp_path):
+    problem = make_problem("van_der_pol")
+    lqr = solve_lqr(problem)
+    x = problem.sample_initial_conditions(np.random.default_rng(0), 5)
+    scaling = Scaling.from_data(x, 2.0 * x @ lqr.P, lqr.control(x), lqr.value(x))
+    controller = make_controller("u_qrnet", problem, lqr, scaling, seed=3)
+    save_controller_model(controller, tmp_path / "controller", x[:3])
+    loaded = mlflow.pyfunc.load_model(str(tmp_path / "controller"))
+    x32 = x.astype(np.float32)
+    forms = {
+        "float32": (x32, x32),
+        "list": (x.tolist(), x),
+        "DataFrame": (pd.DataFrame(x, columns=["a", "b"]), x),  # columns by position
+        "one row": (x[None, 0], x[:1]),
+    }
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # torch's non-writable array warning among them
+        for name, (given, states) in forms.items():
+            u = loaded.predict(given)
+            np.testing.assert_array_equal(
+                u, controller.control(np.asarray(states, np.float64)), err_msg=name
+            )
 
 
 #: Loads the pyfunc model at argv[1] with every pickle loader (and torch's) made to raise.
@@ -120,6 +147,30 @@ def test_a_trial_run_has_its_pictures_and_a_loadable_controller(trial, monkeypat
     np.testing.assert_allclose(controller.predict(x), model.control(x), rtol=0, atol=1e-12)
 
 
+def test_the_controller_is_the_runs_logged_model_and_registered(trial, monkeypatch):
+    tracker, outcome, _ = trial
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", tracker.settings.uri)
+    client = tracker.client
+    (logged,) = client.search_logged_models([tracker.experiment_id])
+    assert (logged.name, logged.source_run_id, str(logged.status)) == (
+        "controller",
+        outcome.run_id,
+        "READY",
+    )
+    assert logged.params["arch"] == "qrnet" and logged.params["ntraj"] == "3"
+    run = client.get_run(outcome.run_id)
+    assert [o.model_id for o in run.outputs.model_outputs] == [logged.model_id]
+    # the figures of merit are the model's metrics too (the Models tab's columns)
+    linked = {m.key: m.value for m in logged.metrics}
+    assert linked["u_relative_mean_l2"] == run.data.metrics["u_relative_mean_l2"]
+    (version,) = client.search_model_versions("name = 'van_der_pol-qrnet-n3-s0'")
+    assert version.source == logged.artifact_location and version.run_id == outcome.run_id
+    x = make_problem("van_der_pol").sample_initial_conditions(np.random.default_rng(5), 4)
+    by_id = mlflow.pyfunc.load_model(f"models:/{logged.model_id}").predict(x)
+    by_name = mlflow.pyfunc.load_model("models:/van_der_pol-qrnet-n3-s0/1").predict(x)
+    np.testing.assert_array_equal(by_id, by_name)
+
+
 def test_a_trial_run_names_its_data_sets_source_and_kind(trial):
     tracker, outcome, _ = trial
     run = tracker.client.get_run(outcome.run_id)
@@ -142,6 +193,7 @@ def test_a_trial_run_names_its_data_sets_source_and_kind(trial):
     assert tags["mlflow.source.name"] and tags["mlflow.user"]
     experiment = tracker.client.get_experiment(tracker.experiment_id)
     assert experiment.tags[EXPERIMENT_KIND_TAG] == EXPERIMENT_KIND
+    assert "u_relative_mean_l2" in experiment.tags["mlflow.note.content"]
 
 
 def test_a_reopened_sweep_is_the_same_run(tmp_path):

@@ -6,11 +6,12 @@ The model's artifact ``controller`` is a qrlab model file (safetensors, no pickl
 this file is the model's code (MLflow's models from code)::
 
     controller = mlflow.pyfunc.load_model("runs:/<run id>/controller")
-    u = controller.predict(x)
+    u = controller.predict(x)  # float64 or float32 rows, a list of rows, a DataFrame
 """
 
 import mlflow
 import numpy as np
+import pandas as pd
 from mlflow.pyfunc import PythonModel
 
 
@@ -22,8 +23,11 @@ class SavedController(PythonModel):
 
         self.controller = load_model_file(context.artifacts["controller"])
 
-    def predict(self, context, model_input: np.ndarray, params=None) -> np.ndarray:
-        return self.controller.control(np.asarray(model_input, dtype=np.float64))
+    def predict(self, context, model_input: pd.DataFrame, params=None) -> np.ndarray:
+        # MLflow's schema check hands every batch over as a DataFrame; copied, since torch
+        # warns about its read-only buffer
+        states = np.array(model_input, dtype=np.float64)
+        return self.controller.control(states)
 
 
 mlflow.models.set_model(SavedController())

@@ -29,10 +29,12 @@ from mlflow.utils.mlflow_tags import (
     MLFLOW_DATASET_CONTEXT,
 )
 
-from src.files import exclusive_lock
+from src.files import exclusive_lock, strict_json
 from src.settings import setting_error
 from src.tracking.location import TrackingSettings, check_store
 from src.tracking.tags import (
+    DESCRIPTION,
+    DESCRIPTION_TAG,
     ERROR_TAG,
     EXPERIMENT_KIND,
     EXPERIMENT_KIND_TAG,
@@ -66,7 +68,9 @@ class TrackedRun:
     """An open MLflow run: batched params and metrics, files and JSON as artifacts.
 
     ``lock(name)``: the store's lock of that name (:meth:`Tracker._lock`), which serialises
-    what MLflow's stores do not make safe between processes."""
+    what MLflow's stores do not make safe between processes. ``model_id``: the run's
+    logged model (:func:`src.tracking.controller_model.log_controller`), to which the
+    metrics logged after it are linked."""
 
     def __init__(
         self,
@@ -75,7 +79,9 @@ class TrackedRun:
         lock: Callable[[str], contextlib.AbstractContextManager[None]] | None = None,
     ) -> None:
         self.client, self.run_id = client, run.info.run_id
-        self._lock = lock or (lambda name: contextlib.nullcontext())
+        self.experiment_id = run.info.experiment_id
+        self.model_id: str | None = None
+        self.lock = lock or (lambda name: contextlib.nullcontext())
 
     def log_params(self, params: Mapping[str, Any]) -> None:
         entries = [
@@ -85,10 +91,14 @@ class TrackedRun:
             self.client.log_batch(self.run_id, params=entries[start : start + 100])
 
     def log_metrics(self, metrics: Mapping[str, float], step: int = 0) -> None:
-        """Scalar metrics; NaN (a test that does not apply) is stored as NaN."""
+        """Scalar metrics, linked to the run's logged model if it has one; NaN (a test that
+        does not apply) is stored as NaN."""
         now = int(time.time() * 1000)
         self._log_metric_entries(
-            [Metric(key, float(value), now, step) for key, value in metrics.items()]
+            [
+                Metric(key, float(value), now, step, model_id=self.model_id)
+                for key, value in metrics.items()
+            ]
         )
 
     def log_metric_history(self, key: str, values: Any) -> None:
@@ -137,7 +147,7 @@ class TrackedRun:
         # MLflow's SQL store inserts a data set it has not seen without a lock: two trials
         # logging the same set at once collide on its unique key. Serialised here on one
         # machine; elsewhere the loser retries once, when the set is in the store
-        with self._lock("datasets"):
+        with self.lock("datasets"):
             try:
                 self.client.log_inputs(self.run_id, datasets=inputs)
             except MlflowException:
@@ -148,8 +158,8 @@ class TrackedRun:
         self.client.log_figure(self.run_id, figure, name)
 
     def log_json(self, data: Any, name: str) -> None:
-        """``data`` as the JSON artifact ``name`` (NaN written as ``NaN``, as Python reads)."""
-        self.client.log_text(self.run_id, json.dumps(data, indent=2, default=_jsonable), name)
+        """``data`` as the JSON artifact ``name`` (strict: NaN written as ``null``)."""
+        self.client.log_text(self.run_id, strict_json(data), name)
 
 
 def _jsonable(value: Any) -> Any:
@@ -196,6 +206,8 @@ class Tracker:
                 self.client.set_experiment_tag(
                     self.experiment_id, EXPERIMENT_KIND_TAG, EXPERIMENT_KIND
                 )
+            if DESCRIPTION_TAG not in experiment.tags:  # a user's own description is kept
+                self.client.set_experiment_tag(self.experiment_id, DESCRIPTION_TAG, DESCRIPTION)
             # MLflow makes a local artifact root only with the first artifact; a sweep whose
             # trials are all recorded before logs none, and its output folder must exist
             root = urlparse(experiment.artifact_location)

@@ -41,6 +41,22 @@ COMMAND_TAG = "qrlab.command"
 #: one (its runs) rather than as a GenAI one (its traces).
 EXPERIMENT_KIND_TAG = "mlflow.experimentKind"
 EXPERIMENT_KIND = "custom_model_development"
+#: MLflow's experiment description (the UI's "About this experiment").
+DESCRIPTION_TAG = "mlflow.note.content"
+DESCRIPTION = """\
+qrlab: neural-network optimal feedback controllers with closed-loop stability, after *Neural \
+network optimal feedback control with enhanced closed loop stability* (Nakamura-Zimmerer, \
+Gong, Kang).
+
+- A run named `<arch>-<problem>-n<N>-s<S>` is one trial: a controller trained on N \
+optimal trajectories with seed S, then tested in closed loop. Its logged model `controller` \
+is the controller (`models:/<problem>-<arch>-n<N>-s<S>/<version>`).
+- A run of kind `sweep` is a multirun, its trials nested under it; `analysis` runs hold the \
+tables, figures and claims over trials.
+- Figures of merit: `u_relative_mean_l2` (test error of the control), `max_real_eigenvalue` \
+(local stability: negative is stable), `worst_final_norm` (Monte Carlo: the worst distance \
+from x_f at the end), `mean_percent_extra_cost` (cost above the optimal, in %).
+"""
 #: Whether the checkout had uncommitted changes (``True``/``False``; absent outside git).
 DIRTY_TAG = "qrlab.git_dirty"
 #: The paths it had changed (:func:`src.provenance.code_version`), one per line.

@@ -30,7 +30,7 @@ from src.problems import problem_from_config
 from src.provenance import code_version, environment
 from src.runtime import limited_threads
 from src.tracking import TrackedRun, Tracker, run_metrics
-from src.tracking.controller_model import save_controller_model
+from src.tracking.controller_model import log_controller
 from src.tracking.records import find_record, make_record, write_record
 from src.tracking.tags import KIND_TAG, PROCESS_TAG
 from src.trial.model_store import model_path, trained_model, verify_kept_model
@@ -47,7 +47,9 @@ class TrialRuntime:
     ``cache_dir``: the dataset cache; ``models_dir``: trained models by model key;
     ``records_dir``: trial records (a trial recorded there counts as finished, and a finished
     one writes its record there); ``n_jobs``: BVP workers when a set must be solved first;
-    ``threads``: torch and BLAS threads of the whole trial; ``progress``: progress bars.
+    ``threads``: torch and BLAS threads of the whole trial; ``progress``: progress bars;
+    ``job_files``: files of the job that runs the trial (its composed config, overrides and
+    log), logged under ``job/`` in its run when the trial ends, finished or failed.
     """
 
     cache_dir: Path
@@ -56,6 +58,7 @@ class TrialRuntime:
     n_jobs: int = 1
     threads: int = 1
     progress: bool = True
+    job_files: tuple[Path, ...] = ()
 
     def __post_init__(self) -> None:
         for name in ("cache_dir", "models_dir", "records_dir"):
@@ -135,14 +138,27 @@ def _run_unless_done(
     run = None
     try:
         with tracker.start(key, spec.name, tags) as run:
-            result = _execute(spec, run, runtime)
-            if records_dir is not None:
-                write_record(records_dir, make_record(result, run.run_id, code_version()))
+            try:
+                result = _execute(spec, run, runtime)
+                if records_dir is not None:
+                    write_record(records_dir, make_record(result, run.run_id, code_version()))
+            finally:
+                _log_job_files(run, runtime.job_files)
     except Exception as exc:
         log.exception("%s failed", spec.name)
         run_id = None if run is None else run.run_id
         return TrialOutcome(spec.name, key, "failed", run_id, error=f"{type(exc).__name__}: {exc}")
     return TrialOutcome(spec.name, key, "finished", run.run_id, result["metrics"])
+
+
+def _log_job_files(run: TrackedRun, files: tuple[Path, ...]) -> None:
+    """The job's files as ``job/`` artifacts of ``run``; a file that cannot be logged is a
+    warning, never the trial's error."""
+    for path in files:
+        try:
+            run.log_artifact(path, "job")
+        except Exception as exc:  # a store's error here must not replace the trial's own
+            log.warning("%s not logged to run %s: %s", path, run.run_id, exc)
 
 
 def _damaged_model(
@@ -213,7 +229,8 @@ def _execute(spec: TrialSpec, run: TrackedRun, runtime: TrialRuntime) -> dict[st
     )
     run.log_tags({"model_reused": reused})
     eval_sets = EvaluationSets(test_set, mc_set)
-    report = evaluate(problem, model, eval_sets, ev.simulation, ev.closed_loop_tests())
+    tests = ev.closed_loop_tests()
+    report = evaluate(problem, model, eval_sets, ev.simulation, tests, progress=runtime.progress)
     history = training.pop("loss_history")
     run.log_metric_history("train_loss", history)
     run.log_artifact(model_path, "model")
@@ -263,8 +280,8 @@ def _log_pictures_and_controller(
     run: TrackedRun, spec: TrialSpec, model: Controller, report: EvaluationReport, history: list
 ) -> tuple[float, float]:
     """The trial's pictures (``figures/``: the tests' and the training loss) and its
-    controller as an MLflow model (``controller/``, :mod:`src.tracking.controller_model`);
-    the seconds each took."""
+    controller as the run's MLflow logged model (:mod:`src.tracking.controller_model`); the
+    seconds each took."""
     start = time.perf_counter()
     figures = report.pictures(spec.name)
     if len(history):
@@ -272,9 +289,10 @@ def _log_pictures_and_controller(
     for name, figure in figures.items():
         run.log_figure(figure, f"figures/{name}")
     pictures = time.perf_counter() - start
-    with tempfile.TemporaryDirectory() as work:
-        path = save_controller_model(model, Path(work, "controller"), report.bench.sets.test.x[:3])
-        run.log_artifacts(path, "controller")
+    params = {"arch": spec.arch["name"], "problem": spec.problem["name"]}
+    params |= {"ntraj": str(spec.ntraj), "seed": str(spec.seed), "model_key": spec.model_key()}
+    registered = f"{spec.problem['name']}-{spec.arch['name']}-n{spec.ntraj}-s{spec.seed}"
+    log_controller(run, model, report.bench.sets.test.x[:3], params, registered)
     return pictures, time.perf_counter() - start - pictures
 
 
