@@ -1,5 +1,6 @@
 """Atomic file writes and lock files, shared by the dataset cache, the model files and the
-MLflow store, and the check that a folder setting names a folder a command can write to."""
+MLflow store, strict JSON, and the check that a folder setting names a folder a command can
+write to."""
 
 from __future__ import annotations
 
@@ -7,9 +8,12 @@ import contextlib
 import errno
 import fcntl
 import hashlib
+import json
 import logging
+import math
 import os
 import tempfile
+import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any, BinaryIO
@@ -17,6 +21,9 @@ from typing import Any, BinaryIO
 from src.settings import check_value, setting_error
 
 log = logging.getLogger(__name__)
+
+#: Seconds a process waits for a lock before it says so.
+QUIET_WAIT = 10.0
 
 
 def _default_mode() -> int:
@@ -62,17 +69,44 @@ def _raise_if_full(exc: OSError, path: Path) -> None:
 def exclusive_lock(path: Path, waiting: str) -> Iterator[None]:
     """Hold an exclusive ``flock`` on the lock file ``path`` (created if missing) for the
     block: processes on one machine take turns. ``waiting`` is logged when another process
-    holds it."""
+    holds it for longer than :data:`QUIET_WAIT` seconds (the short waits of parallel jobs
+    writing to one store are no news)."""
     with open(path, "a") as lock:
-        try:
-            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            log.info("waiting for another process %s (%s)", waiting, path)
-            fcntl.flock(lock, fcntl.LOCK_EX)
+        deadline = time.monotonic() + QUIET_WAIT
+        while True:
+            try:
+                fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                break
+            except BlockingIOError:
+                if time.monotonic() > deadline:
+                    log.info("waiting for another process %s (%s)", waiting, path)
+                    fcntl.flock(lock, fcntl.LOCK_EX)
+                    break
+                time.sleep(0.05)
         try:
             yield
         finally:
             fcntl.flock(lock, fcntl.LOCK_UN)
+
+
+def strict_json(data: Any, indent: int | None = 2) -> str:
+    """``data`` as JSON that every reader takes: a non-finite number (a test that does not
+    apply, an unstable model's cost) is ``null``, arrays are lists, paths are strings."""
+    return json.dumps(_finite(data), indent=indent, allow_nan=False)
+
+
+def _finite(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_finite(v) for v in value]
+    if hasattr(value, "tolist"):  # numpy arrays and scalars
+        return _finite(value.tolist())
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, Path):
+        return str(value)
+    return value
 
 
 def file_sha256(path: str | Path) -> str:

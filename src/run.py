@@ -38,13 +38,21 @@ from src.config import (
     config_dict,
 )
 from src.data.solver import check_method
-from src.files import atomic_write
+from src.files import atomic_write, strict_json
 from src.lifetime import ending_error
 from src.problems import problem_from_config
-from src.progress import SweepProgress
+from src.progress import SweepProgress, bars_to_log
 from src.schema import RunConfig
 from src.settings import top_level_settings
-from src.tracking import Tracker, check_store, tracking_from_config
+from src.tracking import (
+    Tracker,
+    TrackingSettings,
+    check_store,
+    flatten,
+    tracking_from_config,
+    ui_command,
+    ui_link,
+)
 from src.tracking.tags import COMMAND_TAG, PARENT_TAG, SOURCE_ENV, SWEEP_TAG
 from src.trial import TrialOutcome, TrialRuntime, TrialSpec, run_trial
 from src.trial.spec import spec_from_params
@@ -98,13 +106,29 @@ def runtime_from_config(cfg: DictConfig) -> TrialRuntime:
         n_jobs=int(cfg.n_jobs),
         threads=int(cfg.threads),
         progress=bool(cfg.progress),
+        job_files=_job_files(),
     )
+
+
+def _job_files() -> tuple[Path, ...]:
+    """The Hydra job's composed config, overrides and log, where Hydra wrote them (none
+    outside a Hydra app)."""
+    if not HydraConfig.initialized():
+        return ()
+    hydra_cfg = HydraConfig.get()
+    output_dir = Path(hydra_cfg.runtime.output_dir)
+    names = [f"{hydra_cfg.job.name}.log"]
+    if hydra_cfg.output_subdir is not None:
+        names += [f"{hydra_cfg.output_subdir}/{n}.yaml" for n in ("config", "overrides")]
+    return tuple(output_dir / n for n in names if (output_dir / n).is_file())
 
 
 def run_job(cfg: DictConfig, spec: TrialSpec) -> TrialOutcome:
     """Run ``spec`` (on ``cfg.threads`` threads: the runtime's); any failure (a trial's, or
     the store's) becomes the outcome."""
     runtime = runtime_from_config(cfg)
+    if HydraConfig.get().mode == RunMode.MULTIRUN:  # the sweep's jobs share one terminal
+        bars_to_log(spec.name)
     try:
         return run_trial(spec, Tracker(tracking_from_config(cfg)), runtime, _sweep_tags())
     except Exception as exc:
@@ -124,6 +148,31 @@ def _sweep_tags() -> dict[str, str]:
         return {}
     sweep = json.loads(path.read_text())
     return {PARENT_TAG: sweep["parent_run_id"], SWEEP_TAG: sweep["sweep_id"]}
+
+
+def sweep_name(specs: list[TrialSpec], overrides: list[str]) -> str:
+    """A sweep's run name: its experiment (or problem) and the axes it sweeps, e.g.
+    ``sweep paper_burgers: v_nn,qrnet × n8,16 × s0-9`` (the command's overrides where the jobs
+    are not known before launch)."""
+    if not specs:
+        return "sweep " + " ".join(overrides)[:200]
+    label = next((o.split("=", 1)[1] for o in overrides if o.startswith("experiment=")), None)
+    problems = dict.fromkeys(s.problem["name"] for s in specs)
+    archs = ",".join(dict.fromkeys(s.arch["name"] for s in specs))
+    sizes = ",".join(str(n) for n in sorted({s.ntraj for s in specs}))
+    seeds = sorted({s.seed for s in specs})
+    span = f"{seeds[0]}-{seeds[-1]}" if seeds == list(range(seeds[0], seeds[-1] + 1)) else None
+    seed_text = span if span and len(seeds) > 2 else ",".join(map(str, seeds))
+    name = f"sweep {label or ','.join(problems)}: {archs} × n{sizes} × s{seed_text}"
+    return name if len(name) <= 250 else name[:249] + "…"
+
+
+def shared_params(specs: list[TrialSpec]) -> dict[str, Any]:
+    """The params every trial of a sweep shares (the sweep run's params)."""
+    flat = [flatten(spec.params()) for spec in specs]
+    if not flat:
+        return {}
+    return {k: v for k, v in flat[0].items() if all(f.get(k) == v for f in flat[1:])}
 
 
 def sweep_id(keys: list[str], overrides: list[str]) -> str:
@@ -150,10 +199,12 @@ def main(cfg: DictConfig) -> dict[str, Any]:
         outcome = run_job(cfg, spec)
     record = vars(outcome)
     output_dir = Path(hydra_cfg.runtime.output_dir)
-    text = json.dumps(record, indent=2).encode()
+    text = strict_json(record).encode()
     atomic_write(output_dir / OUTCOME_FILE, lambda f: f.write(text))
-    log.info("%s: %s (run %s)%s", outcome.name, outcome.status, outcome.run_id, _headline(outcome))
-    if not multirun:
+    if multirun:
+        headline = _headline(outcome)
+        log.info("%s: %s (run %s)%s", outcome.name, outcome.status, outcome.run_id, headline)
+    else:
         _print_where(cfg, outcome)
         if outcome.status == "failed":
             sys.exit(1)
@@ -164,9 +215,17 @@ def _print_where(cfg: DictConfig, outcome: TrialOutcome) -> None:
     """A single run's figures of merit, and how to look at its run in the MLflow UI."""
     headline = _headline(outcome).removeprefix(": ")
     print(f"{outcome.name}: {outcome.status}" + (f"\n  {headline}" if headline else ""))
-    uri = tracking_from_config(cfg).uri
     if outcome.run_id:
-        print(f"  MLflow run {outcome.run_id}: mlflow ui --backend-store-uri {uri}")
+        _print_ui(tracking_from_config(cfg), outcome.run_id)
+
+
+def _print_ui(settings: TrackingSettings, run_id: str) -> None:
+    """How to open run ``run_id`` in the MLflow UI."""
+    experiment_id = Tracker(settings, create=False).experiment_id
+    command = ui_command(settings)
+    if command is not None:
+        print(f"  see it: {command}")
+    print(f"  then open {ui_link(settings, experiment_id, run_id)}")
 
 
 def _headline(outcome: TrialOutcome) -> str:
@@ -217,13 +276,16 @@ class SweepCallback(CheckJobs):
         command = " ".join([SOURCE, "-m", *overrides])
         jobs = len(self.checked)
         self.parent = self.tracker.open_sweep(
-            identity, f"sweep-{identity[:8]}", {COMMAND_TAG: command, "jobs": jobs or "?"}
+            identity,
+            sweep_name(self.checked, overrides),
+            {COMMAND_TAG: command, "jobs": jobs or "?"},
         )
+        self.parent.log_params(shared_params(self.checked))
         atexit.register(self._abandon_parent)  # a launch that raises or is stopped
         sweep_dir = Path(config.hydra.sweep.dir)
         sweep_dir.mkdir(parents=True, exist_ok=True)
         sweep = {"sweep_id": identity, "parent_run_id": self.parent.run_id, "command": command}
-        text = json.dumps(sweep, indent=2).encode()
+        text = strict_json(sweep).encode()
         atomic_write(sweep_dir / SWEEP_FILE, lambda f: f.write(text))
         print(f"sweep {identity} (MLflow run {self.parent.run_id}): {jobs or '?'} trials")
         if jobs:
@@ -240,9 +302,7 @@ class SweepCallback(CheckJobs):
         missing = len(jobs) - len(outcomes)
         counts = {s: sum(o["status"] == s for o in outcomes) for s in STATUSES}
         summary = {"counts": counts, "missing_outcomes": missing, "outcomes": outcomes}
-        atomic_write(
-            sweep_dir / "summary.json", lambda f: f.write(json.dumps(summary, indent=2).encode())
-        )
+        atomic_write(sweep_dir / "summary.json", lambda f: f.write(strict_json(summary).encode()))
         print(
             f"sweep {sweep_dir}: {counts['finished']} finished, {counts['skipped']} skipped "
             f"(finished before), {counts['failed']} failed"
@@ -254,9 +314,12 @@ class SweepCallback(CheckJobs):
                 print(f"  FAILED {o['name']}: {o['error']}")
         failed = bool(counts["failed"] or missing)
         if self.tracker is not None and self.parent is not None:
-            self.parent.log_metrics({f"trials_{status}": count for status, count in counts.items()})
+            totals = {f"trials_{status}": count for status, count in counts.items()}
+            totals |= {"trials_done": counts["finished"] + counts["skipped"], "jobs": len(jobs)}
+            self.parent.log_metrics(totals)
             self.parent.log_json(summary, "summary.json")
             self.tracker.close(self.parent, failed)
+            _print_ui(self.tracker.settings, self.parent.run_id)
             self.parent = None
         if failed:
             sys.exit(1)

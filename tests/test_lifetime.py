@@ -133,7 +133,7 @@ def test_a_killed_launcher_leaves_no_worker_and_no_running_trial(tmp_path):
     launcher.wait()
     assert _gone_within(workers, 10.0), "the workers outlived their launcher"
     tracker = Tracker(TrackingSettings(f"sqlite:///{tmp_path / 'mlflow.db'}"), create=False)
-    trials = {k: v for k, v in _statuses(tracker).items() if not k.startswith("sweep-")}
+    trials = {k: v for k, v in _statuses(tracker).items() if not k.startswith("sweep ")}
     assert trials == {"u_qrnet-van_der_pol-n4-s0": ["KILLED"], "v_nn-van_der_pol-n4-s0": ["KILLED"]}
 
     launcher, workers = _launch_and_wait_for_trials(tmp_path, cache)
@@ -144,5 +144,5 @@ def test_a_killed_launcher_leaves_no_worker_and_no_running_trial(tmp_path):
     assert {k: sorted(v) for k, v in statuses.items()} == {
         "u_qrnet-van_der_pol-n4-s0": ["KILLED", "KILLED"],
         "v_nn-van_der_pol-n4-s0": ["KILLED", "KILLED"],
-        next(k for k in statuses if k.startswith("sweep-")): ["KILLED"],
+        next(k for k in statuses if k.startswith("sweep ")): ["KILLED"],
     }

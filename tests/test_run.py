@@ -72,7 +72,11 @@ def _sweep(cwd, *overrides, cache_dir):
 def _summary(cwd):
     """The newest sweep's summary."""
     path = sorted(Path(cwd).glob("multirun/run/*/*/summary.json"))[-1]
-    return json.loads(path.read_text())
+    return json.loads(path.read_text(), parse_constant=_not_json)
+
+
+def _not_json(constant: str):
+    raise AssertionError(f"{constant} is not JSON")
 
 
 @pytest.fixture(scope="module")
@@ -266,7 +270,7 @@ def test_a_trial_logs_params_metrics_and_artifacts(tmp_path, cache_dir):
     assert run.data.tags["mlflow.source.git.commit"] == commit
     assert run.data.tags["qrlab.git_dirty"] in ("True", "False")
     artifacts = {a.path for a in tracker.client.list_artifacts(outcome.run_id)}
-    assert artifacts == {"controller", "figures", "model", "result.json"}
+    assert artifacts == {"figures", "model", "result.json"}  # no Hydra job: no job/
     result = json.loads(
         Path(
             tracker.client.download_artifacts(outcome.run_id, "result.json", str(tmp_path))
@@ -424,6 +428,9 @@ def test_a_sweep_logs_every_trial_a_rerun_skips_them_and_workers_change_nothing(
     # one parent run, the trials its children, each with its pictures and controller
     (parent,) = tracker.runs_of_kind("sweep")
     assert parent.info.status == FINISHED and parent.data.metrics["trials_finished"] == 4
+    assert parent.info.run_name == "sweep van_der_pol: u_qrnet,lqr × n3,4 × s0"
+    assert parent.data.params["seed"] == "0" and "ntraj" not in parent.data.params
+    assert parent.data.params["eval.mc_count"] == runs[0].data.params["eval.mc_count"]
     assert parent.data.tags["qrlab.command"].startswith("python -m src.run -m ")
     assert "arch=u_qrnet,lqr" in parent.data.tags["qrlab.command"]
     for run in runs:
@@ -431,7 +438,11 @@ def test_a_sweep_logs_every_trial_a_rerun_skips_them_and_workers_change_nothing(
         assert run.data.tags["qrlab.sweep_id"] == parent.data.tags["qrlab.sweep_id"]
         assert run.data.tags["mlflow.source.name"] == "python -m src.run"
         artifacts = {a.path for a in tracker.client.list_artifacts(run.info.run_id)}
-        assert artifacts == {"controller", "figures", "model", "result.json"}
+        assert artifacts == {"figures", "job", "model", "result.json"}
+        job = {a.path for a in tracker.client.list_artifacts(run.info.run_id, "job")}
+        assert job == {"job/config.yaml", "job/overrides.yaml", "job/run.log"}
+        overrides = tracker.client.download_artifacts(run.info.run_id, "job/overrides.yaml")
+        assert f"arch={run.data.params['arch.name']}" in Path(overrides).read_text()
     assert "[sweep] 4/4 trials done (4 run, 0 skipped, 0 failed)" in done.stdout
 
     rerun = _sweep(parallel, *sweep, cache_dir=cache_dir)
@@ -441,6 +452,9 @@ def test_a_sweep_logs_every_trial_a_rerun_skips_them_and_workers_change_nothing(
     (reattached,) = tracker.runs_of_kind("sweep")  # the same sweep: the same parent
     assert reattached.info.run_id == parent.info.run_id
     assert reattached.info.status == FINISHED and reattached.data.metrics["trials_skipped"] == 4
+    assert reattached.data.metrics["trials_done"] == 4  # over both launches
+    assert "then open http://127.0.0.1:5000/#/experiments/" in rerun.stdout
+    assert f"/runs/{parent.info.run_id}?workflowType=machine_learning" in rerun.stdout
 
     one_worker = _sweep(serial, *sweep, "hydra.launcher.n_jobs=1", cache_dir=cache_dir)
     assert one_worker.returncode == 0, one_worker.stderr[-3000:]

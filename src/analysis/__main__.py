@@ -18,7 +18,6 @@ Where the store exists, all of it is logged there too, as an *analysis* run of t
 
 from __future__ import annotations
 
-import json
 import logging
 import sys
 import tempfile
@@ -53,7 +52,7 @@ from src.analysis.claims import (
 from src.analysis.fig1 import example_run, example_source, keep_model, replay
 from src.cli import command
 from src.config import check_paths, config_dict
-from src.files import atomic_write, check_folder
+from src.files import atomic_write, check_folder, strict_json
 from src.problems import PROBLEMS
 from src.schema import AnalysisConfig
 from src.settings import SettingsError, setting_error, top_level_settings
@@ -167,7 +166,7 @@ def analyse(cfg: DictConfig) -> Path:
     _write_text(report, out / "claims.md")
     _write_text(claims_json(claims), out / "claims.json")
     headline = headline_metrics(summary, [c.verdict.name.lower() for c in claims])
-    _write_text(json.dumps(headline, indent=2), out / "metrics.json")
+    _write_text(strict_json(headline), out / "metrics.json")
     fig2 = (
         training_time_figure(stats, clock)
         if clock

@@ -8,7 +8,13 @@ import os
 os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
 os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")
 
-from src.tracking.location import TrackingSettings, check_store, tracking_from_config
+from src.tracking.location import (
+    TrackingSettings,
+    check_store,
+    tracking_from_config,
+    ui_command,
+    ui_link,
+)
 from src.tracking.results import results_table
 from src.tracking.store import TrackedRun, Tracker, flatten, run_metrics
 
@@ -21,4 +27,6 @@ __all__ = [
     "results_table",
     "run_metrics",
     "tracking_from_config",
+    "ui_command",
+    "ui_link",
 ]

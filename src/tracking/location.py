@@ -21,6 +21,8 @@ _SERVERS = ("http", "https")
 _SCHEMES = (*_DATABASES, *_SERVERS, "databricks")
 #: Seconds a tracking server has to answer the health probe before any work.
 HEALTH_TIMEOUT = 5.0
+#: Where ``mlflow ui`` serves by default.
+UI_ADDRESS = "http://127.0.0.1:5000"
 
 
 def tracking_from_config(cfg: Any) -> TrackingSettings:
@@ -161,3 +163,22 @@ def check_store(settings: TrackingSettings, create: bool = True) -> None:
             f"the MLflow store {path} is unreadable ({reason}): refusing to use it "
             "(restore it, or delete it to start afresh)",
         )
+
+
+def ui_command(settings: TrackingSettings) -> str | None:
+    """The command that serves the MLflow UI over ``settings``' store (``None`` for a
+    tracking server, which is its own UI). One worker: a sweep's trials write to the same
+    SQLite file, and the default four lose workers to its locks."""
+    if urlparse(settings.uri).scheme in _SERVERS:
+        return None
+    return f"mlflow ui --backend-store-uri {settings.uri} --workers 1"
+
+
+def ui_link(settings: TrackingSettings, experiment_id: str, run_id: str | None = None) -> str:
+    """The UI's page of run ``run_id``, or of the experiment's runs table: MLflow 3.18's UI
+    opens an experiment on its GenAI pages (traces) unless the address asks for the
+    model-training view (``workflowType=machine_learning``)."""
+    scheme = urlparse(settings.uri).scheme
+    base = settings.uri.rstrip("/") if scheme in _SERVERS else UI_ADDRESS
+    page = f"experiments/{experiment_id}/runs" + (f"/{run_id}" if run_id else "")
+    return f"{base}/#/{page}?workflowType=machine_learning"

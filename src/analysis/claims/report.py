@@ -3,18 +3,17 @@ protocol did differently and which code the trials come from) and ``claims.json`
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Sequence
 from typing import Any
 
-import numpy as np
 import pandas as pd
 
 from src.analysis.aggregate import REFERENCE_ARCH
 from src.analysis.claims.base import (
     Claim,
 )
+from src.files import strict_json
 
 
 def _figure_text(value: Any) -> str:
@@ -53,17 +52,7 @@ def claims_markdown(
 
 def claims_json(claims: Sequence[Claim]) -> str:
     """The claims as JSON (NaN written as ``null``)."""
-
-    def clean(value: Any) -> Any:
-        if isinstance(value, float | np.floating):
-            return None if math.isnan(value) else float(value)
-        if isinstance(value, dict):
-            return {k: clean(v) for k, v in value.items()}
-        if isinstance(value, list | tuple):
-            return [clean(v) for v in value]
-        return value
-
-    return json.dumps([clean(c.to_dict()) for c in claims], indent=2)
+    return strict_json([c.to_dict() for c in claims])
 
 
 #: The authors' L-BFGS ``maxiter``: a safety cap, below which a cap is a departure.

@@ -81,7 +81,7 @@ from src.data.dataset import DatasetSpec, save_dataset
 from src.data.generate import SolvedTrajectory
 from src.data.solver import make_solver, solver_settings_from_dict
 from src.evaluation.monte_carlo import STABILITY_THRESHOLD
-from src.files import atomic_write, check_folder
+from src.files import atomic_write, check_folder, strict_json
 from src.keys import digest
 from src.models.io import load_controller_with_extra
 from src.problems import problem_from_config
@@ -145,7 +145,7 @@ def _report(problem, table, searches, missing, retrained, theta, table_of_bounds
         "theta": theta,
     }
     _write_csv(table, out / "prediction.csv")
-    atomic_write(out / "prediction.json", lambda f: f.write(json.dumps(summary, indent=2).encode()))
+    atomic_write(out / "prediction.json", lambda f: f.write(strict_json(summary).encode()))
     figure = prediction_figure(table, f"{problem.name}: {len(table)} models, θ = {theta:g}")
     save_figure(figure, out / "fig_prediction.png")
     if len(searches):
