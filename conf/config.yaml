@@ -14,6 +14,7 @@ defaults:
   - _self_
   - experiment: null   # a named protocol: experiment=paper_burgers (conf/experiment/)
   - override hydra/launcher: joblib   # sweep jobs in parallel processes, one per core
+  - override hydra/help: qrlab
 
 ntraj: 32               # training trajectories (protocol §2: 8, 16, 32, 64, 128)
 seed: 0                 # the trial: training-set initial conditions and weight initialisation

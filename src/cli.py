@@ -29,6 +29,16 @@ def exit_invalid(exc: Exception) -> None:
     sys.exit(EXIT_INVALID)
 
 
+def quiet_libraries() -> None:
+    """MLflow's INFO lines (creating tables, validating the input example) kept out of the
+    commands' output, here and in the workers they start (which read the environment);
+    ``MLFLOW_LOGGING_LEVEL=INFO`` brings them back, ``hydra.verbose=true`` qrlab's DEBUG."""
+    import logging
+
+    os.environ.setdefault("MLFLOW_LOGGING_LEVEL", "WARNING")
+    logging.getLogger("mlflow").setLevel(os.environ["MLFLOW_LOGGING_LEVEL"].upper())
+
+
 def hydra_cli(main: Callable[[], Any]) -> None:
     """Run the ``@hydra.main`` function ``main`` so that a config Hydra cannot compose (an
     unknown config group option, a malformed override) exits with status 2 and Hydra's
@@ -46,6 +56,7 @@ def hydra_cli(main: Callable[[], Any]) -> None:
     from src.lifetime import EXIT_TERMINATED, Terminated, mark_launcher, terminate_as_interrupt
 
     os.environ["HYDRA_FULL_ERROR"] = "1"
+    quiet_libraries()
     keyless = [a for a in sys.argv[1:] if a.startswith("=")]
     if keyless:  # Hydra takes "=3" for a config group with no name, and fails with a traceback
         print(f"invalid settings: {keyless[0]!r}: an override is key=value", file=sys.stderr)

@@ -36,6 +36,24 @@ CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
 # second get folders of their own
 OmegaConf.register_new_resolver("process_id", os.getpid, use_cache=True, replace=True)
 
+#: Config groups the commands compose themselves, not chosen on the command line.
+INTERNAL_GROUPS = ("hydra", "solver_defaults")
+
+
+def user_groups() -> str:
+    """The config groups a user chooses from, one ``group: option, …`` line each (``--help``:
+    ``${qrlab_groups:}`` in conf/hydra/help/qrlab.yaml)."""
+    lines = []
+    for folder in sorted(p for p in CONF_DIR.rglob("*") if p.is_dir()):
+        group = folder.relative_to(CONF_DIR).as_posix()
+        options = sorted(f.stem for f in folder.glob("*.yaml"))
+        if options and group.split("/")[0] not in INTERNAL_GROUPS:
+            lines.append(f"  {group}: {', '.join(options)}")
+    return "\n".join(lines)
+
+
+OmegaConf.register_new_resolver("qrlab_groups", user_groups, replace=True)
+
 
 def config_dict(cfg: DictConfig) -> dict[str, Any]:
     """``cfg`` without Hydra's own node as plain, resolved Python values; a bad interpolation

@@ -1,21 +1,78 @@
-"""A sweep's progress, printed by the launching process as its jobs finish.
+"""Progress: the bars of long steps (:func:`bar`), and a sweep's progress, printed by the
+launching process as its jobs finish (:class:`SweepProgress`).
 
 Every job writes ``<sweep dir>/<job>/outcome.json`` when it ends (:mod:`src.run`), whichever
 launcher runs it (joblib's processes here, submitit's SLURM jobs on a cluster with the sweep
 folder on a shared file system), so a thread of the launching process that counts those
 files sees every launcher's progress the same way.
+
+A single command draws its bars on the terminal. The jobs of a sweep share one terminal, so
+there each job's bars are lines of its log instead (:func:`bars_to_log`: one line per
+:data:`LOG_SECONDS`, prefixed by the trial), and the launcher prints the sweep's line when a
+job ends and at least every :data:`HEARTBEAT_SECONDS`.
 """
 
 from __future__ import annotations
 
 import json
+import logging
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from pathlib import Path
+from typing import Any
 
 #: Seconds between two looks at the sweep folder.
 POLL_SECONDS = 5.0
+#: Seconds between two progress lines of a job's bar in its log.
+LOG_SECONDS = 30.0
+#: Seconds after which the launcher repeats the sweep's line though no job has ended.
+HEARTBEAT_SECONDS = 60.0
+
+_log_bars: tuple[logging.Logger, str] | None = None
+
+
+def bars_to_log(prefix: str, logger: str = "src.progress") -> None:
+    """From now on, this process's bars are lines of the log ``logger``, each starting with
+    ``prefix`` (the trial's name), one per :data:`LOG_SECONDS` and one when a bar ends."""
+    global _log_bars
+    _log_bars = (logging.getLogger(logger), prefix)
+
+
+class _LogLines:
+    """A file for tqdm that logs each redraw of a bar as one line."""
+
+    def __init__(self, logger: logging.Logger, prefix: str) -> None:
+        self.logger, self.prefix = logger, prefix
+
+    def write(self, text: str) -> None:
+        line = text.replace("\r", "").strip()
+        if line:
+            self.logger.info("[%s] %s", self.prefix, line)
+
+    def flush(self) -> None:
+        pass
+
+
+def bar(iterable: Iterable[Any] | None = None, **kwargs: Any) -> Any:
+    """A tqdm progress bar (``tqdm(iterable, **kwargs)``): on the terminal (a notebook's
+    widget where ipywidgets is installed), or as log lines after :func:`bars_to_log`."""
+    if _log_bars is None:
+        from tqdm.auto import tqdm
+
+        return tqdm(iterable, **kwargs)
+    from tqdm import tqdm
+
+    logger, prefix = _log_bars
+    return tqdm(
+        iterable,
+        file=_LogLines(logger, prefix),
+        mininterval=LOG_SECONDS,
+        maxinterval=LOG_SECONDS,
+        ascii=True,
+        ncols=100,
+        **kwargs,
+    )
 
 
 def format_seconds(seconds: float) -> str:
@@ -62,8 +119,8 @@ def count_outcomes(sweep_dir: Path, outcome_file: str) -> dict[str, int]:
 
 
 class SweepProgress:
-    """Prints :func:`progress_line` whenever the count of ended jobs changes, from a daemon
-    thread, until :meth:`stop`."""
+    """Prints :func:`progress_line` whenever the count of ended jobs changes, and at least
+    every ``heartbeat_seconds``, from a daemon thread, until :meth:`stop`."""
 
     def __init__(
         self,
@@ -72,9 +129,12 @@ class SweepProgress:
         outcome_file: str,
         write: Callable[[str], None] = lambda line: print(line, flush=True),
         poll_seconds: float = POLL_SECONDS,
+        heartbeat_seconds: float = HEARTBEAT_SECONDS,
     ) -> None:
         self.sweep_dir, self.total, self.outcome_file = Path(sweep_dir), total, outcome_file
         self.write, self.poll_seconds = write, poll_seconds
+        self.heartbeat_seconds = heartbeat_seconds
+        self._written = time.monotonic()
         self._stop = threading.Event()
         self._start = time.monotonic()
         self._seen = -1
@@ -98,8 +158,9 @@ class SweepProgress:
     def _report(self) -> None:
         counts = count_outcomes(self.sweep_dir, self.outcome_file)
         done = sum(counts.values())
-        if done != self._seen:
-            self._seen = done
+        quiet = time.monotonic() - self._written
+        if done != self._seen or quiet >= self.heartbeat_seconds:
+            self._seen, self._written = done, time.monotonic()
             self.write(
                 "[sweep] " + progress_line(counts, self.total, time.monotonic() - self._start)
             )

@@ -38,6 +38,7 @@ from src.data.generate import SolvedTrajectory, solve_many
 from src.data.trajectory_store import ReadOnlyCache, TrajectoryStore, discard, folder_lock
 from src.problems import problem_identity
 from src.problems.base import OptimalControlProblem
+from src.progress import bar as progress_bar
 from src.provenance import code_version
 from src.settings import setting_error
 
@@ -154,9 +155,7 @@ class DatasetCache:
         if missing:
             results = solve_many(spec, solve_lqr(spec.problem), missing, n_jobs)
             if progress:
-                from tqdm import tqdm
-
-                results = tqdm(
+                results = progress_bar(
                     results,
                     total=len(missing),
                     unit="traj",

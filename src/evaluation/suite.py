@@ -15,6 +15,7 @@ from src.evaluation.base import Bench, ClosedLoopTest, EvaluationSets, Outcome
 from src.evaluation.registry import TESTS, closed_loop_test, in_order, protocol_tests
 from src.models.base import Controller
 from src.problems.base import OptimalControlProblem
+from src.progress import bar as progress_bar
 from src.settings import check_fields, require, setting_error, settings_from_dict
 from src.simulation.simulate import SimulationSettings
 
@@ -131,18 +132,25 @@ def evaluate(
     simulation: SimulationSettings | None = None,
     tests: Iterable[ClosedLoopTest] | None = None,
     record: bool = False,
+    progress: bool = False,
 ) -> EvaluationReport:
     """Run ``tests`` (default: the protocol's) on ``controller``, each after those it reads;
-    ``record`` keeps the simulated trajectories (for plots)."""
+    ``record`` keeps the simulated trajectories (for plots); ``progress``: a bar over the
+    tests."""
     bench = Bench(problem, controller, sets, simulation or SimulationSettings(), record)
     outcomes: dict[str, Outcome] = {}
     seconds: dict[str, float] = {}
-    for test in protocol_tests() if tests is None else tests:
+    tests = list(protocol_tests() if tests is None else tests)
+    steps = progress_bar(total=len(tests), desc="closed-loop tests", disable=not progress)
+    for test in tests:
         missing = [name for name in test.after if name not in outcomes]
         if missing:
             raise ValueError(f"{test.name} reads {', '.join(missing)}, which has not run")
+        steps.set_postfix_str(test.name, refresh=False)
         start = time.perf_counter()
         outcomes[test.name] = test.run(bench, outcomes)
         seconds[test.name] = time.perf_counter() - start
+        steps.update(1)
+    steps.close()
     seconds["total"] = float(np.sum(list(seconds.values())))
     return EvaluationReport(bench, outcomes, seconds)

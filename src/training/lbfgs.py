@@ -26,9 +26,9 @@ import numpy as np
 import scipy.optimize
 import torch
 from torch.nn.utils import parameters_to_vector, vector_to_parameters
-from tqdm.auto import tqdm
 
 from src.models.base import Controller
+from src.progress import bar as progress_bar
 from src.runtime import limited_threads
 from src.settings import check_fields, require, settings_from_dict
 
@@ -179,12 +179,12 @@ def _train(
         return float(loss.detach()), grad.cpu().numpy().astype(np.float64, copy=False)
 
     dtype = params[0].dtype
-    bar = tqdm(total=settings.max_iter, desc=f"train {model.name}", disable=not progress)
+    bar = progress_bar(total=settings.max_iter, desc=f"train {model.name}", disable=not progress)
 
     def callback(intermediate_result: scipy.optimize.OptimizeResult) -> None:
         history.append(float(intermediate_result.fun))
         bar.update(1)
-        bar.set_postfix(loss=f"{intermediate_result.fun:.3e}")
+        bar.set_postfix(loss=f"{intermediate_result.fun:.3e}", refresh=False)
 
     model.train()
     start, cpu_start = time.perf_counter(), time.process_time()
