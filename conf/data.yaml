@@ -16,6 +16,8 @@ radius: null            # draw ICs at ‖x0 - x_f‖ = radius: the Monte Carlo s
                         # split=montecarlo radius=1.2 ntraj=100 (what src.evaluation reads)
 n_jobs: 2               # worker processes (one BLAS thread each); -1: every core
 progress: true
+solve: true             # false: only list the sets and whether each is in the cache
+manifest: null          # a file to write the sets' keys and sizes to (DVC's stages read it)
 
 hydra:
   job:

@@ -46,7 +46,8 @@ class RunConfig:
 @dataclass(frozen=True)
 class DataConfig:
     """The top-level keys of ``conf/data.yaml``: the set's problem, solver and cache folder
-    (groups, checked by what they build) and which set."""
+    (groups, checked by what they build), which set, whether to solve it, and the manifest
+    file."""
 
     config_path: ClassVar[str] = ""
     problem: dict[str, Any]
@@ -58,6 +59,8 @@ class DataConfig:
     radius: float | None
     n_jobs: int
     progress: bool
+    solve: bool
+    manifest: str | None
 
     def __post_init__(self) -> None:
         check_fields(self)

@@ -174,6 +174,35 @@ def test_cli_generates_every_set_of_an_experiment(tmp_path):
     assert paths[1] == DatasetCache(tmp_path / "cache", spec).dataset_path(2)  # what a trial reads
 
 
+def test_cli_lists_the_sets_and_writes_their_manifest_without_solving(tmp_path):
+    out = _cli(
+        "experiment=paper_van_der_pol",
+        "hydra.sweeper.params.seed='0,1'",
+        "hydra.sweeper.params.ntraj='1,2'",
+        "paths.cache_dir=cache",
+        "solve=false",
+        "manifest=manifests/van_der_pol.json",
+        cwd=tmp_path,
+    )
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.count(": missing") == 6 and not (tmp_path / "cache").exists()
+    sets = json.loads((tmp_path / "manifests" / "van_der_pol.json").read_text())["sets"]
+    problem, solver = make_problem("van_der_pol"), solver_settings("van_der_pol")
+    test = DatasetSpec(problem, "test", 0, solver)
+    assert sets[0] == {"set": "van_der_pol/test seed 0", "key": test.digest, "ntraj": 100}
+    assert [(s["set"], s["ntraj"]) for s in sets[2:]] == [
+        ("van_der_pol/train seed 0", 2),
+        ("van_der_pol/train seed 0", 1),
+        ("van_der_pol/train seed 1", 2),
+        ("van_der_pol/train seed 1", 1),
+    ]
+    assert sets[2]["key"] == DatasetSpec(problem, "train", 0, solver).digest
+    # a manifest that names a folder is refused before any work
+    (tmp_path / "folder").mkdir()
+    refused = _cli("problem=van_der_pol", "solve=false", "manifest=folder", cwd=tmp_path)
+    assert refused.returncode == 2 and "manifest:" in refused.stderr
+
+
 @pytest.mark.parametrize(
     "experiment",
     sorted(

@@ -11,12 +11,19 @@ reads (``conf/experiment/``): its test and Monte Carlo sets (``eval``) and, for 
 its sweep, the training set of every size, largest first (a smaller one is the first
 trajectories of a larger one, so only the largest is solved). ``split``, ``seed``, ``ntraj``
 and ``radius`` are then the experiment's, and giving them too is refused.
+
+``manifest=<file>`` writes, once every set is there, the list of the sets by key digest and
+size: the data's identity, a small file that DVC's later stages depend on in place of the
+cache folder, which a fresh clone does not have (``dvc repro --dry`` fails on a missing
+dependency). ``solve=false`` solves nothing: it lists the sets and whether each is in the
+cache, and writes the manifest all the same (a set's key is known before it is solved).
 """
 
 from __future__ import annotations
 
 import logging
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
 from hydra.core.hydra_config import HydraConfig
@@ -29,6 +36,7 @@ from src.config import check_paths, config_dict
 from src.data.cache import DatasetCache
 from src.data.dataset import MONTE_CARLO_SPLIT, DatasetSpec
 from src.data.solver import check_method, solver_settings_from_dict
+from src.files import atomic_write, check_folder, strict_json
 from src.problems import problem_from_config
 from src.schema import DataConfig, ExperimentDataConfig
 from src.settings import (
@@ -57,6 +65,11 @@ def check_config(cfg: DictConfig) -> list[tuple[DatasetCache, int]]:
     settings = solver_settings_from_dict(params["solver"])
     check_method(problem, settings)
     root = to_absolute_path(check_paths(params, {"cache_dir": False})["cache_dir"])
+    if top.manifest is not None:
+        path = Path(to_absolute_path(check_value(top.manifest, str, "manifest")))
+        if path.is_dir():
+            raise SettingsError(f"manifest: {path} is a folder, not a file")
+        check_folder("manifest", str(path.parent))
     if experiment is None:
         requests = [_set_request(top)]
     else:
@@ -121,6 +134,16 @@ def _sweep_values(sweep: Mapping[str, Any], name: str, experiment: str) -> list[
     return values
 
 
+def manifest(requests: list[tuple[DatasetCache, int]]) -> dict[str, Any]:
+    """The sets of ``requests`` by name, key digest and size (the ``manifest`` file)."""
+    sets = []
+    for cache, ntraj in requests:
+        spec = cache.spec
+        name = f"{spec.problem.name}/{spec.split} seed {spec.seed}"
+        sets.append({"set": name, "key": spec.digest, "ntraj": ntraj})
+    return {"sets": sets}
+
+
 def generate(cache: DatasetCache, ntraj: int, params: Mapping[str, Any]) -> str:
     """Generate (or load from the cache) one set ``check_config`` gave; return its path."""
     dataset, path = cache.get(ntraj, n_jobs=params["n_jobs"], progress=params["progress"])
@@ -143,7 +166,19 @@ def main(cfg: DictConfig, requests: list) -> str | None:
     """Solve and assemble every requested set (a read-only cache that lacks trajectories is
     a refused setting)."""
     params = config_dict(cfg)
-    paths = [generate(cache, ntraj, params) for cache, ntraj in requests]
+    if params["solve"]:
+        paths = [generate(cache, ntraj, params) for cache, ntraj in requests]
+    else:
+        for cache, ntraj in requests:
+            there = "in the cache" if cache.cached(ntraj) is not None else "missing"
+            print(f"{cache.spec.problem.name} {cache.spec.split} seed {cache.spec.seed}, "
+                  f"{ntraj} trajectories: {there}")  # fmt: skip
+        paths = []
+    if params["manifest"] is not None:
+        path = Path(to_absolute_path(params["manifest"]))
+        text = strict_json(manifest(requests)) + "\n"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write(path, lambda f: f.write(text.encode()))
     return paths[0] if len(paths) == 1 else None
 
 
