@@ -5,7 +5,9 @@
 # sweep's lists, training and evaluation settings, where the records go), tracked here as the
 # stages' parameters: `dvc params diff` shows a change, `dvc exp run -S` sets one.
 # The datasets stage's output is the problem's DVC-cached folder of the dataset cache, kept
-# between runs (persist) so that a rerun solves only what is missing; the sweep's trial
+# between runs (persist) so that a rerun solves only what is missing, and its manifest
+# (experiments/<problem>/datasets.json: the sets' keys), which the later stages depend on;
+# a fresh clone shows the datasets stage as to be run and the rest as waiting. The sweep's trial
 # records are kept and committed, so a rerun (or a fresh clone) skips every trial already
 # recorded. The MLflow store (mlflow.db, mlartifacts/) is shared by the problems and is not a
 # DVC output: it is for browsing (mlflow ui); the records are the results.
@@ -14,7 +16,9 @@ stages:
     # the test and Monte Carlo sets, and every training set of every seed of the sweep
     foreach: ${problems}
     do:
-      cmd: python -m src.data experiment=paper_${key} progress=false
+      cmd: >-
+        python -m src.data experiment=paper_${key} progress=false
+        manifest=experiments/${key}/datasets.json
       deps:
         - src/data
         - src/problems
@@ -42,6 +46,10 @@ stages:
       outs:
         - data/cache/${key}:
             persist: true
+        # the sets by key and size, committed: the later stages depend on it, not on the
+        # cache folder, which a fresh clone lacks until this stage has run
+        - experiments/${key}/datasets.json:
+            cache: false
   sweep:
     # every trial of the experiment, then LQR once per size; jobs start in the order of the
     # experiment's lists (sizes outermost, the value models first: the longest trials first)
@@ -75,7 +83,7 @@ stages:
         - conf/solver_defaults
         - conf/train
         - conf/tracking
-        - data/cache/${key}
+        - experiments/${key}/datasets.json
       params:
         - conf/experiment/paper_${key}.yaml:
       outs:
@@ -107,15 +115,27 @@ stages:
         - experiments/${key}/fig1:   # Fig. 1's model, kept to redraw it from a clone
             cache: false
             persist: true
-      # dvc metrics show / diff: the headline numbers per architecture and size
+        - experiments/${key}/metrics.json: {cache: false}   # every headline number
+      # dvc metrics show / diff: a row per architecture (its Monte Carlo-stable fraction and
+      # median test error per size) and one of the claims' verdicts
       metrics:
-        - experiments/${key}/metrics.json: {cache: false}
+        - experiments/${key}/metrics/claims.json: {cache: false}
+        - experiments/${key}/metrics/v_nn.json: {cache: false}
+        - experiments/${key}/metrics/qrnet.json: {cache: false}
+        - experiments/${key}/metrics/sqrnet.json: {cache: false}
+        - experiments/${key}/metrics/lambda_nn.json: {cache: false}
+        - experiments/${key}/metrics/lambda_qrnet.json: {cache: false}
+        - experiments/${key}/metrics/lambda_jac_qrnet.json: {cache: false}
+        - experiments/${key}/metrics/u_nn.json: {cache: false}
+        - experiments/${key}/metrics/u_qrnet.json: {cache: false}
+        - experiments/${key}/metrics/u_jac_qrnet.json: {cache: false}
+        - experiments/${key}/metrics/lqr.json: {cache: false}
       # dvc plots show / diff: the paper's figures as images, and each model's extra cost
       # against its test error drawn by DVC from the results table (Fig. 5's data)
       plots:
         - experiments/${key}/results.csv:
             cache: false
-            template: scatter
+            template: .dvc/plots/scatter_by_arch.json   # coloured by architecture
             x: u_relative_mean_l2
             y: mean_percent_extra_cost
             title: extra cost (%) against relative test error, one point per model
@@ -136,7 +156,7 @@ stages:
       cmd: python -m src.analysis.section5 experiment=ultimate_bound_${key}
       deps:
         - ${item.ultimate_bound_records}
-        - data/cache/${key}
+        - experiments/${key}/datasets.json
         - src/analysis/section5
         - src/models
         - src/problems
@@ -162,7 +182,7 @@ stages:
         tracking.experiment=qrlab-robustness claims.min_trials=${item.claims_min_trials}
       deps:
         - experiments/${key}/trials
-        - data/cache/${key}
+        - experiments/${key}/datasets.json
         - src/evaluation
         - src/analysis
         - src/models

@@ -12,6 +12,7 @@ import pandas as pd
 import pytest
 import yaml
 
+from src.models import ARCHITECTURES
 from src.tracking import Tracker, TrackingSettings, results_table
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -86,6 +87,7 @@ def repo(tmp_path):
     _run(tmp_path, "git", "config", "user.name", "test")
     _dvc(tmp_path, "init", "-q")
     _dvc(tmp_path, "config", "core.analytics", "false")
+    shutil.copytree(ROOT / ".dvc" / "plots", tmp_path / ".dvc" / "plots")  # its templates
     _run(tmp_path, "git", "add", "-A")  # the results come from committed code
     _run(tmp_path, "git", "commit", "-q", "-m", "the pipeline")
     return tmp_path
@@ -175,16 +177,22 @@ def test_dvc_repro_runs_the_protocol_and_a_rerun_resumes(repo):
     assert "Running stage" not in again  # nothing changed, nothing runs
     assert "up to date" in _dvc(repo, "status")
 
-    # the results as DVC metrics and plots
+    # the results as DVC metrics (a row per architecture, one for the claims) and plots
+    shown = _run(repo, sys.executable, "-m", "dvc", "metrics", "show", "--md")
+    assert "failed to load" not in shown
     metrics = json.loads(_dvc(repo, "metrics", "show", "--json"))
-    (shown,) = (v["data"] for v in metrics.values())
-    headline = shown["experiments/van_der_pol/metrics.json"]["data"]
-    assert headline == json.loads((figures / "metrics.json").read_text())
-    assert headline["u_qrnet"]["n3"]["trials"] == 1
-    assert headline["u_qrnet"]["n3"]["fraction_mc_stable"] in (0.0, 1.0)
+    (files,) = (v["data"] for v in metrics.values())
+    rows = {Path(path).stem: f["data"] for path, f in files.items()}
+    assert set(rows) == {"claims", *ARCHITECTURES}
+    headline = json.loads((figures / "metrics.json").read_text())
+    assert rows["u_qrnet"]["n3"]["mc_stable"] == headline["u_qrnet"]["n3"]["fraction_mc_stable"]
+    assert rows["u_qrnet"]["n3"]["test_error"] == headline["u_qrnet"]["n3"]["median_relative_error"]
+    claims = json.loads((figures / "claims.json").read_text())
+    assert rows["v_nn"] == {} and sum(rows["claims"].values()) == len(claims)
     _dvc(repo, "plots", "show", "-o", "plots-html")
     page = (repo / "plots-html" / "index.html").read_text()
     assert "fig1_closed_loop.png" in page and "u_relative_mean_l2" in page
+    assert '"field": "arch"' in page  # the scatter coloured by architecture, not revision
 
     tracker = Tracker(TrackingSettings(f"sqlite:///{repo}/mlflow.db"))
     (analysis,) = tracker.runs_of_kind("analysis")  # the aggregation's run in the store
@@ -195,6 +203,14 @@ def test_dvc_repro_runs_the_protocol_and_a_rerun_resumes(repo):
     # a variant of the protocol as a DVC experiment: params set on the command line
     _run(repo, "git", "add", "-A")
     _run(repo, "git", "commit", "-q", "-m", "the small protocol")
+    # a fresh clone (no data cache, no DVC cache): the data are shown as to be made, the
+    # later stages wait on the committed manifest, and a dry run lists them without error
+    clone = repo.parent / "clone"
+    _run(repo.parent, "git", "clone", "-q", str(repo), str(clone))
+    status = _dvc(clone, "status")
+    assert "datasets@van_der_pol" in status and "data/cache/van_der_pol" in status
+    dry = _dvc(clone, "repro", "--dry")
+    assert "Running stage 'datasets@van_der_pol'" in dry
     test_set = next((repo / "data" / "cache" / "van_der_pol" / "test").glob("*/ntraj6.npz"))
     written = test_set.stat().st_mtime_ns
     resumed = _dvc(repo, "exp", "run", "-S", f"{SEEDS}='0,1'")
@@ -203,7 +219,7 @@ def test_dvc_repro_runs_the_protocol_and_a_rerun_resumes(repo):
     header = experiments[0].split(",")
     column = next(i for i, name in enumerate(header) if name.endswith(SEEDS.split(":")[1]))
     assert column > 0 and '"0,1"' in experiments[1]  # the workspace: the experiment's params
-    assert "metrics.json" in _dvc(repo, "metrics", "diff", "HEAD")
+    assert "metrics/u_qrnet.json" in _dvc(repo, "metrics", "diff", "HEAD")
     assert "Running stage 'datasets@van_der_pol'" in resumed
     assert "Running stage 'sweep@van_der_pol'" in resumed
     # the test set is read back from the cache, not solved or written again

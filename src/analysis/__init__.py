@@ -3,6 +3,7 @@ results table of the finished runs (:func:`src.tracking.results_table`)."""
 
 from src.analysis.aggregate import (
     architecture_summary,
+    dvc_metrics,
     headline_metrics,
     margin_markdown,
     margin_summary,
@@ -23,6 +24,7 @@ from src.evaluation.pictures import closed_loop_figure
 __all__ = [
     "architecture_summary",
     "closed_loop_figure",
+    "dvc_metrics",
     "eigenvalue_figure",
     "final_state_figure",
     "headline_metrics",

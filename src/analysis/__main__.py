@@ -29,6 +29,7 @@ from omegaconf import DictConfig
 from src.analysis import (
     architecture_summary,
     closed_loop_figure,
+    dvc_metrics,
     eigenvalue_figure,
     final_state_figure,
     headline_metrics,
@@ -53,6 +54,7 @@ from src.analysis.fig1 import example_run, example_source, keep_model, replay
 from src.cli import command
 from src.config import check_paths, config_dict
 from src.files import atomic_write, check_folder, strict_json
+from src.models import ARCHITECTURES
 from src.problems import PROBLEMS
 from src.schema import AnalysisConfig
 from src.settings import SettingsError, setting_error, top_level_settings
@@ -165,8 +167,10 @@ def analyse(cfg: DictConfig) -> Path:
     report = claims_markdown(claims, protocol_notes(table), code_note(table))
     _write_text(report, out / "claims.md")
     _write_text(claims_json(claims), out / "claims.json")
-    headline = headline_metrics(summary, [c.verdict.name.lower() for c in claims])
+    verdicts = [c.verdict.name.lower() for c in claims]
+    headline = headline_metrics(summary, verdicts)
     _write_text(strict_json(headline), out / "metrics.json")
+    _write_metrics_folder(dvc_metrics(summary, verdicts, list(ARCHITECTURES)), out / "metrics")
     fig2 = (
         training_time_figure(stats, clock)
         if clock
@@ -191,6 +195,16 @@ def analyse(cfg: DictConfig) -> Path:
         print(f"{claim.verdict.value:>17}  {claim.name}")
     print(f"{len(table)} trials → {out}")
     return out
+
+
+def _write_metrics_folder(files: dict[str, dict], folder: Path) -> None:
+    """``folder`` holding exactly ``files`` (an architecture no longer aggregated leaves no
+    row behind)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    for stale in set(p.name for p in folder.glob("*.json")) - set(files):
+        (folder / stale).unlink()
+    for name, data in files.items():
+        _write_text(strict_json(data), folder / name)
 
 
 #: What the analysis run logs of ``out_dir`` (its tables, figures, claims and Fig. 1's model).

@@ -70,6 +70,25 @@ def architecture_summary(table: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def dvc_metrics(
+    summary: pd.DataFrame, verdicts: Sequence[str], archs: Sequence[str]
+) -> dict[str, dict[str, Any]]:
+    """The files of ``metrics/`` that ``dvc metrics show`` prints as a table, one row each:
+    ``<arch>.json`` as ``{"n<size>": {"mc_stable": fraction, "test_error": median}}`` for
+    every one of ``archs`` (empty without trials: DVC wants every metrics file it is told of)
+    and ``claims.json`` as the count of claims per verdict. No key is named ``error``: DVC
+    takes one of that name for a file it failed to read."""
+    files: dict[str, dict[str, Any]] = {f"{arch}.json": {} for arch in archs}
+    for row in summary.itertuples(index=False):
+        error, stable = float(row.median_relative_error), float(row.fraction_mc_stable)
+        files.setdefault(f"{row.arch}.json", {})[f"n{int(row.ntraj)}"] = {
+            "mc_stable": None if math.isnan(stable) else stable,
+            "test_error": None if math.isnan(error) else error,
+        }
+    files["claims.json"] = {v: sum(x == v for x in verdicts) for v in sorted(set(verdicts))}
+    return files
+
+
 #: The columns of :func:`architecture_summary` that are headline metrics.
 HEADLINE = (
     "trials",
