@@ -219,8 +219,8 @@ def _print_where(cfg: DictConfig, outcome: TrialOutcome) -> None:
         _print_ui(tracking_from_config(cfg), outcome.run_id)
 
 
-def _print_ui(settings: TrackingSettings, run_id: str) -> None:
-    """How to open run ``run_id`` in the MLflow UI."""
+def _print_ui(settings: TrackingSettings, run_id: str | None) -> None:
+    """How to open run ``run_id`` (``None``: the runs table) in the MLflow UI."""
     experiment_id = Tracker(settings, create=False).experiment_id
     command = ui_command(settings)
     if command is not None:
@@ -319,7 +319,7 @@ class SweepCallback(CheckJobs):
             self.parent.log_metrics(totals)
             self.parent.log_json(summary, "summary.json")
             self.tracker.close(self.parent, failed)
-            _print_ui(self.tracker.settings, self.parent.run_id)
+            _print_ui(self.tracker.settings, None)  # the table: the sweep's trials under it
             self.parent = None
         if failed:
             sys.exit(1)

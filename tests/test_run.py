@@ -454,7 +454,7 @@ def test_a_sweep_logs_every_trial_a_rerun_skips_them_and_workers_change_nothing(
     assert reattached.info.status == FINISHED and reattached.data.metrics["trials_skipped"] == 4
     assert reattached.data.metrics["trials_done"] == 4  # over both launches
     assert "then open http://127.0.0.1:5000/#/experiments/" in rerun.stdout
-    assert f"/runs/{parent.info.run_id}?workflowType=machine_learning" in rerun.stdout
+    assert "/runs?workflowType=machine_learning&viewStateShareKey=" in rerun.stdout
 
     one_worker = _sweep(serial, *sweep, "hydra.launcher.n_jobs=1", cache_dir=cache_dir)
     assert one_worker.returncode == 0, one_worker.stderr[-3000:]

@@ -175,10 +175,16 @@ def ui_command(settings: TrackingSettings) -> str | None:
 
 
 def ui_link(settings: TrackingSettings, experiment_id: str, run_id: str | None = None) -> str:
-    """The UI's page of run ``run_id``, or of the experiment's runs table: MLflow 3.18's UI
-    opens an experiment on its GenAI pages (traces) unless the address asks for the
-    model-training view (``workflowType=machine_learning``)."""
+    """The UI's page of run ``run_id``, or the experiment's runs table with the figures of
+    merit as columns (the experiment's shared view,
+    :data:`~src.tracking.tags.RUNS_VIEW_KEY`): MLflow 3.18's UI opens an experiment on its
+    GenAI pages (traces) unless the address asks for the model-training view
+    (``workflowType=machine_learning``)."""
+    from src.tracking.tags import RUNS_VIEW_KEY
+
     scheme = urlparse(settings.uri).scheme
     base = settings.uri.rstrip("/") if scheme in _SERVERS else UI_ADDRESS
-    page = f"experiments/{experiment_id}/runs" + (f"/{run_id}" if run_id else "")
-    return f"{base}/#/{page}?workflowType=machine_learning"
+    if run_id is not None:
+        return f"{base}/#/experiments/{experiment_id}/runs/{run_id}?workflowType=machine_learning"
+    view = f"workflowType=machine_learning&viewStateShareKey={RUNS_VIEW_KEY}"
+    return f"{base}/#/experiments/{experiment_id}/runs?{view}"

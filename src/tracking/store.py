@@ -33,15 +33,12 @@ from src.files import exclusive_lock, strict_json
 from src.settings import setting_error
 from src.tracking.location import TrackingSettings, check_store
 from src.tracking.tags import (
-    DESCRIPTION,
-    DESCRIPTION_TAG,
     ERROR_TAG,
-    EXPERIMENT_KIND,
-    EXPERIMENT_KIND_TAG,
     KIND_TAG,
     PROCESS_TAG,
     SWEEP_TAG,
     TRIAL_KEY_TAG,
+    experiment_tags,
     process_gone,
     run_tags,
 )
@@ -202,12 +199,8 @@ class Tracker:
             self.experiment_id = self._experiment_id()
         if create:
             experiment = self.client.get_experiment(self.experiment_id)
-            if experiment.tags.get(EXPERIMENT_KIND_TAG) != EXPERIMENT_KIND:
-                self.client.set_experiment_tag(
-                    self.experiment_id, EXPERIMENT_KIND_TAG, EXPERIMENT_KIND
-                )
-            if DESCRIPTION_TAG not in experiment.tags:  # a user's own description is kept
-                self.client.set_experiment_tag(self.experiment_id, DESCRIPTION_TAG, DESCRIPTION)
+            for tag, value in experiment_tags(experiment.tags).items():
+                self.client.set_experiment_tag(self.experiment_id, tag, value)
             # MLflow makes a local artifact root only with the first artifact; a sweep whose
             # trials are all recorded before logs none, and its output folder must exist
             root = urlparse(experiment.artifact_location)

@@ -5,6 +5,7 @@ run whose process has ended is known to be abandoned)."""
 from __future__ import annotations
 
 import getpass
+import json
 import os
 import socket
 import sys
@@ -57,6 +58,42 @@ tables, figures and claims over trials.
 (local stability: negative is stable), `worst_final_norm` (Monte Carlo: the worst distance \
 from x_f at the end), `mean_percent_extra_cost` (cost above the optimal, in %).
 """
+#: The paper's four figures of merit, the runs table's first metric columns.
+FIGURES_OF_MERIT = (
+    "u_relative_mean_l2",
+    "max_real_eigenvalue",
+    "worst_final_norm",
+    "mean_percent_extra_cost",
+)
+#: A view of the runs table kept in the experiment (MLflow's shared views: the tag
+#: ``mlflow.sharedViewState.<key>``, opened by ``?viewStateShareKey=<key>``): the figures of
+#: merit as columns, then the run's models, data sets and source.
+RUNS_VIEW_KEY = "figures-of-merit"
+RUNS_VIEW_TAG = f"mlflow.sharedViewState.{RUNS_VIEW_KEY}"
+RUNS_VIEW = {
+    "selectedColumns": [
+        *(f"metrics.`{name}`" for name in FIGURES_OF_MERIT),
+        "attributes.`Models`",
+        "attributes.`Dataset`",
+        "attributes.`Source`",
+    ],
+    "columnOrder": [],
+    "columnWidths": {},
+    "runsHiddenMode": "FIRST_10_RUNS",
+    "viewMaximized": False,
+    "runListHidden": False,
+    "isAccordionReordered": False,
+    "groupBy": None,
+    "useGroupedValuesInCharts": True,
+    "hideEmptyCharts": True,
+    "searchFilter": "",
+    "orderByKey": "attributes.start_time",
+    "orderByAsc": False,
+    "startTime": "ALL",
+    "lifecycleFilter": "Active",
+    "datasetsFilter": [],
+    "modelVersionFilter": "All Runs",
+}
 #: Whether the checkout had uncommitted changes (``True``/``False``; absent outside git).
 DIRTY_TAG = "qrlab.git_dirty"
 #: The paths it had changed (:func:`src.provenance.code_version`), one per line.
@@ -64,6 +101,15 @@ EDITED_TAG = "qrlab.git_edited"
 #: Where a run's process lives: ``<host>:<pid>:<start>`` (its start time in clock ticks since
 #: boot, so that a reused pid is told apart).
 PROCESS_TAG = "qrlab.process"
+
+
+def experiment_tags(current: Mapping[str, str]) -> dict[str, str]:
+    """The tags qrlab keeps on its experiment that ``current`` (its tags) lacks or holds
+    otherwise: the kind, the description (a user's own is kept) and the runs view."""
+    wanted = {EXPERIMENT_KIND_TAG: EXPERIMENT_KIND, RUNS_VIEW_TAG: json.dumps(RUNS_VIEW)}
+    if DESCRIPTION_TAG not in current:
+        wanted[DESCRIPTION_TAG] = DESCRIPTION
+    return {tag: value for tag, value in wanted.items() if current.get(tag) != value}
 
 
 def run_tags(own: Mapping[str, Any], extra: Mapping[str, Any]) -> dict[str, str]:
