@@ -29,14 +29,21 @@ from src.trial import TrialRuntime, run_trial
 ARCHS = ("v_nn", "qrnet", "sqrnet", "lambda_nn", "lambda_qrnet", "u_nn", "u_qrnet", "lqr")
 
 
-@pytest.mark.parametrize("arch", ARCHS)
-def test_the_pyfunc_controller_reproduces_the_controller(tmp_path, arch):
+def _saved(arch: str, folder, n: int):
+    """A Van der Pol controller of ``arch`` (untrained, seed 3) saved as a pyfunc model in
+    ``folder``, with ``n`` states of its problem."""
     problem = make_problem("van_der_pol")
     lqr = solve_lqr(problem)
-    x = problem.sample_initial_conditions(np.random.default_rng(0), 40)
+    x = problem.sample_initial_conditions(np.random.default_rng(0), n)
     scaling = Scaling.from_data(x, 2.0 * x @ lqr.P, lqr.control(x), lqr.value(x))
     controller = make_controller(arch, problem, lqr, scaling, seed=3)
-    save_controller_model(controller, tmp_path / "controller", x[:3])
+    save_controller_model(controller, folder, x[:3])
+    return problem, controller, x
+
+
+@pytest.mark.parametrize("arch", ARCHS)
+def test_the_pyfunc_controller_reproduces_the_controller(tmp_path, arch):
+    problem, controller, x = _saved(arch, tmp_path / "controller", 40)
     loaded = mlflow.pyfunc.load_model(str(tmp_path / "controller"))
     for n in (1, 7, 40):  # rebuilt from its model file: the same computation, any batch
         np.testing.assert_array_equal(loaded.predict(x[:n]), controller.control(x[:n]))
@@ -47,12 +54,7 @@ def test_the_pyfunc_controller_reproduces_the_controller(tmp_path, arch):
 
 
 def test_the_pyfunc_controller_takes_a_batch_in_every_form(tmp_path):
-    problem = make_problem("van_der_pol")
-    lqr = solve_lqr(problem)
-    x = problem.sample_initial_conditions(np.random.default_rng(0), 5)
-    scaling = Scaling.from_data(x, 2.0 * x @ lqr.P, lqr.control(x), lqr.value(x))
-    controller = make_controller("u_qrnet", problem, lqr, scaling, seed=3)
-    save_controller_model(controller, tmp_path / "controller", x[:3])
+    _, controller, x = _saved("u_qrnet", tmp_path / "controller", 5)
     loaded = mlflow.pyfunc.load_model(str(tmp_path / "controller"))
     x32 = x.astype(np.float32)
     forms = {
@@ -94,12 +96,7 @@ print(model.predict(np.zeros((2, 2))).shape)
 
 
 def test_loading_the_pyfunc_controller_runs_no_pickle(tmp_path):
-    problem = make_problem("van_der_pol")
-    lqr = solve_lqr(problem)
-    x = problem.sample_initial_conditions(np.random.default_rng(0), 10)
-    scaling = Scaling.from_data(x, 2.0 * x @ lqr.P, lqr.control(x), lqr.value(x))
-    controller = make_controller("u_qrnet", problem, lqr, scaling, seed=3)
-    save_controller_model(controller, tmp_path / "controller", x[:3])
+    _saved("u_qrnet", tmp_path / "controller", 10)
     env = {**os.environ, "MLFLOW_DISABLE_TELEMETRY": "true"}
     done = subprocess.run(
         [sys.executable, "-c", NO_PICKLE, str(tmp_path / "controller")],

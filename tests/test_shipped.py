@@ -173,6 +173,31 @@ def test_the_command_line_check_and_the_pyfunc_model(release, tmp_path, capsys):
     np.testing.assert_allclose(np.asarray(u), shipped.controller.control(x), rtol=1e-12)
 
 
+def test_the_release_is_registered_once_and_loads_by_name(release, tmp_path, monkeypatch, capsys):
+    """``python -m src.trial.register``: a registered model per shipped trial, loadable as
+    ``models:/<problem>-<arch>-n<N>-s<S>/1``; a rerun registers nothing new."""
+    import mlflow
+
+    import src.trial.register as cli
+
+    root, _ = release
+    store = f"sqlite:///{tmp_path / 'registry.db'}"
+    cli.main(["van_der_pol", "--store", store, "--root", str(root)])
+    assert "2 controllers registered" in capsys.readouterr().out
+    cli.main(["van_der_pol", "--store", store, "--root", str(root)])
+    assert "0 controllers registered" in capsys.readouterr().out
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", store)
+    client = mlflow.MlflowClient(store)
+    names = sorted(m.name for m in client.search_registered_models())
+    assert names == ["van_der_pol-u_qrnet-n3-s0", "van_der_pol-v_nn-n3-s0"]
+    shipped = load_shipped("van_der_pol", "u_qrnet", ntraj=3, seed=0, root=root)
+    (version,) = client.search_model_versions("name = 'van_der_pol-u_qrnet-n3-s0'")
+    assert version.tags["qrlab.model_sha256"] == shipped.record["model"]["sha256"]
+    x = shipped_monte_carlo(root / "van_der_pol" / "models").x0
+    u = mlflow.pyfunc.load_model("models:/van_der_pol-u_qrnet-n3-s0/1").predict(x)
+    np.testing.assert_array_equal(u, shipped.controller.control(x))
+
+
 def test_the_command_line_refuses_what_it_cannot_check(release, tmp_path, capsys):
     """A trial not in the release, a size that is not a number, and a release that ships no
     Monte Carlo set yet: one line each, exit status 2."""

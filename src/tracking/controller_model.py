@@ -20,8 +20,10 @@ of the registered model named after the trial (``models:/<problem>-<arch>-n<N>-s
 
 from __future__ import annotations
 
+import contextlib
 import shutil
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -32,6 +34,8 @@ from src.models import Controller
 from src.models.io import save_controller
 
 if TYPE_CHECKING:
+    from mlflow import MlflowClient
+
     from src.tracking.store import TrackedRun
 
 #: The model's code (MLflow's models from code).
@@ -88,34 +92,65 @@ def log_controller(
     """``controller`` as the logged model of ``run`` (a :class:`~src.tracking.store.TrackedRun`),
     with ``params`` (the trial's headline settings), and as a new version of the registered
     model ``registered_name``; the model's id, which the run's later metrics are linked to."""
-    from mlflow.entities import LoggedModelOutput, LoggedModelStatus
+    from mlflow.entities import LoggedModelOutput
+
+    model_id = register_controller(
+        run.client,
+        run.experiment_id,
+        controller,
+        example,
+        params,
+        registered_name,
+        run_id=run.run_id,
+        lock=run.lock,
+    )
+    run.client.log_outputs(run.run_id, [LoggedModelOutput(model_id, 0)])
+    run.model_id = model_id
+    return model_id
+
+
+def register_controller(
+    client: MlflowClient,
+    experiment_id: str,
+    controller: Controller,
+    example: np.ndarray,
+    params: dict[str, str],
+    registered_name: str,
+    run_id: str | None = None,
+    tags: dict[str, str] | None = None,
+    lock: Callable[[str], contextlib.AbstractContextManager[None]] | None = None,
+) -> str:
+    """``controller`` as a logged model of the experiment (made by run ``run_id``, if any)
+    and as a new version of the registered model ``registered_name`` with ``tags``; the
+    logged model's id. ``lock``: the store's lock, under which a missing registered model is
+    made (two processes may make the same name at once)."""
+    from mlflow.entities import LoggedModelStatus
     from mlflow.exceptions import MlflowException
     from mlflow.models import Model
 
-    client = run.client
     logged = client.create_logged_model(
-        run.experiment_id, MODEL_NAME, run.run_id, params=params, model_type="controller"
+        experiment_id, MODEL_NAME, run_id, params=params, model_type="controller"
     )
     try:
         with tempfile.TemporaryDirectory() as work:
             folder = save_controller_model(controller, Path(work, MODEL_NAME), example)
             model = Model.load(folder)  # the MLmodel file names its logged model and run
-            model.model_id, model.run_id = logged.model_id, run.run_id
+            model.model_id, model.run_id = logged.model_id, run_id
             model.save(folder / "MLmodel")
             client.log_model_artifacts(logged.model_id, str(folder))
     except BaseException:
         client.finalize_logged_model(logged.model_id, LoggedModelStatus.FAILED)
         raise
     client.finalize_logged_model(logged.model_id, LoggedModelStatus.READY)
-    client.log_outputs(run.run_id, [LoggedModelOutput(logged.model_id, 0)])
-    run.model_id = logged.model_id
-    with run.lock("registry"):  # two trials may make the same name at once
+    with (lock or (lambda name: contextlib.nullcontext()))("registry"):
         try:
             client.create_registered_model(registered_name)
         except MlflowException as exc:
             if exc.error_code != "RESOURCE_ALREADY_EXISTS":
                 raise
+    # without a run, MLflow 3.18 looks the model id up in the default store, not the client's
+    linked = logged.model_id if run_id is not None else None
     client.create_model_version(
-        registered_name, logged.artifact_location, run.run_id, model_id=logged.model_id
+        registered_name, logged.artifact_location, run_id, tags=tags, model_id=linked
     )
     return logged.model_id
