@@ -59,3 +59,6 @@ def test_the_van_der_pol_tour_runs_top_to_bottom(tmp_path):
     nb = _execute(NOTEBOOK_DIR / "van_der_pol_tour.ipynb", env)
     assert not _outputs(nb, "error")
     assert (tmp_path / "van_der_pol_phase_plane.png").exists()
+    shown = _outputs(nb, "execute_result") + _outputs(nb, "display_data")
+    images = [o for o in shown if "image/png" in o.data]
+    assert len(images) == 1, [o.data.get("text/plain") for o in shown]  # the figure, not its repr

@@ -1,13 +1,16 @@
-"""The MLflow UI checked in a real browser: a sweep's trials nested under its parent run, with
-the figures of merit, in headless Chromium.
+"""The MLflow UI checked in a real browser, in headless Chromium, as a user opens it:
 
-    python tests/browser/mlflow_ui.py --store sqlite:///mlflow.db --screenshot ui.png
+    python tests/browser/mlflow_ui.py --store sqlite:///mlflow.db --screenshots shots/
 
-Starts ``mlflow server`` on a free loopback port over the store, opens the experiment's runs
-page (MLflow's *model training* view), expands the newest sweep's parent run, adds the
-columns of the four figures of merit and checks that every child run of that sweep is shown
-under it with them; saves a screenshot. Exit status 0 when the page shows all of it, 1 with
-what is missing otherwise.
+Starts ``mlflow server`` on a free loopback port over the store and takes three pages:
+
+1. ``landing.png``: the link a sweep prints (:func:`src.tracking.ui_link`), which must open
+   the experiment's runs table (not MLflow's GenAI pages) with the four figures of merit as
+   columns (the experiment's shared view);
+2. ``sweep.png``: the newest sweep's parent run expanded, every child run of it shown;
+3. ``model.png``: a child run's page, which must list its logged model ``controller``.
+
+Exit status 0 when the pages show all of it, 1 with what is missing otherwise.
 
 Needs Chromium (Debian: ``apt-get install chromium``) and Playwright's Python package
 (``pip install playwright``; its own browser download is not needed, the system Chromium is
@@ -28,12 +31,7 @@ from pathlib import Path
 
 from mlflow import MlflowClient
 
-FIGURES_OF_MERIT = (
-    "u_relative_mean_l2",
-    "max_real_eigenvalue",
-    "worst_final_norm",
-    "mean_percent_extra_cost",
-)
+from src.tracking.tags import FIGURES_OF_MERIT
 
 
 def free_port() -> int:
@@ -62,9 +60,11 @@ def start_server(store: str, port: int, timeout: float = 180.0) -> subprocess.Po
     raise RuntimeError(f"mlflow server did not answer on port {port} in {timeout:.0f} s")
 
 
-def check(store: str, experiment: str, screenshot: Path, chromium: str) -> list[str]:
-    """What the runs page fails to show (empty: all of it)."""
+def check(store: str, experiment: str, shots: Path, chromium: str) -> list[str]:
+    """What the pages fail to show (empty: all of it)."""
     from playwright.sync_api import sync_playwright
+
+    from src.tracking import TrackingSettings, ui_link
 
     client = MlflowClient(store)
     exp = client.get_experiment_by_name(experiment)
@@ -79,26 +79,29 @@ def check(store: str, experiment: str, screenshot: Path, chromium: str) -> list[
     children = client.search_runs(
         [exp.experiment_id], f"tags.`mlflow.parentRunId` = '{parent.info.run_id}'"
     )
+    if not children:
+        return [f"sweep {parent.info.run_name} has no child runs"]
     port = free_port()
     server = start_server(store, port)
+    where = TrackingSettings(f"http://127.0.0.1:{port}", experiment)
+    shots.mkdir(parents=True, exist_ok=True)
     missing = []
     try:
         with sync_playwright() as p:
             browser = p.chromium.launch(executable_path=chromium, args=["--no-sandbox"])
-            viewport = {"width": 2200, "height": 320 + 46 * len(children)}
-            page = browser.new_page(viewport=viewport)
-            url = f"http://127.0.0.1:{port}/#/experiments/{exp.experiment_id}"
-            page.goto(f"{url}?workflowType=machine_learning")
+            page = browser.new_page(viewport={"width": 2000, "height": 360 + 46 * len(children)})
+            page.goto(ui_link(where, exp.experiment_id))
             page.get_by_text(parent.info.run_name, exact=True).wait_for(timeout=60_000)
             close = page.get_by_role("button", name="Close")
             if close.count():
                 close.first.click()  # the assistant's side panel
-            headers = page.locator("[role=columnheader]")
-            for metric in FIGURES_OF_MERIT:
-                if metric not in headers.all_inner_texts():
-                    page.get_by_role("button", name="Columns").click()
-                    page.get_by_text(metric, exact=True).first.click()
-                    page.keyboard.press("Escape")
+            if "genai" in page.url.lower() or page.get_by_text("Runs", exact=True).count() == 0:
+                missing.append(f"the link did not open the runs table ({page.url})")
+            headers = " ".join(page.locator("[role=columnheader]").all_inner_texts())
+            for metric in FIGURES_OF_MERIT:  # shown cut to the column's width
+                if metric[:12] not in headers:
+                    missing.append(f"column {metric} not shown by default")
+            page.screenshot(path=str(shots / "landing.png"))
             row = page.locator("[role=row]", has_text=parent.info.run_name).first
             row.locator("button[data-component-id*='runnamecellrenderer']").first.click()
             for child in children:
@@ -106,15 +109,20 @@ def check(store: str, experiment: str, screenshot: Path, chromium: str) -> list[
                     page.get_by_text(child.info.run_name, exact=True).wait_for(timeout=30_000)
                 except Exception:
                     missing.append(f"child run {child.info.run_name} not shown")
-            shown = set(headers.all_inner_texts())
-            missing += [f"column {m} not shown" for m in FIGURES_OF_MERIT if m not in shown]
-            page.screenshot(path=str(screenshot))
+            page.screenshot(path=str(shots / "sweep.png"))
+            run = children[0]
+            page.set_viewport_size({"width": 2000, "height": 1500})
+            page.goto(ui_link(where, exp.experiment_id, run.info.run_id))
+            try:
+                page.get_by_text("controller", exact=True).first.wait_for(timeout=60_000)
+            except Exception:
+                missing.append(f"run {run.info.run_name}: no logged model controller shown")
+            page.get_by_text("Logged models", exact=False).first.scroll_into_view_if_needed()
+            page.screenshot(path=str(shots / "model.png"))
             browser.close()
     finally:
         server.terminate()
         server.wait(timeout=30)
-    if not children:
-        missing.append(f"sweep {parent.info.run_name} has no child runs")
     return missing
 
 
@@ -122,13 +130,13 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--store", default="sqlite:///mlflow.db")
     parser.add_argument("--experiment", default="qrlab")
-    parser.add_argument("--screenshot", type=Path, default=Path("mlflow_ui.png"))
+    parser.add_argument("--screenshots", type=Path, default=Path("mlflow_ui"))
     parser.add_argument("--chromium", default="/usr/bin/chromium")
     args = parser.parse_args()
-    missing = check(args.store, args.experiment, args.screenshot, args.chromium)
+    missing = check(args.store, args.experiment, args.screenshots, args.chromium)
     for line in missing:
         print(f"MISSING: {line}")
-    print(f"screenshot: {args.screenshot}")
+    print(f"screenshots: {args.screenshots}/{{landing,sweep,model}}.png")
     sys.exit(1 if missing else 0)
 
 
