@@ -87,7 +87,9 @@ def repo(tmp_path):
     _run(tmp_path, "git", "config", "user.name", "test")
     _dvc(tmp_path, "init", "-q")
     _dvc(tmp_path, "config", "core.analytics", "false")
-    shutil.copytree(ROOT / ".dvc" / "plots", tmp_path / ".dvc" / "plots")  # its templates
+    shutil.copy(ROOT / ".dvc" / ".gitignore", tmp_path / ".dvc" / ".gitignore")
+    plots = shutil.ignore_patterns("offline.html")  # a checkout's own, never committed
+    shutil.copytree(ROOT / ".dvc" / "plots", tmp_path / ".dvc" / "plots", ignore=plots)
     _run(tmp_path, "git", "add", "-A")  # the results come from committed code
     _run(tmp_path, "git", "commit", "-q", "-m", "the pipeline")
     return tmp_path
@@ -193,6 +195,13 @@ def test_dvc_repro_runs_the_protocol_and_a_rerun_resumes(repo):
     page = (repo / "plots-html" / "index.html").read_text()
     assert "fig1_closed_loop.png" in page and "u_relative_mean_l2" in page
     assert '"field": "arch"' in page  # the scatter coloured by architecture, not revision
+    assert "cdn.jsdelivr.net" in page  # DVC's page loads Vega from the internet...
+    _run(repo, sys.executable, "-m", "src.analysis.offline_plots")
+    _dvc(repo, "plots", "show", "-o", "offline-html")
+    offline = (repo / "offline-html" / "index.html").read_text()
+    assert "cdn.jsdelivr.net" not in offline and "window.vegaEmbed=" in offline  # ...or inline
+    assert '"field": "arch"' in offline
+    assert ".dvc/" not in _run(repo, "git", "status", "--porcelain")  # the checkout's own
 
     tracker = Tracker(TrackingSettings(f"sqlite:///{repo}/mlflow.db"))
     (analysis,) = tracker.runs_of_kind("analysis")  # the aggregation's run in the store
