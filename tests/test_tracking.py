@@ -1,6 +1,7 @@
 """The MLflow store (src/tracking): what it refuses, what it never creates, what it reads
 back. Real SQLite stores in temporary folders."""
 
+import dataclasses
 import math
 import subprocess
 import sys
@@ -9,6 +10,7 @@ import pytest
 from mlflow.entities import RunStatus
 
 from src.tracking import Tracker, TrackingSettings, results_table, run_metrics
+from src.tracking.location import check_store
 from src.tracking.tags import PROCESS_TAG, TRIAL_KEY_TAG, process_gone, this_process
 
 FINISHED, KILLED = (RunStatus.to_string(s) for s in (RunStatus.FINISHED, RunStatus.KILLED))
@@ -102,3 +104,37 @@ def test_a_running_run_is_killed_only_when_its_process_is_gone(tmp_path):
     assert tracker.running_run("k").info.run_id == live.info.run_id
     assert tracker.client.get_run(stale.info.run_id).info.status == KILLED
     assert tracker.client.get_run(live.info.run_id).info.status == "RUNNING"
+
+
+def test_under_a_shared_lock_folder_a_run_of_another_host_is_known_dead(tmp_path):
+    """The trial's lock in ``tracking.lock_dir`` is held by the only live process of its key
+    on any node sharing the folder: a RUNNING run of another host, seen by the lock's holder,
+    is stale and marked KILLED; without a shared folder it counts as alive."""
+    elsewhere = "node-b.example:1234:99"
+    local = Tracker(_settings(tmp_path / "mlflow.db"))
+    run = local.client.create_run(
+        local.experiment_id, tags={TRIAL_KEY_TAG: "k", PROCESS_TAG: elsewhere}
+    )
+    assert local.running_run("k").info.run_id == run.info.run_id  # cannot tell: alive
+    locks = tmp_path / "shared-locks"
+    shared = Tracker(dataclasses.replace(_settings(tmp_path / "mlflow.db"), lock_dir=str(locks)))
+    assert shared.lock_dir == locks
+    with shared.trial_lock("k"):
+        assert shared.running_run("k") is None
+    assert local.client.get_run(run.info.run_id).info.status == KILLED
+    assert (locks / f"trial-{shared.experiment_id}-k.lock").exists()
+
+
+def test_a_store_other_than_sqlite_needs_a_lock_folder(tmp_path):
+    """A server or database store has no file to put locks beside: a trial runner refuses it
+    without ``tracking.lock_dir`` (a reader needs none), and takes a writable folder."""
+    url = "postgresql+psycopg://qrlab@127.0.0.1:1/mlflow"
+    with pytest.raises(ValueError, match=r"tracking\.lock_dir: a store at postgresql"):
+        check_store(TrackingSettings(url))
+    check_store(TrackingSettings(url), create=False)
+    check_store(TrackingSettings(url, lock_dir=str(tmp_path)))
+    (tmp_path / "a_file").write_text("")
+    with pytest.raises(ValueError, match=r"tracking\.lock_dir: .* is a file"):
+        check_store(TrackingSettings(url, lock_dir=str(tmp_path / "a_file")))
+    settings = TrackingSettings.from_dict({"uri": url, "lock_dir": "locks"}, tmp_path)
+    assert settings.lock_dir == str(tmp_path / "locks")

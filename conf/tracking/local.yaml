@@ -3,3 +3,4 @@
 uri: sqlite:///mlflow.db
 experiment: qrlab
 artifact_location: mlartifacts
+lock_dir: null     # the store's lock files (null: mlflow.db.locks/ beside the SQLite file)

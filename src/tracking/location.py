@@ -37,14 +37,17 @@ def tracking_from_config(cfg: Any) -> TrackingSettings:
 
 @dataclass(frozen=True)
 class TrackingSettings:
-    """Where runs go: ``uri`` (e.g. ``sqlite:///mlflow.db``), the experiment name, and the
-    artifact root of a new experiment (``None``: MLflow's default)."""
+    """Where runs go: ``uri`` (e.g. ``sqlite:///mlflow.db``), the experiment name, the
+    artifact root of a new experiment (``None``: MLflow's default), and the folder of the
+    store's lock files (``None``: ``<db>.locks/`` beside an SQLite file; a server or another
+    database needs one, on a filesystem every worker shares)."""
 
     config_path: ClassVar[str] = "tracking"
 
     uri: str
     experiment: str = "qrlab"
     artifact_location: str | None = None
+    lock_dir: str | None = None
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -83,7 +86,9 @@ class TrackingSettings:
             uri = prefix + str(Path(base_dir, uri[len(prefix) :]).resolve())
         if artifacts and "://" not in artifacts:
             artifacts = Path(base_dir, artifacts).resolve().as_uri()
-        return cls(uri, settings.experiment, artifacts)
+        locks = settings.lock_dir
+        locks = None if locks is None else str(Path(base_dir, locks).resolve())
+        return cls(uri, settings.experiment, artifacts, locks)
 
 
 def _check_database_url(uri: str) -> None:
@@ -128,6 +133,15 @@ def check_store(settings: TrackingSettings, create: bool = True) -> None:
     which and what to do. Other databases are checked when first used."""
     if urlparse(settings.uri).scheme in _SERVERS:
         check_server(settings.uri)
+    if settings.lock_dir is not None:
+        check_folder("tracking.lock_dir", settings.lock_dir)
+    elif create and settings.sqlite_path is None:
+        raise setting_error(
+            "tracking.lock_dir",
+            f"a store at {settings.uri} needs a folder for its lock files on a filesystem "
+            "every worker shares (e.g. tracking.lock_dir=data/locks, beside the data cache): "
+            "without one, two workers could run the same trial",
+        )
     artifacts = settings.artifact_location
     if artifacts and urlparse(artifacts).scheme == "file":
         check_folder("tracking.artifact_location", unquote(urlparse(artifacts).path))

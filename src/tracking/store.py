@@ -39,6 +39,7 @@ from src.tracking.tags import (
     SWEEP_TAG,
     TRIAL_KEY_TAG,
     experiment_tags,
+    on_this_host,
     process_gone,
     run_tags,
 )
@@ -184,10 +185,11 @@ class Tracker:
     ``create``: make the store and the experiment if missing (the trial runner); without it
     (readers such as the analysis) a missing store or experiment is an error and nothing is
     written. An SQLite store that exists but is empty or unreadable is refused either way, so
-    that a damaged file is never silently replaced by an empty store. Processes on one
-    machine serialise on lock files beside an SQLite store (``<db>.locks/``): creating the
-    store (MLflow's schema migration is not safe to run twice at once) and each trial
-    (:meth:`trial_lock`).
+    that a damaged file is never silently replaced by an empty store. Processes serialise on
+    the store's lock files (``tracking.lock_dir``, by default ``<db>.locks/`` beside an SQLite
+    store): creating the store (MLflow's schema migration is not safe to run twice at once)
+    and each trial (:meth:`trial_lock`). Locks in a folder every node shares make the
+    trial's lock cluster-wide: its holder is the only live process of its key anywhere.
     """
 
     def __init__(self, settings: TrackingSettings, create: bool = True) -> None:
@@ -209,7 +211,10 @@ class Tracker:
 
     @property
     def lock_dir(self) -> Path | None:
-        """Where this store's lock files live (beside an SQLite file; else none)."""
+        """Where this store's lock files live: ``tracking.lock_dir``, else beside an SQLite
+        file; ``None`` for a reader of a store without either."""
+        if self.settings.lock_dir is not None:
+            return Path(self.settings.lock_dir)
         path = self.settings.sqlite_path
         return None if path is None else path.with_name(path.name + ".locks")
 
@@ -224,8 +229,9 @@ class Tracker:
             yield
 
     def trial_lock(self, key: str) -> contextlib.AbstractContextManager[None]:
-        """Exclusive to one process on this machine while it runs trial ``key``: a second
-        waits, then finds the first's finished run."""
+        """Exclusive to one process while it runs trial ``key`` (on this machine; on every
+        node sharing ``tracking.lock_dir``): a second waits, then finds the first's finished
+        run."""
         return self._lock(f"trial-{self.experiment_id}-{key}")
 
     def _experiment_id(self) -> str:
@@ -287,10 +293,14 @@ class Tracker:
     def running_run(self, key: str) -> Run | None:
         """A run of trial ``key`` still running in a live process, if any; runs marked
         ``RUNNING`` whose process has ended are marked ``KILLED`` (so the store tells the
-        truth)."""
+        truth). Called under :meth:`trial_lock`: with ``tracking.lock_dir`` shared by every
+        node, a run of another host is known dead (its process would hold the lock); otherwise
+        only this host's processes can be told dead."""
         live = None
+        shared = self.settings.lock_dir is not None
         for run in self.runs(key, RunStatus.to_string(RunStatus.RUNNING)):
-            if process_gone(run.data.tags.get(PROCESS_TAG, "")):
+            process = run.data.tags.get(PROCESS_TAG, "")
+            if process_gone(process) or (shared and not on_this_host(process)):
                 self.client.set_terminated(run.info.run_id, RunStatus.to_string(RunStatus.KILLED))
             else:
                 live = live or run

@@ -167,6 +167,11 @@ def this_process() -> str:
     return f"{socket.gethostname()}:{os.getpid()}:{_process_start(os.getpid())}"
 
 
+def on_this_host(process: str) -> bool:
+    """Whether the process a :data:`PROCESS_TAG` names ran on this machine."""
+    return process.partition(":")[0] == socket.gethostname()
+
+
 def process_gone(process: str) -> bool:
     """Whether the process a :data:`PROCESS_TAG` names has ended: only decidable on its own
     host; a process elsewhere counts as alive. A run without the tag predates it: gone."""
