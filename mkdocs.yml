@@ -29,6 +29,7 @@ nav:
   - Running studies:
       - Trials, sweeps and MLflow: trials.md
       - The pipeline (dvc repro): pipeline.md
+      - SLURM and a tracking server: cluster.md
       - Reproducibility: reproducibility.md
       - Layout: layout.md
       - Benchmarks: benchmarks.md
