@@ -54,6 +54,7 @@ from src.tracking import (
     ui_link,
 )
 from src.tracking.tags import COMMAND_TAG, PARENT_TAG, SOURCE_ENV, SWEEP_TAG
+from src.training import check_device
 from src.trial import TrialOutcome, TrialRuntime, TrialSpec, run_trial
 from src.trial.spec import spec_from_params
 
@@ -86,6 +87,7 @@ def check_config(cfg: DictConfig) -> TrialSpec:
     params = config_dict(cfg)
     top_level_settings(RunConfig, params)
     spec = spec_from_params(params)
+    check_device(spec.train.device)
     check_clean_tree(params)
     check_paths(params, TRIAL_PATHS)
     check_buildable(spec.problem, spec.arch)

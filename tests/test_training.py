@@ -1,3 +1,5 @@
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -5,7 +7,13 @@ import torch
 from src.control import solve_lqr
 from src.models import ARCHITECTURES, Scaling, make_controller
 from src.models.value import InputGradient
-from src.training import TrainSettings, loss_and_gradient, train, training_tensors
+from src.training import (
+    TrainSettings,
+    check_device,
+    loss_and_gradient,
+    train,
+    training_tensors,
+)
 
 NETWORKS = sorted(set(ARCHITECTURES) - {"lqr"})
 
@@ -112,6 +120,43 @@ def test_float32_training_hands_back_a_float64_model(arch, van_der_pol_data):
 def test_training_precision_is_a_checked_setting():
     with pytest.raises(ValueError, match=r"train\.dtype.*float32, float64"):
         TrainSettings(dtype="float16")
+
+
+def test_the_training_device_is_a_checked_setting_and_part_of_the_model_key():
+    """``cpu``, ``cuda``, ``cuda:<n>``; a CUDA device this machine lacks is refused before any
+    work; the CPU leaves the keys as they were before the setting, a GPU makes other keys."""
+    from conftest import small_trial_spec
+
+    with pytest.raises(ValueError, match=r"train\.device: must be cpu, cuda or cuda:<index>"):
+        TrainSettings(device="gpu")
+    missing = f"cuda:{torch.cuda.device_count()}"
+    with pytest.raises(ValueError, match=rf"train\.device: {missing} is not available"):
+        check_device(missing)
+    check_device("cpu")
+    spec = small_trial_spec()
+    identity = spec.model_identity()
+    assert "device" not in identity["train"]  # the CPU: the key of every existing record
+    on_gpu = dataclasses.replace(spec, train=TrainSettings(max_iter=40, device="cuda"))
+    assert on_gpu.model_identity()["train"]["device"] == "cuda"
+    assert on_gpu.model_key() != spec.model_key() and on_gpu.key() != spec.key()
+
+
+@pytest.mark.parametrize("dtype", ["float32", "float64"])
+def test_training_on_an_explicit_device_copies_the_model_there_and_back(dtype, van_der_pol_data):
+    """The device path, run on the CPU: a model held in another precision or on another
+    device is trained as a copy there and written back; naming the CPU gives the same bits
+    as the default."""
+    problem, train_set, _ = van_der_pol_data
+    default, explicit = (_fit("u_qrnet", problem, train_set, seed=3) for _ in range(2))
+    train(default, train_set, TrainSettings(max_iter=20, dtype=dtype))
+    train(explicit, train_set, TrainSettings(max_iter=20, dtype=dtype, device="cpu"))
+    for a, b in zip(default.parameters(), explicit.parameters(), strict=True):
+        assert a.device.type == "cpu" and a.dtype == torch.float64 and torch.equal(a, b)
+    if dtype == "float32":  # a model held in float32 trains in place: the same numbers
+        held32 = _fit("u_qrnet", problem, train_set, seed=3).to(torch.float32)
+        train(held32, train_set, TrainSettings(max_iter=20, dtype="float32", device="cpu"))
+        for a, b in zip(held32.parameters(), explicit.parameters(), strict=True):
+            assert a.dtype == torch.float32 and torch.equal(a.double(), b)
 
 
 def test_training_is_reproducible_and_stops_on_the_cap(van_der_pol_data):

@@ -5,3 +5,4 @@ dtype: float32             # training precision (float32 | float64; the panel th
 ftol: 2.220446049250313e-09   # scipy's default: relative loss change
 gtol: 1.0e-12                # keeps the projected-gradient test out of the way
 history: 10
+device: cpu                # where the loss and its gradient run: cpu | cuda | cuda:<n> (part of the model key)

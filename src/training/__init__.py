@@ -3,9 +3,17 @@
 from src.training.lbfgs import (
     TrainResult,
     TrainSettings,
+    check_device,
     loss_and_gradient,
     train,
     training_tensors,
 )
 
-__all__ = ["TrainResult", "TrainSettings", "loss_and_gradient", "train", "training_tensors"]
+__all__ = [
+    "TrainResult",
+    "TrainSettings",
+    "check_device",
+    "loss_and_gradient",
+    "train",
+    "training_tensors",
+]

@@ -7,17 +7,21 @@ paper's experiments ran, so its stopping rule is scipy's: the loss change relati
 the projected-gradient test out of the way.
 
 ``dtype`` is the precision of the loss and its gradient while training (the authors' own
-implementation trained float32 networks through the same scipy optimiser). Whatever it is,
-the controller handed back is float64: a float32 run trains a float32 copy of the model and
-writes its parameters back (exactly: every float32 is a float64), so the model's buffers
-(``x_f``, LQR's ``P`` and ``K``, the scaling) never lose digits and the closed-loop tests
-evaluate the trained weights in float64.
+implementation trained float32 networks through the same scipy optimiser), ``device`` where
+they are computed (``cpu``, ``cuda``, ``cuda:<n>``). Whatever they are, the controller handed
+back is float64 on the CPU: a float32 or CUDA run trains a copy of the model in that precision
+on that device and writes its parameters back (exactly: every float32 is a float64), so the
+model's buffers (``x_f``, LQR's ``P`` and ``K``, the scaling) never lose digits and the
+closed-loop tests evaluate the trained weights in float64. On a GPU only the loss and its
+gradient run there; L-BFGS-B's own updates stay scipy's, on the CPU, so its stopping rule is
+the same.
 """
 
 from __future__ import annotations
 
 import contextlib
 import copy
+import re
 import time
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
@@ -30,10 +34,24 @@ from torch.nn.utils import parameters_to_vector, vector_to_parameters
 from src.models.base import Controller
 from src.progress import bar as progress_bar
 from src.runtime import limited_threads
-from src.settings import check_fields, require, settings_from_dict
+from src.settings import SettingsError, check_fields, require, settings_from_dict
 
 #: The training precisions.
 DTYPES = {"float32": torch.float32, "float64": torch.float64}
+#: The training devices: the CPU or a CUDA GPU (by index).
+DEVICE = re.compile(r"cpu|cuda(:\d+)?")
+DEVICE_HINT = "must be cpu, cuda or cuda:<index>"
+
+
+def check_device(device: str) -> None:
+    """Refuse a CUDA device this machine does not have (before any work)."""
+    if device == "cpu":
+        return
+    count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+    index = int(device.partition(":")[2] or 0)
+    if index >= count:
+        have = f"{count} CUDA device(s)" if count else "no CUDA device (a CPU build of torch?)"
+        raise SettingsError(f"train.device: {device} is not available: this machine has {have}")
 
 
 @dataclass(frozen=True)
@@ -52,9 +70,11 @@ class TrainSettings:
     ftol: float = 2.220446049250313e-09
     gtol: float = 1e-12
     history: int = 10
+    device: str = "cpu"
 
     def __post_init__(self) -> None:
         check_fields(self)
+        require(DEVICE.fullmatch(self.device) is not None, self, "device", DEVICE_HINT)
         require(self.max_iter >= 1, self, "max_iter", "must be at least 1")
         require(self.ftol > 0, self, "ftol", "must be positive")
         require(self.gtol >= 0, self, "gtol", "must be non-negative")
@@ -145,10 +165,10 @@ def train(
     bad = isinstance(threads, bool) or not isinstance(threads, int) or threads < 1
     if threads is not None and bad:
         raise ValueError(f"threads: must be a positive integer or None, got {threads!r}")
-    dtype = DTYPES[settings.dtype]
-    if dtype == model.x_f.dtype:
+    dtype, device = DTYPES[settings.dtype], torch.device(settings.device)
+    if dtype == model.x_f.dtype and device == model.x_f.device:
         return _train(model, data, settings, threads, progress)
-    working = copy.deepcopy(model).to(dtype)
+    working = copy.deepcopy(model).to(device=device, dtype=dtype)
     result = _train(working, data, settings, threads, progress)
     with torch.no_grad():
         for target, trained in zip(model.parameters(), working.parameters(), strict=True):
@@ -173,12 +193,12 @@ def _train(
         nonlocal evaluations
         evaluations += 1
         with torch.no_grad():
-            vector_to_parameters(torch.from_numpy(theta).to(dtype), params)
+            vector_to_parameters(torch.from_numpy(theta).to(device, dtype), params)
         loss = loss_and_gradient(model, tensors, params)
         grad = torch.cat([p.grad.reshape(-1) for p in params])
         return float(loss.detach()), grad.cpu().numpy().astype(np.float64, copy=False)
 
-    dtype = params[0].dtype
+    dtype, device = params[0].dtype, params[0].device
     bar = progress_bar(total=settings.max_iter, desc=f"train {model.name}", disable=not progress)
 
     def callback(intermediate_result: scipy.optimize.OptimizeResult) -> None:
@@ -207,7 +227,7 @@ def _train(
                 },
             )
         with torch.no_grad():
-            vector_to_parameters(torch.from_numpy(result.x).to(dtype), params)
+            vector_to_parameters(torch.from_numpy(result.x).to(device, dtype), params)
     finally:
         bar.close()
         model.eval()

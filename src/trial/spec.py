@@ -60,8 +60,12 @@ class TrialSpec:
         return f"{self.arch['name']}-{self.problem['name']}-n{self.ntraj}-s{self.seed}"
 
     def model_identity(self) -> dict[str, Any]:
-        """Everything the trained model depends on."""
+        """Everything the trained model depends on. The training device is part of it (a
+        CUDA model is not the same bits as a CPU one) except where it is the CPU, so that
+        the keys made before the setting existed hold."""
         train = dataclasses.asdict(self.train)
+        if train["device"] == "cpu":
+            del train["device"]
         return {
             "version": TRIAL_VERSION,
             "problem": problem_identity(self.problem),
