@@ -14,6 +14,17 @@ import pytest
 os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
 
 
+#: A small Van der Pol trial as ``python -m src.run`` overrides: 3 training trajectories, 6 test,
+#: 6 Monte Carlo ICs, 40 iterations.
+SMALL = [
+    "problem=van_der_pol",
+    "ntraj=3",
+    "eval.test_ntraj=6",
+    "eval.mc_count=6",
+    "train.max_iter=40",
+    "progress=false",
+]
+
 #: Independently solved optimal costs, with their provenance (``tests/data/optimal_costs.json``).
 REFERENCE_COSTS = Path(__file__).resolve().parent / "data" / "optimal_costs.json"
 

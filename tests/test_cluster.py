@@ -13,6 +13,7 @@ import sys
 import time
 
 import pytest
+from conftest import SMALL
 from mlflow.entities import RunStatus
 from services import slurm_cluster, tracking_server
 
@@ -21,15 +22,6 @@ from src.tracking.tags import PROCESS_TAG, TRIAL_KEY_TAG
 
 FINISHED, KILLED = (RunStatus.to_string(s) for s in (RunStatus.FINISHED, RunStatus.KILLED))
 HOST = socket.gethostname()
-#: Two small Van der Pol trials, and a third whose training lasts long enough to be cancelled.
-SMALL = [
-    "problem=van_der_pol",
-    "ntraj=3",
-    "eval.test_ntraj=6",
-    "eval.mc_count=6",
-    "train.max_iter=40",
-    "progress=false",
-]
 #: Training that lasts until it is stopped.
 LONG = ["train.max_iter=100000", "train.ftol=1e-30"]
 

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import small_trial_spec
+from conftest import SMALL, small_trial_spec
 from hydra import compose, initialize_config_dir
 from mlflow.entities import RunStatus
 from omegaconf import OmegaConf
@@ -27,15 +27,6 @@ from src.tracking.tags import ERROR_TAG, PROCESS_TAG, TRIAL_KEY_TAG, this_proces
 from src.trial import TrialRuntime, TrialSpec, run_trial
 
 CONF = str(Path(__file__).resolve().parents[1] / "conf")
-#: A small Van der Pol trial: 3 training trajectories, 6 test, 6 Monte Carlo ICs, 40 iterations.
-SMALL = [
-    "problem=van_der_pol",
-    "ntraj=3",
-    "eval.test_ntraj=6",
-    "eval.mc_count=6",
-    "train.max_iter=40",
-    "progress=false",
-]
 FINISHED, FAILED, KILLED = (
     RunStatus.to_string(s) for s in (RunStatus.FINISHED, RunStatus.FAILED, RunStatus.KILLED)
 )
