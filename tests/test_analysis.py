@@ -33,6 +33,7 @@ from src.analysis.fig1 import (
     least_stable_run,
     replay,
 )
+from src.models import ARCHITECTURES
 from src.settings import SettingsError
 from src.tracking import Tracker, TrackingSettings, results_table
 from src.tracking.records import export_records
@@ -286,7 +287,11 @@ def test_the_cli_writes_tables_and_figures(store, tmp_path):
     done = subprocess.run(command, cwd=tmp_path, env=env, capture_output=True, text=True)
     assert done.returncode == 0, done.stderr[-3000:]
     assert f"{len(ARCHS) * len(SIZES) * len(SEEDS) + 1} trials" in done.stdout
-    names = {p.name for p in out.iterdir()}
+    names = {p.name for p in out.iterdir() if p.is_file()}
+    folders = {p.name for p in out.iterdir() if p.is_dir()}
+    assert folders == {"metrics"}  # dvc metrics show's rows: one file per architecture
+    rows = {p.name for p in (out / "metrics").iterdir()}
+    assert rows == {f"{arch}.json" for arch in ARCHITECTURES} | {"claims.json"}
     assert names == {
         "results.csv",
         "training_time.csv",
