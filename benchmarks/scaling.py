@@ -1,7 +1,8 @@
 """How cost grows with the state dimension: Burgers at N = 16, 32, 64, 128, 256 nodes.
 
-Per N, on one core: seconds per open-loop BVP (the default indirect solver, ``--bvps``
-initial conditions of the training distribution, LQR warm start included), per
+Per N, on one core, in the process's CPU seconds (other work on the machine changes them less
+than it changes wall clocks): seconds per open-loop BVP (the default indirect solver,
+``--bvps`` initial conditions of the training distribution, LQR warm start included), per
 loss-and-gradient evaluation of λ-QRnet and u-QRnet in float32 (on the points of those
 trajectories, the median of ``--evals``), and per Monte Carlo initial condition (the LQR
 closed loop from ``--mc`` initial conditions at ‖x0 - x_f‖ = 1.2, one batched simulation, the
@@ -71,9 +72,9 @@ def solve_all(problem, lqr, x0s) -> tuple[list, list[float]]:
     solver = make_solver(problem, lqr, solver_settings("burgers"))
     trajectories, seconds = [], []
     for x0 in x0s:
-        start = time.perf_counter()
+        start = time.process_time()
         trajectories.append(solver.solve(x0))
-        seconds.append(time.perf_counter() - start)
+        seconds.append(time.process_time() - start)
     return trajectories, seconds
 
 
@@ -86,17 +87,17 @@ def evaluation_seconds(problem, lqr, data, arch: str, evals: int) -> float:
     loss_and_gradient(model, tensors, params)  # first-call costs are not per evaluation
     seconds = []
     for _ in range(evals):
-        start = time.perf_counter()
+        start = time.process_time()
         loss_and_gradient(model, tensors, params)
-        seconds.append(time.perf_counter() - start)
+        seconds.append(time.process_time() - start)
     return float(np.median(seconds))
 
 
 def monte_carlo(problem, controller, x0: np.ndarray):
     """The closed loop of ``controller`` from every row of ``x0``: its simulation, seconds."""
-    start = time.perf_counter()
+    start = time.process_time()
     sim = simulate(ClosedLoop.feedback(problem, controller), x0, SimulationSettings())
-    return sim, time.perf_counter() - start
+    return sim, time.process_time() - start
 
 
 def exponent(dims, seconds) -> float:
@@ -202,8 +203,9 @@ def _figure(rows, path: str) -> None:
         k = exponent(dims, seconds) if len(dims) > 1 else float("nan")
         ax.loglog(dims, seconds, "o-", label=f"{label}, k = {k:.2f}")
     ax.set_xlabel("N (Burgers nodes)")
-    ax.set_ylabel("seconds, one core")
+    ax.set_ylabel("CPU seconds, one core")
     ax.set_xticks(dims, [str(d) for d in dims])
+    ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
     ax.legend(fontsize=8)
     ax.set_title("Cost against the state dimension")
     fig.tight_layout()
