@@ -27,28 +27,17 @@ import src  # noqa: F401
 import argparse
 import multiprocessing
 import time
-from dataclasses import dataclass
 from pathlib import Path
-
-import numpy as np
+from types import SimpleNamespace
 
 ARCHS = ("v_nn", "qrnet", "sqrnet", "lambda_nn", "lambda_qrnet", "u_nn", "u_qrnet")
 SIZES = (8, 16, 32, 64, 128)
 
 
-@dataclass
-class Points:
-    """The first trajectories of a data set: what the losses read."""
-
-    x: np.ndarray
-    lam: np.ndarray
-    u: np.ndarray
-    V: np.ndarray
-
-
-def _subset(dataset, ntraj: int) -> Points:
+def _subset(dataset, ntraj: int) -> SimpleNamespace:
+    """The first ``ntraj`` trajectories of ``dataset``: the arrays the losses read."""
     rows = dataset.traj < ntraj
-    return Points(dataset.x[rows], dataset.lam[rows], dataset.u[rows], dataset.V[rows])
+    return SimpleNamespace(**{k: getattr(dataset, k)[rows] for k in ("x", "lam", "u", "V")})
 
 
 def _trial(job: tuple[str, int, int, str, int, str]) -> dict:
