@@ -19,6 +19,7 @@ LAYERS = (
     ("models",),
     ("training",),
     ("simulation",),
+    ("certification",),
     ("evaluation",),
     ("tracking",),
     ("trial",),

@@ -23,6 +23,7 @@ from src.control import solve_lqr
 from src.problems import make_problem
 from src.run import runtime_from_config, spec_from_config
 from src.tracking import Tracker, TrackingSettings, tracking_from_config
+from src.tracking.records import read_record
 from src.tracking.tags import ERROR_TAG, PROCESS_TAG, TRIAL_KEY_TAG, this_process
 from src.trial import TrialRuntime, TrialSpec, run_trial
 
@@ -210,6 +211,28 @@ def test_a_trial_with_robustness_logs_its_margins(tmp_path, cache_dir):
     assert names <= set(metrics)
     assert 0 < metrics["margin_delay"] <= metrics["linear_delay_margin"] + margins.period
     assert metrics["margin_mu_up"] == 0.5  # LQR keeps the Van der Pol loop at μ = 3
+
+
+@pytest.mark.slow
+def test_a_trial_with_a_certificate_logs_it_and_its_cross_checks(tmp_path, cache_dir):
+    from src.evaluation.certificate import CertificateTest
+
+    tests = {"certificate": CertificateTest(check_count=50, roa_grid=5, resolution=3e-3)}
+    tracker = _tracker(tmp_path)
+    outcome = run_trial(
+        _small_spec("u_qrnet", tests=tests),
+        tracker,
+        TrialRuntime(cache_dir, tmp_path / "models", tmp_path / "records", progress=False),
+    )
+    metrics = tracker.client.get_run(outcome.run_id).data.metrics
+    (path,) = (tmp_path / "records").glob("*.json")
+    record = read_record(path)["certificate"]
+    assert metrics["certified_level"] > 0 and metrics["certified_radius"] > 0
+    assert metrics["certificate_check_failures"] == 0 and metrics["certificate_mc_failures"] == 0
+    assert 0 < metrics["certified_roa_fraction"] <= 1
+    assert metrics["certificate_gap"] >= 1  # no proven counterexample below the certified level
+    assert record["applicable"] and record["level"] == metrics["certified_level"]
+    assert record["check_count"] == 50 and len(record["roa_grid"]["converged"]) == 5
 
 
 def test_relative_store_paths_resolve_against_the_working_directory(tmp_path, monkeypatch):

@@ -172,3 +172,55 @@ def trajectory_figure(
         f"{title}: {heading}" if title else heading,
         problem.state_names,
     )
+
+
+def certificate_figure(
+    certificate,
+    x_f: np.ndarray,
+    checked: np.ndarray,
+    region=None,
+    state_names: Sequence[str] | None = None,
+    title: str = "",
+) -> Figure:
+    """A two-state certified set ``{eᵀPe ≤ c}`` (:mod:`src.evaluation.certificate`): its
+    boundary over the empirical region of attraction on a grid (where given: converged
+    points light, failed dark), with the initial conditions simulated inside it."""
+    fig = Figure(figsize=(5.2, 4.6), constrained_layout=True)
+    ax = fig.add_subplot()
+    if region is not None:
+        x1, x2 = region.axes
+        ax.pcolormesh(
+            x1,
+            x2,
+            region.converged.astype(float),
+            cmap="Greys_r",
+            vmin=-1.5,
+            vmax=1.0,
+            shading="nearest",
+            rasterized=True,
+        )
+    theta = np.linspace(0.0, 2.0 * np.pi, 400)
+    L = np.linalg.cholesky(certificate.P)
+    circle = np.stack([np.cos(theta), np.sin(theta)], axis=1) * np.sqrt(certificate.level)
+    boundary = x_f + np.linalg.solve(L.T, circle.T).T
+    if len(checked):
+        ax.plot(
+            checked[:, 0],
+            checked[:, 1],
+            ".",
+            ms=1.5,
+            color="tab:blue",
+            alpha=0.4,
+            label=f"{len(checked)} checked",
+        )
+    ax.plot(
+        boundary[:, 0],
+        boundary[:, 1],
+        color="tab:red",
+        lw=1.6,
+        label=f"certified, c = {certificate.level:.3g}",
+    )
+    names = state_names or ("x1", "x2")
+    ax.set(xlabel=names[0], ylabel=names[1], title=title)
+    ax.legend(loc="upper right", fontsize=8)
+    return fig

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from src.evaluation.accuracy import AccuracyTest
 from src.evaluation.base import ClosedLoopTest
+from src.evaluation.certificate import CertificateTest
 from src.evaluation.monte_carlo import MonteCarloTest
 from src.evaluation.robustness import RobustnessTest
 from src.evaluation.stability import LinearStabilityTest
@@ -22,6 +23,7 @@ TESTS: dict[str, type[ClosedLoopTest]] = {
     "linear_stability": LinearStabilityTest,
     "monte_carlo": MonteCarloTest,
     "robustness": RobustnessTest,
+    "certificate": CertificateTest,
 }
 
 

@@ -133,6 +133,11 @@ class OptimalControlProblem(ABC):
         e = as_batch(x, self.n_states, "x") - self.x_f
         return np.sqrt(np.sum(e * e, axis=1))
 
+    def norm_matrix(self) -> np.ndarray:
+        """``M`` with ``‖x - x_f‖² = eᵀMe`` for :meth:`norm` (the identity unless a problem's
+        norm is another quadratic form): certified ellipsoids are measured in it."""
+        return np.eye(self.n_states)
+
     def sampler_bounds(self) -> np.ndarray:
         """The box ``(d, 2)`` of the coefficients the sampler draws uniformly; the initial
         condition is :meth:`from_coefficients` of them. A problem without it cannot be
@@ -189,6 +194,18 @@ class OptimalControlProblem(ABC):
     def control_cross_curvature(self, x: np.ndarray, u: np.ndarray, lam: np.ndarray) -> np.ndarray:
         """``Σ_k λ_k ∂²f_k/∂x∂u``, shape ``(N, n, m)``; zero for control-affine ``B(x) = B``."""
         return np.zeros((x.shape[0], self.n_states, self.n_controls))
+
+    def dynamics_enclosure(self, x: Any, u: Any) -> Any:
+        """Bounds ``(N, n)`` of ``f`` over sets of states ``x`` ``(N, n)`` and controls ``u``
+        ``(N, m)``, written with the operators that :class:`~src.certification.interval.
+        Interval` and :class:`~src.certification.affine.Affine` share (so one method serves
+        both); needed to certify a region of attraction (:mod:`src.certification`)."""
+        raise NotImplementedError(f"{self.name} has no interval enclosure of its dynamics")
+
+    def jac_x_enclosure(self, x: Any) -> Any:
+        """Bounds ``(N, n, n)`` of ``∂f/∂x`` over boxes of states (the problems certified
+        are control-affine with a constant input matrix, so it does not depend on ``u``)."""
+        raise NotImplementedError(f"{self.name} has no interval enclosure of its Jacobian")
 
     def symbolic_dynamics(self, X, U):
         """``f`` on CasADi matrices whose columns are points; needed by the direct method."""

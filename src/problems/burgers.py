@@ -158,6 +158,9 @@ class Burgers(OptimalControlProblem):
         e = as_batch(x, self.n_states, "x") - self.x_f
         return np.sqrt(np.sum(self.weights * e * e, axis=1))
 
+    def norm_matrix(self) -> np.ndarray:
+        return np.diag(self.weights)
+
     def sample_initial_conditions(self, rng: np.random.Generator, count: int) -> np.ndarray:
         """``x0(ξ) = Σ_k a_k sin(kπξ)``, ``a_k ~ U(-1, 1)/k``, ``k = 1..n_modes``."""
         k = np.arange(1, self.n_modes + 1)
@@ -173,6 +176,25 @@ class Burgers(OptimalControlProblem):
         k = np.arange(1, self.n_modes + 1)
         a = as_batch(coefficients, self.n_modes, "coefficients")
         return a @ np.sin(np.pi * k[:, None] * self.xi[None, :])
+
+    # ------------------------------------------------------------ enclosures (certification)
+    def dynamics_enclosure(self, x, u):
+        source = (x * -self.beta).exp() * x * self.alpha
+        return (
+            x.square().matmul(-0.5 * self.D.T)
+            + x.matmul(self._linear.T)
+            + source
+            + u.matmul(self.B.T)
+        )
+
+    def jac_x_enclosure(self, x):
+        # ∂/∂x_j of -½ Σ D_ij x_j² is -D_ij x_j; the source's derivative sits on the diagonal
+        source = (x * -self.beta).exp() * (1.0 - x * self.beta) * self.alpha
+        return (
+            x[:, None, :] * -self.D[None]
+            + source[:, :, None] * np.eye(self.n_states)
+            + (self._linear)
+        )
 
     # ------------------------------------------------------------ symbolic (direct method)
     def symbolic_dynamics(self, X, U):

@@ -164,6 +164,10 @@ class Satellite(OptimalControlProblem):
         e = as_batch(x, 7, "x") - self.x_f
         return np.sqrt(np.sum(e[:, 1:] ** 2, axis=1))
 
+    def norm_matrix(self) -> np.ndarray:
+        """:meth:`norm` leaves out ``q0``: the identity without its first entry."""
+        return np.diag([0.0, 1, 1, 1, 1, 1, 1])
+
     def chart_coordinates(self) -> np.ndarray:
         """The coordinates ``(q, ω)`` (columns of the identity): near ``x_f`` the unit sphere
         is the graph ``q0 = √(1 - ‖q‖²)``."""

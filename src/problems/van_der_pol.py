@@ -99,6 +99,19 @@ class VanDerPol(OptimalControlProblem):
     def from_coefficients(self, coefficients: np.ndarray) -> np.ndarray:
         return as_batch(coefficients, 2, "coefficients").copy()
 
+    # ------------------------------------------------------------ enclosures (certification)
+    def dynamics_enclosure(self, x, u):
+        x1, x2 = x[:, 0], x[:, 1]
+        f2 = (1.0 - x1.square()) * x2 * self.mu - x1 + u[:, 0] * self.b
+        return type(x).stack([x2, f2], axis=1)
+
+    def jac_x_enclosure(self, x):
+        x1, x2 = x[:, 0], x[:, 1]
+        zero = x1 * 0.0
+        one = zero + 1.0
+        row2 = [x1 * x2 * (-2.0 * self.mu) - 1.0, (1.0 - x1.square()) * self.mu]
+        return type(x).stack([type(x).stack([zero, one], 1), type(x).stack(row2, 1)], 1)
+
     # ------------------------------------------------------------ symbolic (direct method)
     def symbolic_dynamics(self, X, U):
         """``f`` on CasADi matrices whose columns are points (``X``: 2 × K, ``U``: 1 × K)."""

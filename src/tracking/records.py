@@ -77,6 +77,8 @@ def make_record(result: Mapping[str, Any], run_id: str | None, code: Mapping[str
         "training": training,
         "eigenvalues": result["eigenvalues"],
         "monte_carlo": mc,
+        # a certified region (src/evaluation/certificate.py): its W and level, to be checked
+        **{k: result[k] for k in ("certificate",) if k in result},
     }
     return seal(json.loads(json.dumps(body, default=_jsonable)))  # plain lists and floats
 
