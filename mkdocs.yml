@@ -26,6 +26,7 @@ nav:
       - Results, figures, claims: results.md
       - Section 5 made quantitative: section5.md
       - Robustness margins: robustness.md
+      - Certified regions of attraction: certification.md
   - Running studies:
       - Trials, sweeps and MLflow: trials.md
       - The pipeline (dvc repro): pipeline.md

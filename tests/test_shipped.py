@@ -4,6 +4,7 @@ record's figures of merit recomputed from it, and model files that are the model
 from __future__ import annotations
 
 import hashlib
+import json
 
 import numpy as np
 import pytest
@@ -260,3 +261,27 @@ def test_the_release_data_are_rebuilt_bit_for_bit_on_this_processor(tmp_path):
     spec = DatasetSpec(shipped.problem, "test", ev.test_seed, shipped.spec.solver)
     test_set, _ = fetch(tmp_path, spec, ev.test_ntraj, progress=False)
     assert digest_arrays(test_set.arrays()) == shipped.record["data"]["test"]
+
+
+def test_the_shipped_controllers_are_certified_and_a_rerun_keeps_them(release, capsys):
+    from src.trial.certify import main as certify
+
+    root, _ = release
+    options = ["--root", str(root), "--set", "check_count=20", "roa_grid=5", "resolution=0.003"]
+    certify(["van_der_pol", *options])
+    folder = root / "van_der_pol" / "certificate"
+    (entry,) = [json.loads(p.read_text()) for p in (folder / "trials").glob("*.json")]
+    assert entry["name"] == "u_qrnet-van_der_pol-n3-s0"  # v_nn is not certifiable: not tried
+    assert entry["model"]["sha256"] == load_shipped("van_der_pol", "u_qrnet", 3, 0, root).record[
+        "model"
+    ]["sha256"]
+    assert entry["metrics"]["certificate_check_failures"] == 0
+    assert entry["certificate"]["level"] == entry["metrics"]["certified_level"] > 0
+    assert {p.name for p in folder.iterdir()} >= {"results.csv", "radius.png", "regions.png"}
+    assert (folder / "pictures" / "u_qrnet-van_der_pol-n3-s0.png").stat().st_size > 0
+    capsys.readouterr()
+    certify(["van_der_pol", *options])
+    assert "certified before, kept" in capsys.readouterr().out
+    with pytest.raises(SystemExit) as exit_:
+        certify(["van_der_pol", "--root", str(root), "--set", "check_count=-3"])
+    assert exit_.value.code == 2

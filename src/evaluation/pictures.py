@@ -224,3 +224,78 @@ def certificate_figure(
     ax.set(xlabel=names[0], ylabel=names[1], title=title)
     ax.legend(loc="upper right", fontsize=8)
     return fig
+
+
+def certified_radius_figure(rows: Sequence[dict], mc_radius: float, title: str = "") -> Figure:
+    """The certified radius (the largest ball of the problem's norm in the certified set) of
+    each model against its number of training trajectories, one colour per architecture,
+    beside the Monte Carlo radius."""
+    fig = Figure(figsize=(6.0, 4.2), constrained_layout=True)
+    ax = fig.add_subplot()
+    archs = sorted({row["arch"] for row in rows})
+    for k, arch in enumerate(archs):
+        mine = [row for row in rows if row["arch"] == arch and row["certified_radius"] > 0]
+        jitter = 1.0 + 0.04 * (k - (len(archs) - 1) / 2)
+        ax.scatter(
+            [row["ntraj"] * jitter for row in mine],
+            [row["certified_radius"] for row in mine],
+            s=18,
+            label=arch,
+        )
+    ax.axhline(mc_radius, color="k", ls="--", lw=1, label=f"Monte Carlo radius {mc_radius:g}")
+    ax.set(
+        xscale="log",
+        yscale="log",
+        xlabel="training trajectories",
+        ylabel="certified radius",
+        title=title,
+    )
+    ax.legend(fontsize=8)
+    return fig
+
+
+def certified_regions_figure(
+    entries: Sequence[dict],
+    x_f: np.ndarray,
+    state_names: Sequence[str] | None = None,
+    title: str = "",
+) -> Figure:
+    """Two-state certified sets ``{eᵀPe ≤ c}`` of several models (a colour per
+    architecture) over the empirical region of attraction of the first that has one."""
+    fig = Figure(figsize=(5.6, 5.0), constrained_layout=True)
+    ax = fig.add_subplot()
+    grid = next(
+        (e["certificate"]["roa_grid"] for e in entries if "roa_grid" in e.get("certificate", {})),
+        None,
+    )
+    if grid is not None:
+        x1, x2 = (np.asarray(a) for a in grid["axes"])
+        ax.pcolormesh(
+            x1,
+            x2,
+            np.asarray(grid["converged"], dtype=float),
+            cmap="Greys_r",
+            vmin=-1.5,
+            vmax=1.0,
+            shading="nearest",
+            rasterized=True,
+        )
+    theta = np.linspace(0.0, 2.0 * np.pi, 400)
+    circle = np.stack([np.cos(theta), np.sin(theta)], axis=1)
+    colours: dict[str, str] = {}
+    for entry in entries:
+        cert = entry.get("certificate", {})
+        if not cert.get("applicable") or cert["level"] <= 0:
+            continue
+        arch = entry["name"].rsplit("-", 3)[0]
+        first = arch not in colours
+        colour = colours.setdefault(arch, f"C{len(colours)}")
+        L = np.linalg.cholesky(np.asarray(cert["P"]))
+        boundary = x_f + np.linalg.solve(L.T, (circle * np.sqrt(cert["level"])).T).T
+        label = arch if first else None
+        ax.plot(boundary[:, 0], boundary[:, 1], color=colour, lw=1.0, label=label)
+    names = state_names or ("x1", "x2")
+    ax.set(xlabel=names[0], ylabel=names[1], title=title)
+    if colours:
+        ax.legend(fontsize=8, loc="upper right")
+    return fig

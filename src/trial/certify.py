@@ -32,7 +32,10 @@ from src.data.dataset import MonteCarloSet
 from src.evaluation.base import Bench, EvaluationSets
 from src.evaluation.certificate import CertificateTest
 from src.evaluation.monte_carlo import MonteCarlo
+from src.evaluation.pictures import certified_radius_figure, certified_regions_figure
 from src.files import atomic_write
+from src.problems import problem_from_config
+from src.problems.base import OptimalControlProblem
 from src.provenance import code_version, environment
 from src.settings import SettingsError
 from src.trial.shipped import EXPERIMENTS, Shipped, load_shipped, shipped_monte_carlo
@@ -96,6 +99,31 @@ def write_results(folder: Path) -> Path:
         text = _csv(rows, fields)
         atomic_write(path, lambda f: f.write(text.encode()))
     return path
+
+
+def write_figures(folder: Path, problem: OptimalControlProblem) -> list[Path]:
+    """``radius.png`` (certified radius against training trajectories, beside the Monte Carlo
+    radius) and, for two states, ``regions.png`` (every certified set over the empirical
+    region of attraction)."""
+    entries = [json.loads(p.read_text()) for p in sorted((folder / "trials").glob("*.json"))]
+    if not entries:
+        return []
+    rows = list(csv.DictReader(io.StringIO((folder / "results.csv").read_text())))
+    for row in rows:
+        row["ntraj"], row["certified_radius"] = int(row["ntraj"]), float(row["certified_radius"])
+    mc_radius = float(entries[0]["metrics"]["mc_radius"])
+    figures = {"radius.png": certified_radius_figure(rows, mc_radius, problem.name)}
+    if problem.n_states == 2:
+        figures["regions.png"] = certified_regions_figure(
+            entries, problem.x_f, problem.state_names, problem.name
+        )
+    paths = []
+    for name, figure in figures.items():
+        png = io.BytesIO()
+        figure.savefig(png, format="png", dpi=120)
+        atomic_write(folder / name, lambda f, png=png: f.write(png.getvalue()))
+        paths.append(folder / name)
+    return paths
 
 
 def _csv(rows: list[dict[str, Any]], fields: list[str]) -> str:
@@ -171,6 +199,8 @@ def main(argv: list[str] | None = None) -> None:
             flush=True,
         )
     print(write_results(folder))
+    for path in write_figures(folder, problem_from_config({"name": args.problem})):
+        print(path)
 
 
 if __name__ == "__main__":
