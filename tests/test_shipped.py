@@ -272,9 +272,10 @@ def test_the_shipped_controllers_are_certified_and_a_rerun_keeps_them(release, c
     folder = root / "van_der_pol" / "certificate"
     (entry,) = [json.loads(p.read_text()) for p in (folder / "trials").glob("*.json")]
     assert entry["name"] == "u_qrnet-van_der_pol-n3-s0"  # v_nn is not certifiable: not tried
-    assert entry["model"]["sha256"] == load_shipped("van_der_pol", "u_qrnet", 3, 0, root).record[
-        "model"
-    ]["sha256"]
+    assert (
+        entry["model"]["sha256"]
+        == load_shipped("van_der_pol", "u_qrnet", 3, 0, root).record["model"]["sha256"]
+    )
     assert entry["metrics"]["certificate_check_failures"] == 0
     assert entry["certificate"]["level"] == entry["metrics"]["certified_level"] > 0
     assert {p.name for p in folder.iterdir()} >= {"results.csv", "radius.png", "regions.png"}
