@@ -272,3 +272,25 @@ def test_ball_radius_is_the_largest_ball_inside_the_ellipsoid(rng):
 def test_a_bad_certificate_setting_is_refused_by_name(setting, value):
     with pytest.raises(SettingsError, match=f"eval.certificate.{setting}"):
         CertificateTest(**{setting: value})
+
+
+def test_a_locally_unstable_model_is_certified_nothing():
+    from types import SimpleNamespace
+
+    from src.data.dataset import MonteCarloSet
+    from src.evaluation.base import Bench, EvaluationSets
+    from src.evaluation.monte_carlo import MonteCarlo
+
+    problem = SaturatedScalar(a=1.0, b=1.0, u_max=1.0)
+    model = _lqr_only(problem)
+    eps, slope = 1e-3, -4.0 * float(model.P[0, 0])
+    with torch.no_grad():  # N(x) ≈ slope·x: λ̂ = (2P + slope)x and a - bK becomes 1 + P > 0
+        model.net.layers[0].weight[0, 0] = eps
+        model.net.layers[1].weight[0, 0] = 1.0
+        model.net.layers[2].weight[0, 0] = slope / eps
+    x0 = np.array([[0.5], [-0.5]])
+    mc = MonteCarloSet(x0, np.ones(2), 0.5, 0)
+    bench = Bench(problem, model, EvaluationSets(None, mc), SimulationSettings(t_final=5.0))
+    earlier = {"monte_carlo": MonteCarlo(mc, SimpleNamespace(final_norm=np.ones(2)), None, None)}
+    outcome = CertificateTest(check_count=5).run(bench, earlier)
+    assert outcome.metrics()["certified_level"] == 0.0 and "unstable" in outcome.reason

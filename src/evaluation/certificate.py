@@ -14,7 +14,8 @@ problems of at most ``branch_max_states`` states. Then three cross-checks that c
   ``roa_grid × roa_grid`` grid of simulations over the sampler's box, and the certified share
   of it (``certified_roa_fraction``); grid points inside ``Ω_c`` that fail are counted too.
 
-Other controllers get NaN metrics and the reason in the record.
+Other controllers get NaN metrics and the reason in the record; a certifiable one whose
+linearisation at ``x_f`` is not Hurwitz is certified nothing (level and radius 0).
 """
 
 from __future__ import annotations
@@ -93,6 +94,10 @@ class CertificateTest(ClosedLoopTest):
             return Certification(applicable=False, reason=reason)
         start = time.process_time()
         A, B, K = closed_loop_linearisation(problem, controller, problem.x_f)
+        growth = float(np.linalg.eigvals(A + B @ K).real.max())
+        if not growth < 0:  # x_f is not asymptotically stable: no set around it is certified
+            reason = f"x_f is locally unstable (closed-loop eigenvalue of real part {growth:.3g})"
+            return Certification(applicable=True, reason=reason)
         try:
             # Q = I: of the weights tried on Burgers (I, the norm's, Sobolev-type, LQR's
             # Q + KᵀRK) the identity certified the largest ball but for a Sobolev weight's ×10
@@ -249,6 +254,13 @@ class Certification(Outcome):
 
     def metrics(self) -> dict[str, float]:
         nan = float("nan")
+        if self.applicable and self.certificate is None:  # locally unstable: nothing certified
+            return {
+                **dict.fromkeys(("certified_level", "certified_radius", "certified_fraction"), 0.0),
+                **dict.fromkeys(("certified_roa_fraction", "certificate_gap"), nan),
+                **dict.fromkeys(("certificate_seconds", "certificate_check_failures"), nan),
+                "certificate_mc_failures": nan,
+            }
         if not self.applicable or self.certificate is None:
             names = (
                 "certified_level",
@@ -276,8 +288,8 @@ class Certification(Outcome):
         }
 
     def record(self) -> dict[str, Any]:
-        if not self.applicable or self.certificate is None:
-            return {"certificate": {"applicable": False, "reason": self.reason}}
+        if self.certificate is None:
+            return {"certificate": {"applicable": self.applicable, "reason": self.reason}}
         cert = self.certificate
         out: dict[str, Any] = {
             "applicable": True,
