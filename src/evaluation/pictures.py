@@ -174,6 +174,17 @@ def trajectory_figure(
     )
 
 
+def _outline(ax, x1: np.ndarray, x2: np.ndarray) -> None:
+    """The grid's box (the sampler's), with a note of the shading."""
+    ax.plot(
+        [x1[0], x1[-1], x1[-1], x1[0], x1[0]],
+        [x2[0], x2[0], x2[-1], x2[-1], x2[0]],
+        color="0.4",
+        lw=0.8,
+    )
+    ax.text(x1[0], x2[-1], " grid: light converged, dark not", va="bottom", fontsize=7, color="0.3")
+
+
 def certificate_figure(
     certificate,
     x_f: np.ndarray,
@@ -189,6 +200,7 @@ def certificate_figure(
     ax = fig.add_subplot()
     if region is not None:
         x1, x2 = region.axes
+        _outline(ax, x1, x2)
         ax.pcolormesh(
             x1,
             x2,
@@ -270,6 +282,7 @@ def certified_regions_figure(
     )
     if grid is not None:
         x1, x2 = (np.asarray(a) for a in grid["axes"])
+        _outline(ax, x1, x2)
         ax.pcolormesh(
             x1,
             x2,
