@@ -298,7 +298,7 @@ def certified_regions_figure(
     colours: dict[str, str] = {}
     for entry in entries:
         cert = entry.get("certificate", {})
-        if not cert.get("applicable") or cert["level"] <= 0:
+        if not cert.get("applicable") or cert.get("level", 0.0) <= 0:
             continue
         arch = entry["name"].rsplit("-", 3)[0]
         first = arch not in colours
