@@ -190,11 +190,8 @@ class Burgers(OptimalControlProblem):
     def jac_x_enclosure(self, x):
         # ∂/∂x_j of -½ Σ D_ij x_j² is -D_ij x_j; the source's derivative sits on the diagonal
         source = (x * -self.beta).exp() * (1.0 - x * self.beta) * self.alpha
-        return (
-            x[:, None, :] * -self.D[None]
-            + source[:, :, None] * np.eye(self.n_states)
-            + (self._linear)
-        )
+        coupling = x[:, None, :] * -self.D[None]
+        return coupling + source[:, :, None] * np.eye(self.n_states) + self._linear
 
     # ------------------------------------------------------------ symbolic (direct method)
     def symbolic_dynamics(self, X, U):
