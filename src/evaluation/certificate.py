@@ -40,6 +40,18 @@ from src.settings import check_fields, require
 from src.simulation.closed_loop import ClosedLoop
 from src.simulation.simulate import SimulationSettings, simulate
 
+#: The test's metrics (NaN where it does not apply).
+METRICS = (
+    "certified_level",
+    "certified_radius",
+    "certified_fraction",
+    "certified_roa_fraction",
+    "certificate_gap",
+    "certificate_seconds",
+    "certificate_check_failures",
+    "certificate_mc_failures",
+)
+
 #: Draws of the problem's initial-condition distribution that ``certified_fraction`` counts,
 #: and that set ``level_max`` when it is not given.
 FRACTION_DRAWS = 20_000
@@ -254,25 +266,11 @@ class Certification(Outcome):
 
     def metrics(self) -> dict[str, float]:
         nan = float("nan")
-        if self.applicable and self.certificate is None:  # locally unstable: nothing certified
-            return {
-                **dict.fromkeys(("certified_level", "certified_radius", "certified_fraction"), 0.0),
-                **dict.fromkeys(("certified_roa_fraction", "certificate_gap"), nan),
-                **dict.fromkeys(("certificate_seconds", "certificate_check_failures"), nan),
-                "certificate_mc_failures": nan,
-            }
-        if not self.applicable or self.certificate is None:
-            names = (
-                "certified_level",
-                "certified_radius",
-                "certified_fraction",
-                "certified_roa_fraction",
-                "certificate_gap",
-                "certificate_seconds",
-                "certificate_check_failures",
-                "certificate_mc_failures",
-            )
-            return dict.fromkeys(names, nan)
+        if self.certificate is None:
+            out = dict.fromkeys(METRICS, nan)
+            if self.applicable:  # locally unstable: nothing is certified
+                out.update(certified_level=0.0, certified_radius=0.0, certified_fraction=0.0)
+            return out
         cert = self.certificate
         gap = cert.counterexample_level / cert.level if cert.level > 0 else nan
         roa_fraction, roa_failures = self.roa_fraction()
