@@ -52,6 +52,14 @@ def record_path(directory: str | Path, name: str, key: str) -> Path:
     return Path(directory) / f"{name}-{key}.json"
 
 
+#: What a trial's ``result.json`` holds besides the sections of the tests beyond the
+#: protocol's (``eigenvalues`` and ``monte_carlo``: the protocol's, kept as the record has them).
+_RESULT_KEYS = frozenset(
+    {"name", "key", "params", "environment", "model", "data", "metrics", "training"}
+    | {"eigenvalues", "monte_carlo"}
+)
+
+
 def make_record(result: Mapping[str, Any], run_id: str | None, code: Mapping[str, Any]) -> dict:
     """The record of a trial from its ``result.json`` content (:mod:`src.trial`), its run and
     the code version it ran with (:func:`src.provenance.code_version`); where the result
@@ -77,8 +85,9 @@ def make_record(result: Mapping[str, Any], run_id: str | None, code: Mapping[str
         "training": training,
         "eigenvalues": result["eigenvalues"],
         "monte_carlo": mc,
-        # a certified region (src/evaluation/certificate.py): its W and level, to be checked
-        **{k: result[k] for k in ("certificate",) if k in result},
+        # the sections of the tests beyond the protocol's, as they give them (a new test's
+        # record is kept with no line here: src/evaluation/registry.py)
+        **{k: v for k, v in result.items() if k not in _RESULT_KEYS},
     }
     return seal(json.loads(json.dumps(body, default=_jsonable)))  # plain lists and floats
 
