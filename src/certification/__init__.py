@@ -2,7 +2,7 @@
 
 :mod:`~src.certification.interval` (outward-rounded interval arithmetic),
 :mod:`~src.certification.enclosure` (bounds of ``û``, ``F = f(x, û(x))`` and ``∂F/∂x`` over
-boxes) and :mod:`~src.certification.region` (the inner box and the branch and bound that prove
+boxes) and :mod:`~src.certification.region` (the inner ellipsoid and the branch and bound that prove
 ``Ẇ < 0`` on a sublevel set of ``W = eᵀPe``).
 """
 

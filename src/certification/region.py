@@ -5,19 +5,20 @@
 (Lyapunov, LaSalle). Two arguments prove the decrease, both over the enclosures of
 :mod:`src.certification.enclosure`, so for every point of a set, not for samples:
 
-1. **The inner box** ``B = x_f ± t·s`` (``s_i = √(P⁻¹)_ii``, so ``Ω_{t²} ⊂ B``): ``F(x_f) = 0``
-   and, by the mean value theorem (Clarke's, for the clip), ``F(x) = J e`` with ``J`` in the
-   hull ``[J]`` of ``∂F/∂x`` over ``B``; hence ``Ẇ = eᵀ(PJ + JᵀP)e < 0`` for ``e ≠ 0`` if every
-   symmetric matrix of the hull of ``PJ + JᵀP`` is negative definite — checked as
-   ``λ_max(mid) + ‖rad‖₂ < 0`` (Weyl's inequality, with the eigensolver's backward error
-   added). The largest such ``t`` is found over a geometric grid. This is the whole
+1. **The inner ellipsoid** ``E = {eᵀPe ≤ c}`` (:func:`inner_level`): ``F(x_f) = 0`` and, by
+   the mean value theorem (Clarke's, for the clip), ``F(x) = J e`` with ``J`` in the affine
+   form of ``∂F/∂x`` over ``E`` (:func:`ellipsoid_forms`); hence ``Ẇ = eᵀ(PJ + JᵀP)e < 0``
+   for ``e ≠ 0`` if every matrix of the form of ``PJ + JᵀP`` is negative definite
+   (:func:`form_negative_definite`, Weyl's inequality with the eigensolver's backward error
+   added). The largest such ``c`` is found over a geometric grid. This is the whole
    certificate in high dimension (Burgers, 64 states).
-2. **Branch and bound** (low dimension): the bounding box of ``Ω_{c_max}`` is split, boxes in
-   the order of their least ``W``, until on each box ``Ẇ``'s upper bound is negative
-   (:func:`lyapunov_derivative_bound`), the box lies in ``B``, or ``W`` exceeds the level
-   already lost. A box that stays unproven at the finest ``resolution`` lowers the level to
-   its least ``W``: the largest ``c`` is found in one pass, which bisection over ``c`` would
-   find with many. Every point with ``W < c`` lies in a proven box or in ``B``.
+2. **Branch and bound** (low dimension, :func:`certify_region`): the bounding box of
+   ``{eᵀPe ≤ c_max}`` is split, boxes in the order of their least ``W``, until on each box
+   ``Ẇ``'s upper bound is negative (:func:`lyapunov_derivative_bound`), the box lies in
+   ``E``, or ``W`` exceeds the level already lost. A box that stays unproven at the finest
+   ``resolution`` lowers the level to its least ``W``: the largest ``c`` is found in one pass,
+   which bisection over ``c`` would find with many. Every point with ``W < c`` lies in a
+   proven box or in ``E``.
 
 A point whose enclosure of ``Ẇ`` is non-negative is a proven counterexample: its ``W`` bounds
 the certifiable level from above (``Certificate.counterexample_level``), so the gap between the
@@ -46,7 +47,7 @@ class Certificate:
     """``Ω_c = {W ≤ level}`` is a proven region of attraction of ``x_f`` (``level = 0``:
     nothing is proven); ``W`` is :attr:`lyapunov`, its inner ellipsoid's matrix ``P``.
 
-    ``inner_level``: the level the inner box proves alone; ``counterexample_level``: ``W`` at
+    ``inner_level``: the level the inner ellipsoid proves alone; ``counterexample_level``: ``W`` at
     the best proven counterexample found (``inf``: none); ``boxes``: boxes bounded;
     ``complete``: the branch and bound ran out of boxes (not out of its budget)."""
 
@@ -111,27 +112,6 @@ def quadratic_bounds(P: np.ndarray, x_f: np.ndarray, box: Interval) -> Interval:
     smallest = max(eig[0] - 32 * P.shape[0] * _EPS * eig[-1], 0.0)
     floor = smallest * np.sum(gap * gap, axis=1) * (1.0 - 1e-12)
     return Interval(np.maximum(W.lo, np.minimum(floor, W.hi)), W.hi)
-
-
-def hull_negative_definite(P: np.ndarray, jacobian: Interval) -> np.ndarray:
-    """Whether every ``PJ + JᵀP`` with ``J`` in each hull ``(N, n, n)`` is negative definite."""
-    PJ = jacobian.rmatmul(P)
-    S = PJ + PJ.swapaxes(1, 2)
-    c, r = S.midrad()
-    asym = np.abs(c - np.swapaxes(c, 1, 2))
-    c = 0.5 * (c + np.swapaxes(c, 1, 2))
-    r = up(np.maximum(r, np.swapaxes(r, 1, 2)) + asym)
-    n = P.shape[0]
-    frobenius = np.sqrt(np.sum(c * c, axis=(1, 2)))
-    solver_error = 32 * n * _EPS * frobenius
-    spread = np.minimum(r.sum(axis=2).max(axis=1), np.sqrt(np.sum(r * r, axis=(1, 2))))
-    spread = spread * (1.0 + 2 * gamma(n * n))
-    finite = np.isfinite(frobenius) & np.isfinite(spread)
-    out = np.zeros(len(c), dtype=bool)
-    if finite.any():
-        largest = np.linalg.eigvalsh(c[finite])[:, -1]
-        out[finite] = largest + solver_error[finite] + spread[finite] < 0
-    return out
 
 
 def lyapunov_derivative(P: np.ndarray, x_f: np.ndarray, box, field):

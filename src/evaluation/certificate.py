@@ -3,7 +3,7 @@
 For a controller whose construction makes ``x_f`` an equilibrium (λ-/u-QRnet and their jac
 variants, :func:`~src.certification.certifiable`), the largest sublevel set
 ``Ω_c = {eᵀPe ≤ c}`` proven to be a region of attraction (:func:`~src.certification.
-certify_region`): by the inner box alone in high dimension, by branch and bound beyond it on
+certify_region`): by the inner ellipsoid alone in high dimension, by branch and bound beyond it on
 problems of at most ``branch_max_states`` states. Then three cross-checks that can fail:
 
 - ``check_count`` initial conditions drawn uniformly inside ``Ω_c`` are simulated: all must
