@@ -129,16 +129,20 @@ def watch_launcher() -> None:
             _start_watch(unwind=True)
 
 
-def watch_parent() -> None:
+def watch_parent(parent: int | None = None) -> None:
     """In a pool worker that holds nothing of its own (a BVP solver's), exit at once when the
     process that started it is gone, instead of solving on for nobody. One watch per
-    process."""
-    _start_watch(unwind=False)
+    process. ``parent``: the pid of the process that started the pool, given by it, so that a
+    worker whose parent died before its watch began (it is then another's child) exits at
+    once instead of watching its new parent."""
+    if parent is not None and os.getppid() != parent:
+        os._exit(EXIT_TERMINATED)
+    _start_watch(unwind=False, parent=parent)
 
 
-def _start_watch(unwind: bool) -> None:
+def _start_watch(unwind: bool, parent: int | None = None) -> None:
     if _watching.acquire(blocking=False):
-        parent = os.getppid()
+        parent = os.getppid() if parent is None else parent
         threading.Thread(target=_watch, args=(parent, unwind), daemon=True).start()
 
 

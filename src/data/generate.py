@@ -109,7 +109,8 @@ def solve_many(
         return
     from joblib import Parallel, delayed, parallel_config
 
-    # each worker, as it starts, watches its parent: a killed trial's solvers do not solve on
-    with parallel_config(backend="loky", initializer=watch_parent):
+    # each worker, as it starts, watches its parent (named here: it may be gone by then): a
+    # killed trial's solvers do not solve on
+    with parallel_config(backend="loky", initializer=watch_parent, initargs=(os.getpid(),)):
         parallel = Parallel(n_jobs=n_jobs, return_as="generator_unordered")
         yield from parallel(delayed(_solve_in_worker)(spec, lqr, i) for i in indices)
