@@ -174,8 +174,10 @@ def trajectory_figure(
     )
 
 
-def _outline(ax, x1: np.ndarray, x2: np.ndarray) -> None:
-    """The grid's box (the sampler's), with a note of the shading."""
+def _region(ax, x1, x2, converged) -> None:
+    """The empirical region of attraction on its grid (light: converged, dark: not), the
+    grid's box (the sampler's) outlined and the shading named."""
+    x1, x2 = np.asarray(x1), np.asarray(x2)
     ax.plot(
         [x1[0], x1[-1], x1[-1], x1[0], x1[0]],
         [x2[0], x2[0], x2[-1], x2[-1], x2[0]],
@@ -183,6 +185,23 @@ def _outline(ax, x1: np.ndarray, x2: np.ndarray) -> None:
         lw=0.8,
     )
     ax.text(x1[0], x2[-1], " grid: light converged, dark not", va="bottom", fontsize=7, color="0.3")
+    ax.pcolormesh(
+        x1,
+        x2,
+        np.asarray(converged, dtype=float),
+        cmap="Greys_r",
+        vmin=-1.5,
+        vmax=1.0,
+        shading="nearest",
+        rasterized=True,
+    )
+
+
+def _ellipse(P: np.ndarray, level: float, x_f: np.ndarray, points: int = 400) -> np.ndarray:
+    """The boundary ``{eᵀPe = level}`` of a two-state ellipse, ``(points, 2)``."""
+    theta = np.linspace(0.0, 2.0 * np.pi, points)
+    circle = np.stack([np.cos(theta), np.sin(theta)], axis=1) * np.sqrt(level)
+    return x_f + np.linalg.solve(np.linalg.cholesky(P).T, circle.T).T
 
 
 def certificate_figure(
@@ -199,22 +218,8 @@ def certificate_figure(
     fig = Figure(figsize=(5.2, 4.6), constrained_layout=True)
     ax = fig.add_subplot()
     if region is not None:
-        x1, x2 = region.axes
-        _outline(ax, x1, x2)
-        ax.pcolormesh(
-            x1,
-            x2,
-            region.converged.astype(float),
-            cmap="Greys_r",
-            vmin=-1.5,
-            vmax=1.0,
-            shading="nearest",
-            rasterized=True,
-        )
-    theta = np.linspace(0.0, 2.0 * np.pi, 400)
-    L = np.linalg.cholesky(certificate.P)
-    circle = np.stack([np.cos(theta), np.sin(theta)], axis=1) * np.sqrt(certificate.level)
-    boundary = x_f + np.linalg.solve(L.T, circle.T).T
+        _region(ax, *region.axes, region.converged)
+    boundary = _ellipse(certificate.P, certificate.level, x_f)
     if len(checked):
         ax.plot(
             checked[:, 0],
@@ -281,20 +286,7 @@ def certified_regions_figure(
         None,
     )
     if grid is not None:
-        x1, x2 = (np.asarray(a) for a in grid["axes"])
-        _outline(ax, x1, x2)
-        ax.pcolormesh(
-            x1,
-            x2,
-            np.asarray(grid["converged"], dtype=float),
-            cmap="Greys_r",
-            vmin=-1.5,
-            vmax=1.0,
-            shading="nearest",
-            rasterized=True,
-        )
-    theta = np.linspace(0.0, 2.0 * np.pi, 400)
-    circle = np.stack([np.cos(theta), np.sin(theta)], axis=1)
+        _region(ax, *grid["axes"], grid["converged"])
     colours: dict[str, str] = {}
     for entry in entries:
         cert = entry.get("certificate", {})
@@ -303,8 +295,7 @@ def certified_regions_figure(
         arch = entry["name"].rsplit("-", 3)[0]
         first = arch not in colours
         colour = colours.setdefault(arch, f"C{len(colours)}")
-        L = np.linalg.cholesky(np.asarray(cert["P"]))
-        boundary = x_f + np.linalg.solve(L.T, (circle * np.sqrt(cert["level"])).T).T
+        boundary = _ellipse(np.asarray(cert["P"]), cert["level"], x_f)
         label = arch if first else None
         ax.plot(boundary[:, 0], boundary[:, 1], color=colour, lw=1.0, label=label)
     names = state_names or ("x1", "x2")
