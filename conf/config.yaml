@@ -7,6 +7,7 @@ defaults:
   # a problem's own solver values: conf/solver_defaults/<method>/<problem>.yaml (if any)
   - optional solver_defaults@solver: ${solver}/${problem}
   - train: lbfgs
+  - sampling: null     # the fixed draw of §2; sampling=failures for adaptive data (conf/sampling/)
   - eval: paper
   - tracking: local
   - paths: default

@@ -36,6 +36,7 @@ class RunConfig:
     n_jobs: int
     progress: bool
     require_clean_tree: bool
+    sampling: dict[str, Any] | None = None
 
     def __post_init__(self) -> None:
         check_fields(self)

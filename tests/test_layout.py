@@ -21,14 +21,15 @@ LAYERS = (
     ("simulation",),
     ("certification",),
     ("evaluation",),
+    ("sampling",),
     ("tracking",),
     ("trial",),
     ("analysis",),
     ("cli",),
 )
 LEVEL = {unit: level for level, units in enumerate(LAYERS) for unit in units}
-#: Names that every package may have.
-SHARED_NAMES = {"__init__.py", "__main__.py", "base.py"}
+#: Names that every package may have (a registry names its package's kinds by name).
+SHARED_NAMES = {"__init__.py", "__main__.py", "base.py", "registry.py"}
 
 
 def _modules() -> dict[str, Path]:

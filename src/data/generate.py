@@ -114,3 +114,44 @@ def solve_many(
     with parallel_config(backend="loky", initializer=watch_parent, initargs=(os.getpid(),)):
         parallel = Parallel(n_jobs=n_jobs, return_as="generator_unordered")
         yield from parallel(delayed(_solve_in_worker)(spec, lqr, i) for i in indices)
+
+
+def solve_from(
+    problem: OptimalControlProblem,
+    lqr: LQR,
+    settings: SolverSettings,
+    x0: np.ndarray,
+    n_jobs: int = 1,
+) -> list[tuple[Trajectory | None, float, str]]:
+    """Solve the BVP from every row of ``x0`` (initial conditions chosen by the caller, not
+    drawn): per row, in order, the trajectory (``None`` where the solve failed), the seconds
+    it took and the failure's message (``""``)."""
+    rows = [np.asarray(row, dtype=np.float64) for row in np.atleast_2d(x0)]
+    if n_jobs == 1 or len(rows) <= 1:
+        return [_solve_row(problem, lqr, settings, row) for row in rows]
+    from joblib import Parallel, delayed, parallel_config
+
+    with parallel_config(backend="loky", initializer=watch_parent, initargs=(os.getpid(),)):
+        parallel = Parallel(n_jobs=n_jobs)
+        return parallel(delayed(_solve_row_in_worker)(problem, lqr, settings, r) for r in rows)
+
+
+def _solve_row(
+    problem: OptimalControlProblem, lqr: LQR, settings: SolverSettings, x0: np.ndarray
+) -> tuple[Trajectory | None, float, str]:
+    start = time.perf_counter()
+    try:
+        trajectory = _solver(problem, lqr, settings).solve(x0)
+    except BVPFailure as exc:
+        return None, time.perf_counter() - start, str(exc)
+    return trajectory, time.perf_counter() - start, ""
+
+
+def _solve_row_in_worker(
+    problem: OptimalControlProblem, lqr: LQR, settings: SolverSettings, x0: np.ndarray
+) -> tuple[Trajectory | None, float, str]:
+    """:func:`_solve_row` in a worker process, set up as :func:`_solve_in_worker` is."""
+    os.environ["OMP_NUM_THREADS"] = "1"
+    reuse_freed_memory()
+    with limited_threads(1):
+        return _solve_row(problem, lqr, settings, x0)

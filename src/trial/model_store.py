@@ -18,6 +18,7 @@ from src.files import file_sha256
 from src.models import Controller, Scaling, make_controller
 from src.models.io import MODEL_SUFFIX, load_controller_with_extra, save_controller
 from src.problems.base import OptimalControlProblem
+from src.sampling import adaptive_training
 from src.training import train
 from src.trial.spec import TrialSpec
 
@@ -97,3 +98,32 @@ def trained_model(
     history = {"loss_history": np.asarray(result["loss_history"], dtype=np.float64)}
     save_controller(model, path, {"training": saved, "spec": spec.model_identity()}, history)
     return model, result, path, False
+
+
+def adaptive_trained_model(
+    spec: TrialSpec,
+    problem: OptimalControlProblem,
+    lqr: LQR,
+    cache_dir: str | Path,
+    models_dir: str | Path,
+    n_jobs: int = 1,
+    progress: bool = False,
+) -> tuple[Dataset, Controller, dict[str, Any], Path, bool]:
+    """The adaptive trial's training set, controller, training record (summed over the
+    rounds, each round's log under ``rounds_log``), model file and whether every round was
+    reused: the sampler's rounds (:func:`src.sampling.adaptive_training`, cached under
+    ``cache_dir``), the final model kept in ``models_dir`` as any trial's is."""
+    result = adaptive_training(
+        spec.sampling, problem, lqr, spec.arch, spec.seed, spec.ntraj, spec.train,
+        spec.solver, cache_dir, spec.consulted_models(), n_jobs, progress,
+    )  # fmt: skip
+    training = {**result.training(), "rounds_log": result.rounds}
+    path = model_path(spec, models_dir)
+    if not path.exists() or not result.reused:
+        kept = ("loss_history", "rounds_log", "bvp_seconds", "probe_cpu_seconds")
+        saved = {k: v for k, v in training.items() if k not in NOT_IN_MODEL_FILE + kept}
+        history = {"loss_history": np.asarray(result.loss_history, dtype=np.float64)}
+        save_controller(
+            result.controller, path, {"training": saved, "spec": spec.model_identity()}, history
+        )
+    return result.dataset, result.controller, training, path, result.reused

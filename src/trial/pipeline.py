@@ -33,7 +33,12 @@ from src.tracking import TrackedRun, Tracker, run_metrics
 from src.tracking.controller_model import log_controller
 from src.tracking.records import find_record, make_record, write_record
 from src.tracking.tags import KIND_TAG, PROCESS_TAG
-from src.trial.model_store import model_path, trained_model, verify_kept_model
+from src.trial.model_store import (
+    adaptive_trained_model,
+    model_path,
+    trained_model,
+    verify_kept_model,
+)
 from src.trial.spec import TrialSpec
 
 log = logging.getLogger(__name__)
@@ -214,19 +219,29 @@ def _execute(spec: TrialSpec, run: TrackedRun, runtime: TrialRuntime) -> dict[st
             ev.mc_count,
         ),
     }
+    if spec.sampling is not None:  # made by the sampler's rounds, below
+        del requests["training"]
     start = time.perf_counter()
     sets = {
         context: _fetch(runtime.cache_dir.resolve(), data, ntraj, runtime.n_jobs, runtime.progress)
         for context, (data, ntraj) in requests.items()
     }
     seconds_data = time.perf_counter() - start
+    if spec.sampling is None:
+        train_set = sets["training"][0]
+        model, training, model_path, reused = trained_model(
+            spec, problem, lqr, train_set, runtime.models_dir, runtime.progress
+        )
+    else:
+        train_set, model, training, model_path, reused = adaptive_trained_model(
+            spec, problem, lqr, runtime.cache_dir.resolve(), runtime.models_dir,
+            runtime.n_jobs, runtime.progress,
+        )  # fmt: skip
+        sets["training"] = (train_set, model_path)
     for context, (dataset, path) in sets.items():
         _log_dataset(run, context, dataset, path)
-    train_set, test_set = sets["training"][0], sets["test"][0]
+    test_set = sets["test"][0]
     mc_set = MonteCarloSet.from_dataset(sets["monte_carlo"][0])
-    model, training, model_path, reused = trained_model(
-        spec, problem, lqr, train_set, runtime.models_dir, runtime.progress
-    )
     run.log_tags({"model_reused": reused})
     eval_sets = EvaluationSets(test_set, mc_set)
     tests = ev.closed_loop_tests()
@@ -292,6 +307,8 @@ def _log_pictures_and_controller(
     params = {"arch": spec.arch["name"], "problem": spec.problem["name"]}
     params |= {"ntraj": str(spec.ntraj), "seed": str(spec.seed), "model_key": spec.model_key()}
     registered = f"{spec.problem['name']}-{spec.arch['name']}-n{spec.ntraj}-s{spec.seed}"
+    if spec.sampling is not None:
+        registered += f"-{spec.sampling.name}"
     log_controller(run, model, report.bench.sets.test.x[:3], params, registered)
     return pictures, time.perf_counter() - start - pictures
 

@@ -18,6 +18,7 @@ from src.data.solver import SolverSettings, solver_settings_from_dict
 from src.evaluation.suite import EvaluationSpec
 from src.keys import digest
 from src.problems import problem_identity
+from src.sampling import Sampler, sampler_from_config
 from src.settings import SettingsError, settings_from_dict
 from src.training import TrainSettings
 
@@ -30,7 +31,9 @@ TRIAL_VERSION = 2
 @dataclass(frozen=True)
 class TrialSpec:
     """What one trial trains and tests. ``problem`` and ``arch`` are ``{"name": …, **params}``
-    (the Hydra ``problem`` and ``arch`` groups)."""
+    (the Hydra ``problem`` and ``arch`` groups); ``sampling``: how the training set's
+    ``ntraj`` trajectories are chosen, ``None`` for the protocol's fixed draw (§2), else a
+    sampler's rounds (:mod:`src.sampling`)."""
 
     problem: dict[str, Any]
     arch: dict[str, Any]
@@ -39,6 +42,7 @@ class TrialSpec:
     train: TrainSettings = field(default_factory=TrainSettings)
     solver: SolverSettings = field(default_factory=IndirectSettings)
     evaluation: EvaluationSpec = field(default_factory=EvaluationSpec)
+    sampling: Sampler | None = None
 
     def __post_init__(self) -> None:
         for group in ("problem", "arch"):
@@ -53,20 +57,27 @@ class TrialSpec:
             raise SettingsError(f"ntraj: must be a positive integer, got {self.ntraj}")
         if not 0 <= self.seed < 2**64:  # what torch's generator takes
             raise SettingsError(f"seed: must lie in [0, 2**64), got {self.seed}")
+        if self.sampling is not None:
+            if not isinstance(self.sampling, Sampler):
+                raise SettingsError(f"sampling: must be a sampler, got {self.sampling!r}")
+            self.sampling.sizes(self.ntraj)  # a budget off the sampler's schedule is refused
 
     @property
     def name(self) -> str:
-        """``<arch>-<problem>-n<ntraj>-s<seed>``: the run name."""
-        return f"{self.arch['name']}-{self.problem['name']}-n{self.ntraj}-s{self.seed}"
+        """``<arch>-<problem>-n<ntraj>-s<seed>``, with ``-<sampler>`` for adaptive data:
+        the run name."""
+        name = f"{self.arch['name']}-{self.problem['name']}-n{self.ntraj}-s{self.seed}"
+        return name if self.sampling is None else f"{name}-{self.sampling.name}"
 
     def model_identity(self) -> dict[str, Any]:
         """Everything the trained model depends on. The training device is part of it (a
-        CUDA model is not the same bits as a CPU one) except where it is the CPU, so that
-        the keys made before the setting existed hold."""
+        CUDA model is not the same bits as a CPU one) except where it is the CPU, and the
+        sampler where there is one, so that the keys made before these settings existed
+        hold."""
         train = dataclasses.asdict(self.train)
         if train["device"] == "cpu":
             del train["device"]
-        return {
+        identity = {
             "version": TRIAL_VERSION,
             "problem": problem_identity(self.problem),
             "arch": self.arch,
@@ -75,6 +86,9 @@ class TrialSpec:
             "train": train,
             "solver": self.solver.to_dict(),
         }
+        if self.sampling is not None:
+            identity["sampling"] = self.sampling.identity()
+        return identity
 
     def evaluation_identity(self) -> dict[str, Any]:
         """The evaluation's settings (:meth:`~src.evaluation.suite.EvaluationSpec.identity`:
@@ -97,11 +111,19 @@ class TrialSpec:
         so the key, names the evaluation ``evaluation``: renaming it would change every key."""
         return {**self.model_identity(), "eval": self.evaluation_identity()}
 
+    def consulted_models(self) -> dict[str, Any]:
+        """What an adaptive set's rounds depend on of the models they train and consult:
+        the model identity less the budget, the seed, the sampler and the solver (the set's
+        key names those itself)."""
+        identity = self.model_identity()
+        return {k: identity[k] for k in ("version", "arch", "train")}
+
 
 def spec_from_params(params: dict[str, Any]) -> TrialSpec:
     """The trial of plain settings named as the config's groups (``problem``, ``arch``,
-    ``train``, ``solver``, ``eval``, ``ntraj``, ``seed``: a composed config, or a record's
-    ``params``), every setting checked by type and value."""
+    ``train``, ``solver``, ``eval``, ``ntraj``, ``seed`` and, for adaptive data,
+    ``sampling``: a composed config, or a record's ``params``), every setting checked by type
+    and value."""
     return TrialSpec(
         problem=params["problem"],
         arch=params["arch"],
@@ -110,4 +132,5 @@ def spec_from_params(params: dict[str, Any]) -> TrialSpec:
         train=settings_from_dict(TrainSettings, params["train"]),
         solver=solver_settings_from_dict(params["solver"]),
         evaluation=EvaluationSpec.from_config(params["eval"]),
+        sampling=sampler_from_config(params.get("sampling")),
     )
