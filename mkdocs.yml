@@ -27,6 +27,7 @@ nav:
       - Section 5 made quantitative: section5.md
       - Robustness margins: robustness.md
       - Certified regions of attraction: certification.md
+      - Adaptive sampling: sampling.md
   - Running studies:
       - Trials, sweeps and MLflow: trials.md
       - The pipeline (dvc repro): pipeline.md

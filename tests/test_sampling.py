@@ -212,3 +212,32 @@ def test_a_sweep_over_samplers_records_their_rounds_and_a_rerun_skips_them(tmp_p
     assert records["uniform"]["data"]["training"] != records["failures"]["data"]["training"]
     again = subprocess.run(command, cwd=tmp_path, env=env, capture_output=True, text=True)
     assert again.returncode == 0 and "0 finished, 2 skipped" in again.stdout + again.stderr
+
+
+def test_the_strategies_table_counts_costs_and_bounds_the_stable_fraction_exactly():
+    import pandas as pd
+
+    from src.analysis.adaptive import stable_interval, strategies_table, trial_costs
+
+    # Clopper-Pearson: 0 of 10 → [0, 1 - 0.025^(1/10)], 10 of 10 its mirror
+    low, high = stable_interval(0, 10)
+    assert low == 0 and high == pytest.approx(1 - 0.025 ** (1 / 10), rel=1e-9)
+    assert stable_interval(10, 10) == pytest.approx((0.025 ** (1 / 10), 1.0), rel=1e-9)
+    rows = [  # arch, ntraj, seed, sampling, stable, error, train cpu, bvp s, probe cpu, failures
+        ("u_nn", 16, 0, "fixed", 0.0, 0.2, 10.0, None, None, None),
+        ("u_nn", 16, 1, "fixed", 1.0, 0.1, 12.0, None, None, None),
+        ("u_nn", 16, 0, "uniform", 0.0, 0.3, 20.0, 40.0, 0.0, 0.0),
+        ("u_nn", 16, 1, "uniform", 1.0, 0.1, 22.0, 44.0, 0.0, 0.0),
+        ("u_nn", 16, 0, "failures", 1.0, 0.2, 30.0, 50.0, 5.0, 2.0),
+    ]
+    columns = ["arch", "ntraj", "seed", "sampling", "mc_stable", "u_relative_mean_l2",
+               "train_cpu_seconds", "train_bvp_seconds", "train_probe_cpu_seconds",
+               "train_bvp_failures"]  # fmt: skip
+    table = pd.DataFrame(rows, columns=columns).assign(mean_percent_extra_cost=1.0)
+    costs = trial_costs(table, table[table["sampling"] == "uniform"])
+    assert costs["cpu_seconds"].tolist() == [50.0, 56.0, 60.0, 66.0, 85.0]
+    assert costs["bvp_solves"].tolist() == [16, 16, 16, 16, 18]
+    summary = strategies_table(costs).set_index("sampling")
+    assert summary.loc["fixed", "mc_stable"] == 1 and summary.loc["fixed", "trials"] == 2
+    assert summary.loc["failures", "median_bvp_solves"] == 18
+    assert summary.loc["uniform", "median_cpu_seconds"] == 63.0

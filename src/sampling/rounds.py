@@ -54,19 +54,22 @@ FINGERPRINT = ("iterations", "evaluations", "initial_loss", "final_loss", "stop_
 
 @dataclass
 class AdaptiveResult:
-    """The final set (all rounds' trajectories), the final model, each round's log and the
-    training summed over the rounds (:meth:`training`)."""
+    """The final set (all rounds' trajectories), the final model, each round's log, the
+    training summed over the rounds (:meth:`training`), whether every round was read back,
+    and the solve time of round 0's trajectories (the fixed set's, as its cache recorded)."""
 
     dataset: Dataset
     controller: Controller
     rounds: list[dict[str, Any]]
     loss_history: list[float]
     reused: bool
+    initial_bvp_seconds: float
 
     def training(self) -> dict[str, Any]:
         """The rounds' training as one: times, iterations and evaluations summed, the first
-        round's initial loss, the last one's final loss and stop; and the rounds' BVP and probe
-        costs (what adaptive data cost beyond the fixed set's first ``initial``)."""
+        round's initial loss, the last one's final loss and stop; the BVPs' seconds (round 0's
+        and every round's, the failed solves included) and failures, and the probes' CPU
+        seconds: what the whole adaptive run cost."""
         first, last = self.rounds[0]["training"], self.rounds[-1]["training"]
         total = {
             k: sum(r["training"][k] for r in self.rounds)
@@ -81,7 +84,8 @@ class AdaptiveResult:
             "converged": last["converged"],
             "n_points": self.dataset.n_points,
             "rounds": len(self.rounds),
-            "bvp_seconds": float(sum(p.get("bvp_seconds", 0.0) for p in probe)),
+            "bvp_seconds": self.initial_bvp_seconds
+            + float(sum(p.get("bvp_seconds", 0.0) for p in probe)),
             "bvp_failures": int(sum(p.get("bvp_failures", 0) for p in probe)),
             "probe_cpu_seconds": float(sum(p.get("probe_cpu_seconds", 0.0) for p in probe)),
             "loss_history": self.loss_history,
@@ -232,4 +236,5 @@ def adaptive_training(
             )  # fmt: skip
     dataset = assemble(problem, solved)
     dataset.metadata.update({"key": store.key, "ntraj": ntraj})
-    return AdaptiveResult(dataset, controller, rounds, history, reused)
+    initial_seconds = float(sum(s.seconds for s in solved[: sampler.initial]))
+    return AdaptiveResult(dataset, controller, rounds, history, reused, initial_seconds)

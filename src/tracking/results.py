@@ -24,6 +24,7 @@ PARAM_COLUMNS = {
     "seed": ("seed", int),
     "train.dtype": ("dtype", str),
     "train.max_iter": ("max_iter", int),
+    "sampling.name": ("sampling", str),
 }
 _ORDER = ["problem", "arch", "ntraj", "seed"]
 #: Metrics logged as a series (one value per L-BFGS iteration): not columns of the table.
