@@ -89,6 +89,17 @@ def exclusive_lock(path: Path, waiting: str) -> Iterator[None]:
             fcntl.flock(lock, fcntl.LOCK_UN)
 
 
+def json_default(value: Any) -> Any:
+    """``json.dumps``'s ``default`` for the platform's values: numpy arrays and scalars as
+    lists and numbers, paths as strings (non-finite numbers are left to the caller:
+    :func:`strict_json` makes them ``null``)."""
+    if hasattr(value, "tolist"):
+        return value.tolist()
+    if isinstance(value, Path):
+        return str(value)
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+
+
 def strict_json(data: Any, indent: int | None = 2) -> str:
     """``data`` as JSON that every reader takes: a non-finite number (a test that does not
     apply, an unstable model's cost) is ``null``, arrays are lists, paths are strings."""

@@ -149,11 +149,44 @@ def _kill_at_random_points(cwd: Path, seed: int, seconds: float, rng, stages) ->
     return kills
 
 
+#: The stages every run of the test kills at least once.
+STAGES = ("start-up and data", "training", "evaluation and logging")
+
+
+def _kill_in_each_stage(cwd: Path, seed: int, stages) -> int:
+    """Start the trial of ``seed`` once per stage of :data:`STAGES` and SIGKILL it as soon as
+    what is on disk shows it there (polled every 20 ms; in the first, once its solver workers
+    have written a trajectory), so that every stage is hit however loaded the machine is;
+    the number of kills."""
+    solved = cwd / "cache" / "van_der_pol" / "train"
+
+    def there(stage: str) -> bool:
+        if stage == STAGES[0]:
+            return any(solved.glob(f"seed{seed}-*/trajectories/*.npz"))
+        return _stage(cwd, seed) == stage
+
+    kills = 0
+    for stage in STAGES:
+        trial = subprocess.Popen(
+            _command(seed), cwd=cwd, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+        )
+        deadline = time.monotonic() + 300
+        while trial.poll() is None and not there(stage) and time.monotonic() < deadline:
+            time.sleep(0.02)
+        if trial.poll() is None:
+            trial.send_signal(signal.SIGKILL)
+            trial.wait()
+            stages[_stage(cwd, seed)] += 1
+            kills += 1
+    return kills
+
+
 @pytest.mark.slow
 def test_trials_killed_at_random_points_end_as_an_uninterrupted_run(tmp_path):
-    """At least 20 kills, spread over the stages; then each trial's store holds one finished
-    run and no running one, its record the uninterrupted run's figures, data digests and
-    model bits; no process left, no lock held, no file that does not read back."""
+    """At least 20 kills at random points, and one trial killed once in each stage; then
+    each trial's store holds one finished run and no running one, its record the
+    uninterrupted run's figures, data digests and model bits; no process left, no lock held,
+    no file that does not read back."""
     reference, faults = tmp_path / "reference", tmp_path / "faults"
     reference.mkdir()
     faults.mkdir()
@@ -170,9 +203,14 @@ def test_trials_killed_at_random_points_end_as_an_uninterrupted_run(tmp_path):
         done = _run(faults, seed)  # the rerun after the last kill
         assert done.returncode == 0, done.stderr[-3000:]
         seeds.append(seed)
+    staged = max(seeds) + 1
+    assert _run(reference, staged).returncode == 0
+    kills += _kill_in_each_stage(faults, staged, stages)
+    assert _run(faults, staged).returncode == 0
+    seeds.append(staged)
     print(f"{kills} kills over {len(seeds)} trials: {dict(stages)}")
     assert kills >= 20
-    assert {"start-up and data", "training", "evaluation and logging"} <= set(stages)
+    assert set(STAGES) <= set(stages)
     deadline = time.monotonic() + 10  # a killed trial's solver workers end within a second
     while _processes_in(faults) and time.monotonic() < deadline:
         time.sleep(0.2)

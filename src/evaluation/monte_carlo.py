@@ -20,8 +20,9 @@ from src.data.dataset import MonteCarloSet
 from src.evaluation.base import Bench, ClosedLoopTest, Outcome
 from src.evaluation.pictures import final_norm_figure, trajectory_figure
 from src.simulation.closed_loop import ClosedLoop
+from src.simulation.events import Status
 from src.simulation.simulate import simulate
-from src.simulation.solution import Simulation
+from src.simulation.solution import Simulation, SimulationStats
 
 #: The worst-case final norm below which a controller counts as stable (protocol §4.3).
 STABILITY_THRESHOLD = 1e-3
@@ -95,6 +96,32 @@ class MonteCarlo(Outcome):
     simulation: Simulation
     stability: MonteCarloStability
     optimality: MonteCarloOptimality
+
+    @classmethod
+    def from_record(cls, monte_carlo: MonteCarloSet, record: Mapping[str, Any]) -> MonteCarlo:
+        """The outcome a trial record's ``monte_carlo`` section (:meth:`record`; a trial
+        record keeps the optimal costs ``V0``, not ``x0``) holds for the same set, its
+        verdicts computed again; the final states are not kept there (NaN), nor the
+        integrator's work (zero)."""
+        x0, count = monte_carlo.x0, len(monte_carlo.x0)
+        same = len(record["final_norm"]) == count
+        for name, ours in (("x0", x0), ("V0", monte_carlo.V0)):
+            if same and name in record:
+                same = np.array_equal(np.asarray(record[name], dtype=np.float64), ours)
+        if not same:
+            raise ValueError("the record is of another Monte Carlo set")
+        simulation = Simulation(
+            x0=x0,
+            x_final=np.full_like(x0, np.nan),
+            t_final=np.asarray(record["t_final"], dtype=np.float64),
+            cost=np.asarray(record["cost"], dtype=np.float64),
+            final_norm=np.asarray(record["final_norm"], dtype=np.float64),
+            status=np.asarray([Status(s).value for s in record["status"]], dtype=str),
+            stats=SimulationStats(n_steps=np.zeros(count, dtype=int), seconds=0.0),
+        )
+        stability = monte_carlo_stability(simulation)
+        optimality = monte_carlo_optimality(simulation, monte_carlo.V0, stability.stable)
+        return cls(monte_carlo, simulation, stability, optimality)
 
     def metrics(self) -> dict[str, float]:
         mc, opt = self.stability, self.optimality

@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from src.evaluation.monte_carlo import worst_index
-from src.files import atomic_write
+from src.files import atomic_write, json_default
 from src.settings import setting_error
 
 log = logging.getLogger(__name__)
@@ -38,14 +38,8 @@ class RecordError(ValueError):
 
 
 def _digest(body: Mapping[str, Any]) -> str:
-    text = json.dumps(body, sort_keys=True, default=_jsonable)
+    text = json.dumps(body, sort_keys=True, default=json_default)
     return hashlib.sha256(text.encode()).hexdigest()
-
-
-def _jsonable(value: Any) -> Any:
-    if hasattr(value, "tolist"):
-        return value.tolist()
-    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
 
 
 def record_path(directory: str | Path, name: str, key: str) -> Path:
@@ -89,7 +83,7 @@ def make_record(result: Mapping[str, Any], run_id: str | None, code: Mapping[str
         # record is kept with no line here: src/evaluation/registry.py)
         **{k: v for k, v in result.items() if k not in _RESULT_KEYS},
     }
-    return seal(json.loads(json.dumps(body, default=_jsonable)))  # plain lists and floats
+    return seal(json.loads(json.dumps(body, default=json_default)))  # plain lists and floats
 
 
 def seal(body: Mapping[str, Any]) -> dict[str, Any]:

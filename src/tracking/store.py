@@ -29,7 +29,7 @@ from mlflow.utils.mlflow_tags import (
     MLFLOW_DATASET_CONTEXT,
 )
 
-from src.files import exclusive_lock, strict_json
+from src.files import exclusive_lock, json_default, strict_json
 from src.settings import setting_error
 from src.tracking.location import TrackingSettings, check_store
 from src.tracking.tags import (
@@ -139,7 +139,7 @@ class TrackedRun:
             digest=digest[:36],
             source_type="local",
             source=json.dumps({"uri": source}),
-            profile=json.dumps(dict(profile or {}), default=_jsonable),
+            profile=json.dumps(dict(profile or {}), default=json_default),
         )
         inputs = [DatasetInput(dataset, [InputTag(MLFLOW_DATASET_CONTEXT, context)])]
         # MLflow's SQL store inserts a data set it has not seen without a lock: two trials
@@ -158,14 +158,6 @@ class TrackedRun:
     def log_json(self, data: Any, name: str) -> None:
         """``data`` as the JSON artifact ``name`` (strict: NaN written as ``null``)."""
         self.client.log_text(self.run_id, strict_json(data), name)
-
-
-def _jsonable(value: Any) -> Any:
-    if hasattr(value, "tolist"):
-        return value.tolist()
-    if isinstance(value, Path):
-        return str(value)
-    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
 
 
 def metric_value(value: float) -> float:

@@ -21,10 +21,8 @@ import json
 import time
 from dataclasses import asdict
 from pathlib import Path
-from types import SimpleNamespace
 from typing import Any
 
-import numpy as np
 import yaml
 
 from src.cli import exit_invalid
@@ -33,7 +31,7 @@ from src.evaluation.base import Bench, EvaluationSets
 from src.evaluation.certificate import CertificateTest
 from src.evaluation.monte_carlo import MonteCarlo
 from src.evaluation.pictures import certified_radius_figure, certified_regions_figure
-from src.files import atomic_write
+from src.files import atomic_write, json_default
 from src.problems import problem_from_config
 from src.problems.base import OptimalControlProblem
 from src.provenance import code_version, environment
@@ -48,12 +46,10 @@ def certify_shipped(
 ) -> tuple[dict[str, Any], dict]:
     """The certificate of one shipped trial: its record of it and its pictures."""
     spec, record = shipped.spec, shipped.record
-    final_norm = np.asarray(record["monte_carlo"]["final_norm"], dtype=float)
-    if len(final_norm) != len(monte_carlo.x0):
-        raise ValueError(f"{record['name']}: its record is not of the shipped Monte Carlo set")
-    earlier = {
-        "monte_carlo": MonteCarlo(monte_carlo, SimpleNamespace(final_norm=final_norm), None, None)
-    }
+    try:
+        earlier = {"monte_carlo": MonteCarlo.from_record(monte_carlo, record["monte_carlo"])}
+    except ValueError as exc:
+        raise ValueError(f"{record['name']}: {exc}") from exc
     sets = EvaluationSets(None, monte_carlo)
     bench = Bench(shipped.problem, shipped.controller, sets, spec.evaluation.simulation)
     start = time.perf_counter()
@@ -74,15 +70,8 @@ def certify_shipped(
         },
         **outcome.record(),
     }
-    return json.loads(json.dumps(out, default=_jsonable)), outcome.pictures(bench, record["name"])
-
-
-def _jsonable(value: Any) -> Any:
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, np.generic):
-        return value.item()
-    raise TypeError(f"not JSON: {type(value)}")
+    pictures = outcome.pictures(bench, record["name"])
+    return json.loads(json.dumps(out, default=json_default)), pictures
 
 
 def write_results(folder: Path) -> Path:
