@@ -93,12 +93,21 @@ class TooFewSolved(RuntimeError):
     """Fewer of a sampler's candidates solved than the round needs."""
 
 
-def solve_candidates(state: RoundState, candidates: np.ndarray, count: int) -> NewTrajectories:
+def solve_candidates(
+    state: RoundState,
+    candidates: np.ndarray,
+    count: int,
+    first: int | None = None,
+    strict: bool = True,
+) -> NewTrajectories:
     """The first ``count`` of ``candidates`` (initial conditions, best first) whose BVP
-    solves, as trajectories ``state.size …`` in the candidates' order: they are solved
-    ``count`` at a time, a failed one giving its place to the next candidate, so the result
-    does not depend on the number of workers. ``rejected`` counts the failures before each;
-    ``bvp_seconds`` is the solves' time, the failed ones' included."""
+    solves, as trajectories ``first …`` (default ``state.size``) in the candidates' order:
+    they are solved ``count`` at a time, a failed one giving its place to the next
+    candidate, so the result does not depend on the number of workers. ``rejected`` counts
+    the failures before each; ``bvp_seconds`` is the solves' time, the failed ones'
+    included. Too few solved raises :class:`TooFewSolved`, or with ``strict=False`` gives
+    fewer."""
+    first = state.size if first is None else first
     solved: list[SolvedTrajectory] = []
     failures: list[str] = []
     start, seconds = 0, 0.0
@@ -110,10 +119,10 @@ def solve_candidates(state: RoundState, candidates: np.ndarray, count: int) -> N
             if trajectory is None:
                 failures.append(failure)
                 continue
-            index = state.size + len(solved)
+            index = first + len(solved)
             solved.append(SolvedTrajectory(index, x0, trajectory, len(failures), took, []))
         start += len(batch)
-    if len(solved) < count:
+    if strict and len(solved) < count:
         raise TooFewSolved(
             f"round {state.round}: {len(solved)} of {len(candidates)} candidates solved, "
             f"{count} needed; last failure: {failures[-1] if failures else '-'}"
