@@ -27,7 +27,7 @@ PROBLEM = make_problem("van_der_pol")
 SOLVER = solver_settings("van_der_pol")
 ARCH = {"name": "u_nn", "hidden_layers": 2, "neurons": 8}
 TRAIN = TrainSettings(max_iter=30)
-FAILURES = Failures(initial=3, per_round=2, probes=8, endpoints=1)
+FAILURES = Failures(initial=3, per_round=2, probes=8, escapes=1)
 
 
 def _rounds(root, sampler=FAILURES, ntraj=7, arch=ARCH, n_jobs=1, seed=0):
@@ -51,27 +51,33 @@ def seven(tmp_path_factory):
     return root, _rounds(root)
 
 
-def test_failures_solves_from_where_the_worst_probes_ended_and_where_they_began(seven):
+def test_failures_solves_from_the_worst_probes_escape_paths_and_initial_conditions(seven):
     root, result = seven
     assert [r["size"] for r in result.rounds] == [3, 5, 7]
     assert result.dataset.n_trajectories == 7 and not result.reused
-    # round 1's probes, simulated again from round 0's model: one new trajectory starts at the
-    # final state of the worst probe that stalled inside the ball, one at the initial
+    # round 1's probes, simulated again from round 0's model: one new trajectory starts on
+    # the escape path of the worst probe that stalled inside the ball (where, past its
+    # closest approach, its distance is back to √(closest · final)), one at the initial
     # condition of the worst probe
     from src.data.generate import split_id
 
     first = _rounds(root, ntraj=3).controller
     rng = np.random.default_rng([0, split_id("probe"), 1])
     x0 = PROBLEM.sample_at_norm(rng, 8, 1.2)
-    simulation = simulate(ClosedLoop.feedback(PROBLEM, first), x0, PROBE_SIMULATION)
+    loop = ClosedLoop.feedback(PROBLEM, first)
+    simulation = simulate(loop, x0, PROBE_SIMULATION, record=True)
     final = np.where(np.isfinite(simulation.final_norm), simulation.final_norm, np.inf)
     order = np.argsort(-final, kind="stable")
     stalled = [i for i in order if 1e-3 <= final[i] <= 1.2]
     assert stalled, "the small model's loop should stall somewhere (a test that cannot fail)"
-    np.testing.assert_array_equal(result.dataset.x0[3], simulation.x_final[stalled[0]])
+    x = simulation.trajectories[stalled[0]].x
+    norms = np.linalg.norm(x - PROBLEM.x_f, axis=1)
+    k = int(np.argmin(norms))
+    j = next(i for i in range(k, len(x)) if norms[i] >= np.sqrt(norms[k] * norms[-1]))
+    np.testing.assert_array_equal(result.dataset.x0[3], x[j])
     np.testing.assert_array_equal(result.dataset.x0[4], x0[order[0]])
     probe = result.rounds[1]["probe"]
-    assert probe["endpoint_final_norms"] == [final[stalled[0]]]
+    assert probe["escape_norms"] == [pytest.approx(norms[j], rel=1e-12)]
     assert probe["chosen_final_norms"] == [final[order[0]]]
     assert probe["probes_failed"] == int(np.sum(~(final < 1e-3)))
     # round 0 is the fixed training set's first three, bit for bit

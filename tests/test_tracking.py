@@ -138,3 +138,26 @@ def test_a_store_other_than_sqlite_needs_a_lock_folder(tmp_path):
         check_store(TrackingSettings(url, lock_dir=str(tmp_path / "a_file")))
     settings = TrackingSettings.from_dict({"uri": url, "lock_dir": "locks"}, tmp_path)
     assert settings.lock_dir == str(tmp_path / "locks")
+
+
+def test_a_busy_tracking_server_is_waited_for_and_an_absent_one_refused_at_once():
+    import socket
+    import time
+
+    from src.settings import SettingsError
+    from src.tracking.location import check_server
+
+    with socket.socket() as listener:  # takes connections (the kernel's backlog), never answers
+        listener.bind(("127.0.0.1", 0))
+        listener.listen(8)
+        port = listener.getsockname()[1]
+        start = time.monotonic()
+        with pytest.raises(
+            SettingsError, match=r"tracking.uri: no MLflow server answers.*timed out"
+        ):
+            check_server(f"http://127.0.0.1:{port}", timeout=0.2, patience=1.0)
+        assert time.monotonic() - start >= 1.0  # probed again while it did not answer
+    start = time.monotonic()
+    with pytest.raises(SettingsError, match=r"tracking.uri: no MLflow server answers.*refused"):
+        check_server(f"http://127.0.0.1:{port}", timeout=0.2, patience=30.0)
+    assert time.monotonic() - start < 1.0  # nothing listens: no waiting

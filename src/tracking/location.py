@@ -19,8 +19,10 @@ from src.settings import check_fields, setting_error, settings_from_dict
 _DATABASES = ("sqlite", "postgresql", "mysql", "mssql")
 _SERVERS = ("http", "https")
 _SCHEMES = (*_DATABASES, *_SERVERS, "databricks")
-#: Seconds a tracking server has to answer the health probe before any work.
+#: Seconds a tracking server has to answer one health probe before any work, and for how long
+#: probes that time out are repeated.
 HEALTH_TIMEOUT = 5.0
+HEALTH_PATIENCE = 60.0
 #: Where ``mlflow ui`` serves by default.
 UI_ADDRESS = "http://127.0.0.1:5000"
 
@@ -107,21 +109,32 @@ def _check_database_url(uri: str) -> None:
         )
 
 
-def check_server(uri: str, timeout: float = HEALTH_TIMEOUT) -> None:
-    """Refuse a tracking server that does not answer MLflow's health probe within
-    ``timeout`` seconds (MLflow's own client would retry for minutes before failing)."""
+def check_server(
+    uri: str, timeout: float = HEALTH_TIMEOUT, patience: float = HEALTH_PATIENCE
+) -> None:
+    """Refuse a tracking server that does not answer MLflow's health probe (MLflow's own
+    client would retry for minutes before failing): at once where nothing listens at
+    ``uri``, and where the probe times out (``timeout`` seconds each) for ``patience``
+    seconds: a server that took the connection but answers late is busy (a sweep's workers
+    all asking at once, a loaded machine), not absent."""
+    import time
     import urllib.error
     import urllib.request
 
     probe = uri.rstrip("/") + "/health"
-    try:
-        with urllib.request.urlopen(probe, timeout=timeout) as answer:
-            status = answer.status
-    except (urllib.error.URLError, OSError) as exc:
-        reason = getattr(exc, "reason", exc)
-        raise setting_error(
-            "tracking.uri", f"no MLflow server answers at {uri} ({reason})"
-        ) from exc
+    deadline = time.monotonic() + patience
+    while True:
+        try:
+            with urllib.request.urlopen(probe, timeout=timeout) as answer:
+                status = answer.status
+            break
+        except (urllib.error.URLError, OSError) as exc:
+            reason = getattr(exc, "reason", exc)
+            if isinstance(reason, TimeoutError) and time.monotonic() < deadline:
+                continue
+            raise setting_error(
+                "tracking.uri", f"no MLflow server answers at {uri} ({reason})"
+            ) from exc
     if status != 200:
         raise setting_error("tracking.uri", f"{probe} answered HTTP {status}, not 200")
 
