@@ -182,6 +182,7 @@ def test_keys_name_the_sampler_and_leave_fixed_trials_as_they_were():
         ({"name": "failures", "initial": 8}, 4, "ntraj: .*got 4"),
         ({"name": "failures", "probes": 2}, 32, "sampling.probes: must be at least per_round"),
         ({"name": "failures", "radius": "1"}, 32, "sampling.radius: must be a number"),
+        ({"name": "failures", "escapes": 5}, 32, r"sampling.escapes: must lie in \[0, per_round\]"),
         ({"name": "uniform", "per_round": 0}, 32, "sampling.per_round: must be at least 1"),
         ({"name": "uniform", "probes": 64}, 32, "unknown sampling settings: probes"),
         ({"name": "greedy"}, 32, "sampling.name: unknown sampler 'greedy'"),
