@@ -119,6 +119,7 @@ def test_an_interrupted_or_damaged_round_is_made_again_to_the_same_bits(seven, t
     assert [r["training"]["iterations"] for r in redone.rounds] == [
         r["training"]["iterations"] for r in result.rounds
     ]
+    assert redone.rounds[1]["probe"] == result.rounds[1]["probe"]  # kept though its model was lost
 
 
 def test_the_rounds_are_the_same_bits_whatever_the_number_of_bvp_workers(seven, tmp_path):

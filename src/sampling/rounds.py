@@ -10,6 +10,7 @@ Layout under the cache root (beside the fixed sets)::
     <problem>/adaptive/seed<seed>-<digest>/
         key.json                     what the digest hashes (:attr:`AdaptiveStore.key`)
         trajectories/000017.npz      the rounds' new trajectories, by index in the set
+        n0016.probe.json             what the sampler saw choosing trajectories 12-15
         n0016.safetensors, .json     the model trained on the first 16 and that round's log
 
 The key names the sampler, the trial's seed, the solver, and the models consulted (the
@@ -134,6 +135,22 @@ class AdaptiveStore:
         record["loss_history"] = extra["arrays"]["loss_history"].tolist()
         return controller, record
 
+    def save_probe(self, size: int, probe: dict[str, Any]) -> None:
+        """What the sampler saw choosing the trajectories that make the set ``size``, kept
+        apart from the round's model: a round killed while training keeps it."""
+        save_json(self.directory / f"n{size:04d}.probe.json", probe)
+
+    def load_probe(self, size: int) -> dict[str, Any]:
+        """:meth:`save_probe`'s record, ``{}`` where it is missing or unreadable (reported)."""
+        path = self.directory / f"n{size:04d}.probe.json"
+        try:
+            return json.loads(path.read_text())
+        except FileNotFoundError:
+            return {}
+        except (OSError, ValueError) as exc:
+            log.warning("%s unreadable, its round's probe costs are not counted: %s", path, exc)
+            return {}
+
     def save_round(self, controller: Controller, size: int, record: dict[str, Any]) -> None:
         """The round's model (its training's fingerprint and loss history in it) and log."""
         history = np.asarray(record.pop("loss_history"), dtype=np.float64)
@@ -201,7 +218,9 @@ def adaptive_training(
                     chosen = sampler.new_trajectories(state)
                     for s in chosen.solved:
                         store.trajectories.save(s)
-                    new, probe = chosen.solved, chosen.probe
+                    store.save_probe(size, chosen.probe)
+                    new = chosen.solved
+                probe = store.load_probe(size)
                 solved.extend(new)
             loaded = store.load_round(size, arch["name"])
             if loaded is not None:
@@ -228,11 +247,14 @@ def adaptive_training(
                 store.save_round(controller, size, record)
             history.extend(record.pop("loss_history"))
             rounds.append(record)
+            seen = record["probe"]
+            failed = ""
+            if "probes_failed" in seen:
+                failed = f", {seen['probes_failed']}/{seen['probes']} probes failed"
             log.info(
                 "%s round %d/%d: %d trajectories, %d iterations%s",
                 sampler.name, r, len(sizes) - 1, size, record["training"]["iterations"],
-                "" if not record["probe"] else
-                f", {record['probe'].get('probes_failed', '-')} probes failed",
+                failed,
             )  # fmt: skip
     dataset = assemble(problem, solved)
     dataset.metadata.update({"key": store.key, "ntraj": ntraj})
