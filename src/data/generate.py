@@ -86,13 +86,21 @@ def solve_one(spec: DatasetSpec, lqr: LQR, index: int, max_attempts: int = 20) -
     )
 
 
-def _solve_in_worker(spec: DatasetSpec, lqr: LQR, index: int) -> SolvedTrajectory:
-    """:func:`solve_one` in a worker process: its entry point, so it sets the process up
+def _in_worker(solve, *args):
+    """``solve(*args)`` in a BVP worker process: its entry point, so it sets the process up
     (:mod:`src.runtime`; one thread, since the parallelism is across trajectories)."""
     os.environ["OMP_NUM_THREADS"] = "1"  # for libraries that start OpenMP later (IPOPT's)
     reuse_freed_memory()
     with limited_threads(1):
-        return solve_one(spec, lqr, index)
+        return solve(*args)
+
+
+def _workers():
+    """The BVP workers' pool settings: each worker, as it starts, watches its parent (named
+    here: it may be gone by then), so a killed trial's solvers do not solve on."""
+    from joblib import parallel_config
+
+    return parallel_config(backend="loky", initializer=watch_parent, initargs=(os.getpid(),))
 
 
 def solve_many(
@@ -107,13 +115,11 @@ def solve_many(
         for i in indices:
             yield solve_one(spec, lqr, i)
         return
-    from joblib import Parallel, delayed, parallel_config
+    from joblib import Parallel, delayed
 
-    # each worker, as it starts, watches its parent (named here: it may be gone by then): a
-    # killed trial's solvers do not solve on
-    with parallel_config(backend="loky", initializer=watch_parent, initargs=(os.getpid(),)):
+    with _workers():
         parallel = Parallel(n_jobs=n_jobs, return_as="generator_unordered")
-        yield from parallel(delayed(_solve_in_worker)(spec, lqr, i) for i in indices)
+        yield from parallel(delayed(_in_worker)(solve_one, spec, lqr, i) for i in indices)
 
 
 def solve_from(
@@ -129,11 +135,11 @@ def solve_from(
     rows = [np.asarray(row, dtype=np.float64) for row in np.atleast_2d(x0)]
     if n_jobs == 1 or len(rows) <= 1:
         return [_solve_row(problem, lqr, settings, row) for row in rows]
-    from joblib import Parallel, delayed, parallel_config
+    from joblib import Parallel, delayed
 
-    with parallel_config(backend="loky", initializer=watch_parent, initargs=(os.getpid(),)):
+    with _workers():
         parallel = Parallel(n_jobs=n_jobs)
-        return parallel(delayed(_solve_row_in_worker)(problem, lqr, settings, r) for r in rows)
+        return parallel(delayed(_in_worker)(_solve_row, problem, lqr, settings, r) for r in rows)
 
 
 def _solve_row(
@@ -145,13 +151,3 @@ def _solve_row(
     except BVPFailure as exc:
         return None, time.perf_counter() - start, str(exc)
     return trajectory, time.perf_counter() - start, ""
-
-
-def _solve_row_in_worker(
-    problem: OptimalControlProblem, lqr: LQR, settings: SolverSettings, x0: np.ndarray
-) -> tuple[Trajectory | None, float, str]:
-    """:func:`_solve_row` in a worker process, set up as :func:`_solve_in_worker` is."""
-    os.environ["OMP_NUM_THREADS"] = "1"
-    reuse_freed_memory()
-    with limited_threads(1):
-        return _solve_row(problem, lqr, settings, x0)
