@@ -519,6 +519,11 @@ def test_the_training_clock_is_cpu_then_wall_then_none():
     )
     assert training_clock(rows) == "train_cpu_seconds"
     assert training_clock(rows.assign(train_cpu_seconds=np.nan)) == "train_seconds"
+    # a model reused from a trial stopped after training has no time at all: left out
+    untimed = rows.iloc[[0]].assign(train_seconds=np.nan, train_cpu_seconds=np.nan)
+    with_reused = pd.concat([rows, untimed], ignore_index=True)
+    assert training_clock(with_reused) == "train_cpu_seconds"
+    assert architecture_summary(with_reused)["median_train_seconds"].tolist()[-1] == 1.5
     reused = rows.drop(columns=["train_seconds", "train_cpu_seconds"])
     assert training_clock(reused) is None
     assert architecture_summary(reused)["median_train_seconds"].isna().all()

@@ -313,6 +313,11 @@ def test_the_training_time_claim_reads_cpu_time_where_records_have_it():
     cpu = table.assign(train_cpu_seconds=np.where(value, 1.0, table["train_seconds"]))
     claim = {c.name: c for c in check_claims(cpu, SETTINGS)}["output_models_train_faster"]
     assert claim.verdict == Verdict.FAILS and claim.figures["clock"] == "CPU"
+    # a model reused from a stopped trial has no time: CPU time still decides, without it
+    reused = cpu.copy()
+    reused.loc[reused.index[0], ["train_seconds", "train_cpu_seconds"]] = np.nan
+    claim = {c.name: c for c in check_claims(reused, SETTINGS)}["output_models_train_faster"]
+    assert claim.verdict == Verdict.FAILS and claim.figures["clock"] == "CPU"
 
 
 def test_the_report_puts_the_papers_figure_beside_ours():

@@ -36,14 +36,21 @@ def trial_statistics(
 
 def training_clock(table: pd.DataFrame) -> str | None:
     """The column training time is read from: the training process's CPU seconds where every
-    trained model has them (the release's records), its wall seconds otherwise; ``None``
-    where no trial has a training time (every model reused from an earlier trial, as the
-    robustness experiments reuse the protocol's)."""
+    model with a training time has them (the release's records), its wall seconds otherwise;
+    ``None`` where no trial has a training time. A model reused from an earlier trial (a
+    trial stopped after training, or the robustness experiments reusing the protocol's) has
+    neither, and is left out of the choice and of the medians."""
     trained = table[table["arch"] != REFERENCE_ARCH]
     cpu, wall = "train_cpu_seconds", "train_seconds"
-    if cpu in trained and len(trained) and trained[cpu].notna().all():
+    timed = pd.Series(False, index=trained.index)
+    for column in (cpu, wall):
+        if column in trained:
+            timed |= trained[column].notna()
+    if not timed.any():
+        return None
+    if cpu in trained and trained.loc[timed, cpu].notna().all():
         return cpu
-    return wall if wall in trained and trained[wall].notna().any() else None
+    return wall
 
 
 def architecture_summary(table: pd.DataFrame) -> pd.DataFrame:

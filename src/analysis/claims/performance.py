@@ -4,10 +4,10 @@ time."""
 
 from __future__ import annotations
 
-import numpy as np
 import pandas as pd
 from scipy import stats
 
+from src.analysis.aggregate import training_clock
 from src.analysis.claims.base import (
     EQUILIBRIUM_NETWORKS,
     ERROR,
@@ -74,14 +74,6 @@ def extra_cost_falls_with_error(table: pd.DataFrame, sizes: list[int], s: ClaimS
     return Judgement(bool(rho > 0 and p < s.alpha), figures)
 
 
-def _training_time(rows: pd.DataFrame) -> pd.Series:
-    """Training CPU seconds, or wall seconds where a record has no CPU time (older records);
-    none where a model was reused, not trained."""
-    nothing = pd.Series(np.nan, index=rows.index)
-    wall = rows["train_seconds"] if "train_seconds" in rows else nothing
-    return rows["train_cpu_seconds"].fillna(wall) if "train_cpu_seconds" in rows else wall
-
-
 @claim(
     "sec: burgers description",
     "models that output λ or u train faster than value models (V-NN, QRnet, sQRnet): at every "
@@ -92,10 +84,13 @@ def _training_time(rows: pd.DataFrame) -> pd.Series:
 )
 def output_models_train_faster(table: pd.DataFrame, sizes: list[int], s: ClaimSettings):
     """Models of λ or u train faster than value models, significantly at every size."""
+    clock = training_clock(trials_of(table, (*VALUE_MODELS, *OUTPUT_MODELS), sizes))
+    if clock is None:
+        return Undecided("no training times")
     per_size = {}
     for ntraj in sizes:
-        value = _training_time(trials_of(table, VALUE_MODELS, [ntraj])).dropna()
-        output = _training_time(trials_of(table, OUTPUT_MODELS, [ntraj])).dropna()
+        value = trials_of(table, VALUE_MODELS, [ntraj])[clock].dropna()
+        output = trials_of(table, OUTPUT_MODELS, [ntraj])[clock].dropna()
         if value.empty or output.empty:
             return Undecided(f"no training times at {ntraj}")
         p = stats.mannwhitneyu(value, output, alternative="greater").pvalue
@@ -104,8 +99,7 @@ def output_models_train_faster(table: pd.DataFrame, sizes: list[int], s: ClaimSe
             "p_value": float(p),
         }
     holds = all(v["p_value"] < s.alpha for v in per_size.values())
-    cpu = "train_cpu_seconds" in table and table["train_cpu_seconds"].notna().all()
-    figures = {"clock": "CPU" if cpu else "wall", "per_size": per_size}
+    figures = {"clock": "CPU" if clock == "train_cpu_seconds" else "wall", "per_size": per_size}
     ours = ", ".join(f"n{k}: ×{v['median_ratio']:.2f}" for k, v in per_size.items())
     return Judgement(holds, figures, "significantly faster (Fig. 2)", ours)
 
