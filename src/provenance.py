@@ -59,12 +59,12 @@ def code_version() -> dict[str, Any]:
     is read again at the next call, so that a file that is there for a moment only fails
     the one trial that saw it, not every later trial of that worker."""
     global _clean_reading
-    if _clean_reading is not None:
-        return {**_clean_reading, "edited": []}
-    reading = _read_code_version()
-    if reading["dirty"] is False:
+    if _clean_reading is None:
+        reading = _read_code_version()
+        if reading["dirty"] is not False:
+            return reading
         _clean_reading = reading
-    return reading
+    return {**_clean_reading, "edited": []}  # a copy: the kept reading is not the caller's
 
 
 def _read_code_version() -> dict[str, Any]:
