@@ -15,6 +15,7 @@ defaults:
   - _self_
   - experiment: null   # a named protocol: experiment=paper_burgers (conf/experiment/)
   - override hydra/launcher: joblib   # sweep jobs in parallel processes, one per core
+  - override hydra/sweeper: resuming  # a rerun launches only the trials still to be done
   - override hydra/help: qrlab
 
 ntraj: 32               # training trajectories (protocol §2: 8, 16, 32, 64, 128)

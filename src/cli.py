@@ -17,10 +17,13 @@ import functools
 import os
 import sys
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 #: Exit status of a command whose settings describe nothing runnable.
 EXIT_INVALID = 2
+#: The folder holding qrlab's Hydra plugins (``hydra_plugins.qrlab_*``).
+PLUGINS_DIR = Path(__file__).resolve().parent / "plugins"
 
 
 def exit_invalid(exc: Exception) -> None:
@@ -37,6 +40,15 @@ def quiet_libraries() -> None:
 
     os.environ.setdefault("MLFLOW_LOGGING_LEVEL", "WARNING")
     logging.getLogger("mlflow").setLevel(os.environ["MLFLOW_LOGGING_LEVEL"].upper())
+
+
+def add_plugins() -> None:
+    """Put ``src/plugins`` on ``sys.path``, where Hydra's plugin scan finds qrlab's plugins in
+    the ``hydra_plugins`` namespace (an editable install's import hook is invisible to the
+    scan, so the folder itself must be on the path)."""
+    folder = str(PLUGINS_DIR)
+    if folder not in sys.path:
+        sys.path.append(folder)
 
 
 def hydra_cli(main: Callable[[], Any]) -> None:
@@ -56,6 +68,7 @@ def hydra_cli(main: Callable[[], Any]) -> None:
     from src.lifetime import EXIT_TERMINATED, Terminated, mark_launcher, terminate_as_interrupt
 
     os.environ["HYDRA_FULL_ERROR"] = "1"
+    add_plugins()
     quiet_libraries()
     keyless = [a for a in sys.argv[1:] if a.startswith("=")]
     if keyless:  # Hydra takes "=3" for a config group with no name, and fails with a traceback

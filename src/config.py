@@ -162,8 +162,9 @@ class CheckJobs(Callback):
     raises ``ValueError`` or ``TypeError`` on a refused setting): a run's config before Hydra
     makes the run's folder; a multirun's every job's config, composed as the launcher will
     compose it, before any job starts. One invalid job stops the multirun with status 2, each
-    refusal on standard error. Only for Hydra's basic sweeper, which expands the sweep up
-    front; under another sweeper the jobs check themselves as they start."""
+    refusal on standard error. Only for the sweepers that expand the sweep up front
+    (:data:`EXPANDING_SWEEPERS`: Hydra's basic one, qrlab's resuming one); under another the
+    jobs check themselves as they start."""
 
     def __init__(self, check: str) -> None:
         self.check = check
@@ -196,7 +197,7 @@ class CheckJobs(Callback):
         check = get_method(self.check)
         errors = []
         self.checked = []
-        for overrides, job_config in _job_configs(config, _sweep_jobs(config)):
+        for overrides, job_config in job_configs(config, sweep_jobs(config)):
             try:
                 self.checked.append(check(job_config()))
             except (ValueError, TypeError, *_composition_errors()) as exc:
@@ -226,12 +227,17 @@ def _composition_errors() -> tuple[type[Exception], ...]:
     return ConfigCompositionException, MissingConfigException
 
 
-def _sweep_jobs(config: DictConfig) -> list[list[str]]:
+#: The sweepers that expand a sweep up front, as Hydra's basic one does (qrlab's resuming
+#: sweeper is one).
+EXPANDING_SWEEPERS = ("BasicSweeper", "ResumingSweeper")
+
+
+def sweep_jobs(config: DictConfig) -> list[list[str]]:
     """The override lists of a multirun's jobs, as Hydra's basic sweeper expands them (its
     ``hydra.sweeper.params`` and the command line); an empty list for another sweeper."""
     from hydra.core.override_parser.overrides_parser import OverridesParser
 
-    if not str(config.hydra.sweeper.get("_target_", "")).endswith("BasicSweeper"):
+    if not str(config.hydra.sweeper.get("_target_", "")).endswith(EXPANDING_SWEEPERS):
         return []
     # the sweep of the config (an experiment's hydra.sweeper.params) first, then the command
     # line's, which replaces a list of the same key: the basic sweeper's own order
@@ -267,7 +273,7 @@ def _job_config(config: DictConfig, overrides: list[str]) -> DictConfig:
 _ABSENT = object()
 
 
-def _job_configs(
+def job_configs(
     config: DictConfig, jobs: list[list[str]]
 ) -> Iterator[tuple[list[str], Callable[[], DictConfig]]]:
     """Each job's overrides and a function composing its config as :func:`_job_config` does.

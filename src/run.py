@@ -16,11 +16,13 @@ ETA (:mod:`src.progress`).
 from __future__ import annotations
 
 import atexit
+import functools
 import hashlib
 import json
 import logging
 import os
 import sys
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -56,6 +58,7 @@ from src.tracking import (
 from src.tracking.tags import COMMAND_TAG, PARENT_TAG, SOURCE_ENV, SWEEP_TAG
 from src.training import check_device
 from src.trial import TrialOutcome, TrialRuntime, TrialSpec, run_trial
+from src.trial.pipeline import finished_before
 from src.trial.spec import spec_from_params
 
 log = logging.getLogger("src.run")
@@ -97,7 +100,8 @@ def check_config(cfg: DictConfig) -> TrialSpec:
 
 
 def runtime_from_config(cfg: DictConfig) -> TrialRuntime:
-    """The job's folders (absolute: Hydra runs a job in its own folder) and resources."""
+    """The job's folders (absolute: Hydra runs a job in its own folder) and resources (its
+    Hydra files are added by :func:`run_job`)."""
     paths = cfg.paths
     return TrialRuntime(
         cache_dir=Path(to_absolute_path(paths.cache_dir)),
@@ -108,7 +112,6 @@ def runtime_from_config(cfg: DictConfig) -> TrialRuntime:
         n_jobs=int(cfg.n_jobs),
         threads=int(cfg.threads),
         progress=bool(cfg.progress),
-        job_files=_job_files(),
     )
 
 
@@ -128,7 +131,7 @@ def _job_files() -> tuple[Path, ...]:
 def run_job(cfg: DictConfig, spec: TrialSpec) -> TrialOutcome:
     """Run ``spec`` (on ``cfg.threads`` threads: the runtime's); any failure (a trial's, or
     the store's) becomes the outcome."""
-    runtime = runtime_from_config(cfg)
+    runtime = replace(runtime_from_config(cfg), job_files=_job_files())
     if HydraConfig.get().mode == RunMode.MULTIRUN:  # the sweep's jobs share one terminal
         bars_to_log(spec.name)
     try:
@@ -137,6 +140,20 @@ def run_job(cfg: DictConfig, spec: TrialSpec) -> TrialOutcome:
         log.exception("%s failed", spec.name)
         error = f"{type(exc).__name__}: {exc}"
         return TrialOutcome(spec.name, spec.key(), "failed", None, error=error)
+
+
+def finished_before_job(cfg: DictConfig) -> dict[str, Any] | None:
+    """A sweep job's outcome where its trial was finished (or recorded) before, else ``None``:
+    the sweeper (``conf/hydra/sweeper/resuming.yaml``) launches only the jobs with ``None``.
+    Run in the launching process on each job's config, after the jobs' check."""
+    spec = spec_from_config(cfg)
+    outcome = finished_before(spec, _tracker(tracking_from_config(cfg)), runtime_from_config(cfg))
+    return None if outcome is None else vars(outcome)
+
+
+@functools.cache
+def _tracker(settings: TrackingSettings) -> Tracker:
+    return Tracker(settings)
 
 
 def _sweep_tags() -> dict[str, str]:
@@ -300,7 +317,12 @@ class SweepCallback(CheckJobs):
         outcomes = []
         for path in sorted(sweep_dir.glob(f"*/{OUTCOME_FILE}")):
             outcomes.append(json.loads(path.read_text()))
-        jobs = [p for p in sweep_dir.iterdir() if p.is_dir() and (p / ".hydra").exists()]
+        # the launched jobs' folders, and those of the jobs done before (the sweeper's)
+        jobs = [
+            p
+            for p in sweep_dir.iterdir()
+            if p.is_dir() and ((p / ".hydra").exists() or (p / OUTCOME_FILE).exists())
+        ]
         missing = len(jobs) - len(outcomes)
         counts = {s: sum(o["status"] == s for o in outcomes) for s in STATUSES}
         summary = {"counts": counts, "missing_outcomes": missing, "outcomes": outcomes}

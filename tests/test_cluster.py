@@ -67,9 +67,10 @@ def _statuses(cwd):
 
 @pytest.mark.slow
 def test_a_sweep_runs_as_slurm_jobs_and_a_cancelled_job_is_redone(cluster, tmp_path):
-    """Each trial a SLURM job (sacct: COMPLETED); a rerun finds them finished; a job cancelled
-    with ``scancel`` mid-training leaves its run KILLED (not a stale RUNNING), fails the sweep
-    (exit 1), and the next sweep trains that trial and only that one."""
+    """Each trial a SLURM job (sacct: COMPLETED); a rerun finds them finished and submits no
+    job; a job cancelled with ``scancel`` mid-training leaves its run KILLED (not a stale
+    RUNNING), fails the sweep (exit 1), and the next sweep trains that trial again, with a job
+    for each trial still to be done and none for a finished one."""
     done = _sweep(cluster, tmp_path, "arch=u_qrnet,lqr", "seed=0")
     assert done.returncode == 0, done.stderr[-3000:]
     jobs = cluster.jobs(settled=True)
@@ -80,6 +81,7 @@ def test_a_sweep_runs_as_slurm_jobs_and_a_cancelled_job_is_redone(cluster, tmp_p
     }
     again = _sweep(cluster, tmp_path, "arch=u_qrnet,lqr", "seed=0")
     assert again.returncode == 0 and "0 finished, 2 skipped" in again.stdout
+    assert cluster.jobs(settled=True) == jobs  # the rerun submitted no job
 
     sweep = _sweep(cluster, tmp_path, "arch=v_nn", "seed=1", *LONG, wait=False)
     name = "v_nn-van_der_pol-n3-s1"
@@ -94,11 +96,12 @@ def test_a_sweep_runs_as_slurm_jobs_and_a_cancelled_job_is_redone(cluster, tmp_p
     assert sweep.returncode == 1  # the sweep says a job failed...
     assert cluster.jobs(settled=True)[job] == "CANCELLED"
     assert _runs(tmp_path)[name] == KILLED  # ...and the store says the trial did not finish
-    redo = _sweep(cluster, tmp_path, "arch=v_nn", "seed=1")
+    redo = _sweep(cluster, tmp_path, "arch=v_nn,lqr", "seed=1,0")
     assert redo.returncode == 0, redo.stderr[-3000:]
-    assert "1 finished, 0 skipped" in redo.stdout
+    assert "3 finished, 1 skipped" in redo.stdout  # lqr s0 finished before: no job
+    assert len(cluster.jobs(settled=True)) == len(jobs) + 1 + 3
     assert _runs(tmp_path)[name] == FINISHED
-    assert _statuses(tmp_path) == [FINISHED, FINISHED, FINISHED, KILLED]
+    assert _statuses(tmp_path) == [FINISHED] * 5 + [KILLED]
 
 
 @pytest.fixture(scope="module")

@@ -25,7 +25,7 @@ LAYERS = (
     ("tracking",),
     ("trial",),
     ("analysis",),
-    ("cli",),
+    ("cli", "plugins"),
 )
 LEVEL = {unit: level for level, units in enumerate(LAYERS) for unit in units}
 #: Names that every package may have (a registry names its package's kinds by name).

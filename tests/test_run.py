@@ -18,7 +18,7 @@ from hydra import compose, initialize_config_dir
 from mlflow.entities import RunStatus
 from omegaconf import OmegaConf
 
-from src.config import _sweep_jobs
+from src.config import sweep_jobs
 from src.control import solve_lqr
 from src.problems import make_problem
 from src.run import runtime_from_config, spec_from_config
@@ -119,11 +119,11 @@ def test_an_experiment_sets_the_protocol_and_its_whole_sweep_is_checked():
         )
         jac = compose("config", ["experiment=jac_burgers", "ntraj=8"], return_hydra_config=True)
     # the experiment's lists are the sweep; one on the command line replaces its own
-    assert _sweep_jobs(lqr) == [
+    assert sweep_jobs(lqr) == [
         [f"ntraj={n}", "arch=lqr", "seed=0", "experiment=paper_burgers"]
         for n in (128, 64, 32, 16, 8)
     ]
-    jobs = _sweep_jobs(jac)
+    jobs = sweep_jobs(jac)
     assert len(jobs) == 20 and jobs[0] == [
         "ntraj=8",
         "arch=lambda_jac_qrnet",
@@ -136,7 +136,7 @@ def test_an_experiment_sets_the_protocol_and_its_whole_sweep_is_checked():
         plain = compose("config", [*SMALL, "arch=lqr"], return_hydra_config=True)
     OmegaConf.set_readonly(plain, False)
     plain.hydra.overrides.task = [*SMALL, "seed=0,1", "arch=lqr"]
-    assert [job[-2:] for job in _sweep_jobs(plain)] == [
+    assert [job[-2:] for job in sweep_jobs(plain)] == [
         ["seed=0", "arch=lqr"],
         ["seed=1", "arch=lqr"],
     ]
@@ -462,6 +462,9 @@ def test_a_sweep_logs_every_trial_a_rerun_skips_them_and_workers_change_nothing(
     rerun = _sweep(parallel, *sweep, cache_dir=cache_dir)
     assert rerun.returncode == 0, rerun.stderr[-3000:]
     assert "0 finished, 4 skipped" in rerun.stdout
+    # the sweeper found them finished and launched nothing
+    assert "4 of 4 jobs done before, 0 launched" in rerun.stdout
+    assert "is launching" not in rerun.stdout
     assert len(tracker.runs()) == 4
     (reattached,) = tracker.runs_of_kind("sweep")  # the same sweep: the same parent
     assert reattached.info.run_id == parent.info.run_id
@@ -580,12 +583,12 @@ def test_the_pre_launch_check_composes_each_job_as_hydra_does(monkeypatch):
         monkeypatch.setattr(
             config, "_job_config", lambda c, o: calls.append(o) or compose_job(c, o)
         )
-        fast = [make() for _, make in config._job_configs(master, jobs)]
+        fast = [make() for _, make in config.job_configs(master, jobs)]
         compositions = list(calls)
         with pytest.raises(Exception, match="nosuch") as hydra_error:
             compose_job(master, ["nosuch=1"])
         with pytest.raises(hydra_error.type, match="nosuch"):
-            [make() for _, make in config._job_configs(master, [["nosuch=1"]])]
+            [make() for _, make in config.job_configs(master, [["nosuch=1"]])]
 
     def plain(cfg):  # the job's own settings (the hydra node differs per job by design)
         return OmegaConf.to_container(
@@ -618,9 +621,11 @@ def test_a_clean_reading_of_the_checkout_is_kept_and_any_other_read_again(monkey
     )
     assert provenance.code_version()["dirty"] is True
     status["now"] = ""
-    assert provenance.code_version() == {"commit": "c0ffee", "dirty": False, "edited": []}
+    first = provenance.code_version()
+    assert first == {"commit": "c0ffee", "dirty": False, "edited": []}
+    first["commit"] = "changed by its caller"  # a copy: the kept reading is untouched
     status["now"] = "?? src/new.py\0"  # a clean reading holds for the process
-    assert provenance.code_version()["dirty"] is False
+    assert provenance.code_version() == {"commit": "c0ffee", "dirty": False, "edited": []}
 
 
 def test_the_protocol_experiments_refuse_a_checkout_with_uncommitted_changes(tmp_path):

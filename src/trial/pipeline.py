@@ -109,9 +109,17 @@ def run_trial(
         return _run_unless_done(spec, tracker, runtime, tags or {})
 
 
-def _run_unless_done(
-    spec: TrialSpec, tracker: Tracker, runtime: TrialRuntime, extra_tags: dict[str, str]
-) -> TrialOutcome:
+def finished_before(
+    spec: TrialSpec, tracker: Tracker, runtime: TrialRuntime
+) -> TrialOutcome | None:
+    """The ``skipped`` outcome of a trial recorded in ``runtime.records_dir`` or finished in
+    ``tracker`` before (``failed`` where its kept model file is damaged beyond repair), or
+    ``None``: the trial is still to be run.
+
+    A recorded trial's run left ``RUNNING`` by a process that died after writing the record
+    is marked finished (:meth:`Tracker.finish_recorded`); a damaged model file is restored
+    from its run's copy. Called by the trial's job, and before launch by the sweeper.
+    """
     key, records_dir = spec.key(), runtime.records_dir
     record = None if records_dir is None else find_record(records_dir, spec.name, key)
     if record is not None:
@@ -126,6 +134,16 @@ def _run_unless_done(
         damage = _damaged_model(spec, tracker, runtime, done.info.run_id)
         status = "failed" if damage else "skipped"
         return TrialOutcome(spec.name, key, status, done.info.run_id, run_metrics(done), damage)
+    return None
+
+
+def _run_unless_done(
+    spec: TrialSpec, tracker: Tracker, runtime: TrialRuntime, extra_tags: dict[str, str]
+) -> TrialOutcome:
+    key, records_dir = spec.key(), runtime.records_dir
+    done = finished_before(spec, tracker, runtime)
+    if done is not None:
+        return done
     live = tracker.running_run(key)
     if live is not None:
         where = live.data.tags.get(PROCESS_TAG, "?")
