@@ -147,10 +147,10 @@ stages:
   ultimate_bound:
     # section 5 over a problem's models (src/analysis/section5/__main__.py): does δ_N < δ⁺ of
     # lemma: ultimate boundedness predict the Monte Carlo verdict? The records are the
-    # problem's ultimate_bound_records (params.yaml), the models theirs (data/models, or the
-    # store's artifacts; a retraining of the same key is not paired); a model found in
-    # neither keeps its row of the committed prediction.csv, so a clone re-runs the stage
-    # without retraining anything
+    # problem's ultimate_bound_records (params.yaml), the models theirs (the shipped
+    # experiments/<problem>/models/, or the store's artifacts; a retraining of the same key is
+    # not paired); a model found in neither keeps its row of the committed prediction.csv, so
+    # a clone re-runs the stage without retraining anything
     foreach: ${problems}
     do:
       cmd: python -m src.analysis.section5 experiment=ultimate_bound_${key}

@@ -10,7 +10,7 @@
 problems:
   burgers:                  # the paper's protocol
     claims_min_trials: 10
-    ultimate_bound_records: experiments/burgers/reproduced/trials
+    ultimate_bound_records: experiments/burgers/trials
   van_der_pol:              # qrlab's second problem (protocol §1.2), the same pipeline
     claims_min_trials: 10
     ultimate_bound_records: experiments/van_der_pol/trials
