@@ -273,17 +273,14 @@ def certify_region(
     P = check_lyapunov_matrix(P)
     W_fn = lyapunov if lyapunov is not None else Quadratic(P, enclosure.x_f)
     quadratic = isinstance(W_fn, Quadratic)
-    x_f = enclosure.x_f
     inner = inner_level(enclosure, P, level_max)
     if not branch or inner == 0.0:
         level = inner if quadratic else 0.0
         return Certificate(W_fn, level, inner, np.inf, 0, not branch, time.process_time() - start)
-    s = ellipsoid_halfwidths(P)
-    scale = s  # boxes are split across their widest side in the units of s
-    domain = Interval.around(x_f[None], (np.sqrt(level_max) * s)[None])
+    search = _BoxSearch(enclosure, W_fn, P, inner, level_max, resolution)
     level = level_max if quadratic else np.inf
     counterexample, boxes, count = np.inf, 0, 0
-    heap = [(0.0, 0, domain.lo[0], domain.hi[0])]
+    heap = [(0.0, 0, search.domain.lo[0], search.domain.hi[0])]
     while heap:
         if boxes >= max_boxes:
             level = min(level, heap[0][0])
@@ -293,51 +290,87 @@ def certify_region(
         if not chunk:
             continue
         box = Interval(np.stack([c[2] for c in chunk]), np.stack([c[3] for c in chunk]))
-        form = Affine.from_box(box)
-        q = quadratic_bounds(P, x_f, box)
-        W = q.lo if quadratic else np.maximum(W_fn.bounds(form).lo, 0.0)
-        inside = q.hi < inner  # in the inner ellipsoid, proven already
-        edge = np.any((box.lo <= domain.lo) | (box.hi >= domain.hi), axis=1)
-        bound, at_mid = _decrease_bound(enclosure, W_fn, box, form)
         boxes += len(chunk)
-        bad = (at_mid.lo >= 0) & np.any(box.mid != x_f, axis=1)
-        if bad.any():
-            W_mid = W_fn.bounds(Interval.point(box.mid[bad])).hi
-            counterexample = min(counterexample, float(W_mid.min()))
-        open_ = ~inside & (~(bound < 0) | (edge & (not quadratic)))
-        # the finest width is relative to the distance from x_f (√(eᵀPe), in the units of s),
-        # so that the boxes around the inner ellipsoid can be as fine as it is small
-        reach = np.sqrt(np.maximum(q.lo, inner))[:, None] * s
-        finest = np.all(box.width() <= resolution * 2.0 * reach, axis=1)
+        open_, finest, W, worst = search.examine(box)
+        counterexample = min(counterexample, worst)
         stuck = open_ & finest
         if stuck.any():
             level = min(level, float(W[stuck].min()))
         split = np.nonzero(open_ & ~finest)[0]
         if split.size:
-            lo, hi = box.lo[split], box.hi[split]
-            rows = np.arange(split.size)
-            j = np.argmax((hi - lo) / scale, axis=1)
-            cut = 0.5 * (lo[rows, j] + hi[rows, j])
-            left_hi, right_lo = hi.copy(), lo.copy()
-            left_hi[rows, j], right_lo[rows, j] = cut, cut
-            parts = Interval(np.concatenate([lo, right_lo]), np.concatenate([left_hi, hi]))
-            if quadratic:
-                w = quadratic_bounds(P, x_f, parts).lo
-            else:
-                w = np.maximum(W_fn.bounds(Affine.from_box(parts)).lo, 0.0)
+            parts = _halves(Interval(box.lo[split], box.hi[split]), search.scale)
+            w = search.least_W(parts)
             for k in np.nonzero(w < level)[0]:
                 count += 1
                 heapq.heappush(heap, (float(w[k]), count, parts.lo[k], parts.hi[k]))
-    complete = not heap
     level = float(np.nextafter(level, 0.0)) if np.isfinite(level) else 0.0
-    if not quadratic:
-        # E ⊂ Ω_c: W's largest value over the inner ellipsoid may not exceed the level
-        cap = float(W_fn.bounds(ellipsoid_forms(P, x_f, np.array([inner]))).hi[0])
-        if cap > level:
-            level = 0.0
-    return Certificate(
-        W_fn, level, inner, counterexample, boxes, complete, time.process_time() - start
-    )
+    if not quadratic and search.inner_cap() > level:
+        level = 0.0  # E ⊂ Ω_c fails: W's largest value over E exceeds the level
+    seconds = time.process_time() - start
+    return Certificate(W_fn, level, inner, counterexample, boxes, not heap, seconds)
+
+
+class _BoxSearch:
+    """The bounds :func:`certify_region`'s branch and bound takes of a batch of boxes: ``D``
+    (``domain``), the units boxes are split in (``scale``: ``E``'s half-widths), and per box
+    whether it stays open, is at the finest width, and its least ``W``."""
+
+    def __init__(
+        self,
+        enclosure: ClosedLoopEnclosure,
+        W: LyapunovFunction,
+        P: np.ndarray,
+        inner: float,
+        level_max: float,
+        resolution: float,
+    ) -> None:
+        self.enclosure, self.W, self.P, self.inner = enclosure, W, P, inner
+        self.x_f, self.resolution = enclosure.x_f, resolution
+        self.quadratic = isinstance(W, Quadratic)
+        self.scale = ellipsoid_halfwidths(P)
+        self.domain = Interval.around(self.x_f[None], (np.sqrt(level_max) * self.scale)[None])
+
+    def least_W(self, box: Interval) -> np.ndarray:
+        """A lower bound of ``W`` over each box (``W ≥ 0``)."""
+        if self.quadratic:
+            return quadratic_bounds(self.P, self.x_f, box).lo
+        return np.maximum(self.W.bounds(Affine.from_box(box)).lo, 0.0)
+
+    def examine(self, box: Interval) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+        """Per box: still open (``Ẇ < 0`` unproven, outside ``E``; for a non-quadratic ``W``,
+        also any box touching ``∂D``), at the finest width, its least ``W``; and the least
+        ``W`` of the proven counterexamples among the midpoints (``inf``: none)."""
+        form = Affine.from_box(box)
+        q = quadratic_bounds(self.P, self.x_f, box)
+        W = q.lo if self.quadratic else np.maximum(self.W.bounds(form).lo, 0.0)
+        inside = q.hi < self.inner  # in the inner ellipsoid, proven already
+        edge = np.any((box.lo <= self.domain.lo) | (box.hi >= self.domain.hi), axis=1)
+        bound, at_mid = _decrease_bound(self.enclosure, self.W, box, form)
+        bad = (at_mid.lo >= 0) & np.any(box.mid != self.x_f, axis=1)
+        worst = float(self.W.bounds(Interval.point(box.mid[bad])).hi.min()) if bad.any() else np.inf
+        open_ = ~inside & (~(bound < 0) | (edge & (not self.quadratic)))
+        # the finest width is relative to the distance from x_f (√(eᵀPe), in the units of s),
+        # so that the boxes around the inner ellipsoid can be as fine as it is small
+        reach = np.sqrt(np.maximum(q.lo, self.inner))[:, None] * self.scale
+        finest = np.all(box.width() <= self.resolution * 2.0 * reach, axis=1)
+        return open_, finest, W, worst
+
+    def inner_cap(self) -> float:
+        """An upper bound of ``W`` over the inner ellipsoid ``E``."""
+        forms = ellipsoid_forms(self.P, self.x_f, np.array([self.inner]))
+        return float(self.W.bounds(forms).hi[0])
+
+
+def _halves(box: Interval, scale: np.ndarray) -> Interval:
+    """Each box cut in two across its widest side (in the units of ``scale``): the left
+    halves, then the right ones."""
+    lo, hi = box.lo, box.hi
+    rows = np.arange(len(lo))
+    j = np.argmax((hi - lo) / scale, axis=1)
+    cut = 0.5 * (lo[rows, j] + hi[rows, j])
+    left_hi, right_lo = hi.copy(), lo.copy()
+    left_hi[rows, j], right_lo[rows, j] = cut, cut
+    return Interval(np.concatenate([lo, right_lo]), np.concatenate([left_hi, hi]))
 
 
 def _decrease_bound(

@@ -215,11 +215,7 @@ def adaptive_training(
                         r, sizes[r - 1], problem, lqr, controller, np.stack([s.x0 for s in solved]),
                         seed, solver, Path(cache_dir), n_jobs,
                     )  # fmt: skip
-                    chosen = sampler.new_trajectories(state)
-                    for s in chosen.solved:
-                        store.trajectories.save(s)
-                    store.save_probe(size, chosen.probe)
-                    new = chosen.solved
+                    new = _solve_round(sampler, state, store, size)
                 probe = store.load_probe(size)
                 solved.extend(new)
             loaded = store.load_round(size, arch["name"])
@@ -233,30 +229,50 @@ def adaptive_training(
                     controller = make_controller(
                         arch["name"], problem, lqr, scaling, seed=seed, **hyper
                     )
-                start = time.perf_counter()
-                result = asdict(train(controller, dataset, train_settings, None, progress))
-                record = {
-                    "round": r,
-                    "size": size,
-                    "n_points": dataset.n_points,
-                    "probe": probe,
-                    "training": {k: v for k, v in result.items() if k != "loss_history"},
-                    "loss_history": result["loss_history"],
-                    "seconds": time.perf_counter() - start,
-                }
+                record = {"round": r, "size": size, "n_points": dataset.n_points, "probe": probe}
+                record.update(_train_round(controller, dataset, train_settings, progress))
                 store.save_round(controller, size, record)
             history.extend(record.pop("loss_history"))
             rounds.append(record)
-            seen = record["probe"]
-            failed = ""
-            if "probes_failed" in seen:
-                failed = f", {seen['probes_failed']}/{seen['probes']} probes failed"
-            log.info(
-                "%s round %d/%d: %d trajectories, %d iterations%s",
-                sampler.name, r, len(sizes) - 1, size, record["training"]["iterations"],
-                failed,
-            )  # fmt: skip
+            _log_round(sampler.name, len(sizes) - 1, record)
     dataset = assemble(problem, solved)
     dataset.metadata.update({"key": store.key, "ntraj": ntraj})
     initial_seconds = float(sum(s.seconds for s in solved[: sampler.initial]))
     return AdaptiveResult(dataset, controller, rounds, history, reused, initial_seconds)
+
+
+def _solve_round(
+    sampler: Sampler, state: RoundState, store: AdaptiveStore, size: int
+) -> list[SolvedTrajectory]:
+    """The round's new trajectories as ``sampler`` chooses them, kept in ``store`` with the
+    probe that chose them."""
+    chosen = sampler.new_trajectories(state)
+    for s in chosen.solved:
+        store.trajectories.save(s)
+    store.save_probe(size, chosen.probe)
+    return chosen.solved
+
+
+def _train_round(
+    controller: Controller, dataset: Dataset, settings: TrainSettings, progress: bool
+) -> dict[str, Any]:
+    """Train ``controller`` on the round's data (warm: from its current weights): the training
+    summary, loss history and seconds of the round's record."""
+    start = time.perf_counter()
+    result = asdict(train(controller, dataset, settings, None, progress))
+    return {
+        "training": {k: v for k, v in result.items() if k != "loss_history"},
+        "loss_history": result["loss_history"],
+        "seconds": time.perf_counter() - start,
+    }
+
+
+def _log_round(sampler: str, last: int, record: dict[str, Any]) -> None:
+    seen = record["probe"]
+    failed = ""
+    if "probes_failed" in seen:
+        failed = f", {seen['probes_failed']}/{seen['probes']} probes failed"
+    log.info(
+        "%s round %d/%d: %d trajectories, %d iterations%s",
+        sampler, record["round"], last, record["size"], record["training"]["iterations"], failed,
+    )  # fmt: skip
