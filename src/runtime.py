@@ -2,11 +2,11 @@
 numeric library, their thread count and glibc's reuse of freed memory.
 
 :func:`pin_instruction_sets`: torch's CPU wheel computes with MKL (BLAS), oneDNN and its own
-vectorised kernels, and numpy/scipy with OpenBLAS; each picks its code path from the
-processor, so an AVX-512 machine rounds float32 sums differently from an AVX2 one, and
-thousands of L-BFGS steps turn a last bit into another model. Every library is pinned to one
-code path (:data:`PINNED_INSTRUCTION_SETS`: AVX2, which every x86 machine this platform runs
-on has, and MKL's branch by processor vendor, :func:`mkl_branch`). The
+vectorised kernels, and numpy/scipy with OpenBLAS and numpy's own SIMD loops; each picks its
+code path from the processor, so an AVX-512 machine rounds float32 sums differently from an
+AVX2 one, and thousands of L-BFGS steps turn a last bit into another model. Every library
+is pinned to one code path (:data:`PINNED_INSTRUCTION_SETS`: AVX2, which every x86 machine
+this platform runs on has, and MKL's branch by processor vendor, :func:`mkl_branch`). The
 variables are read when each library loads or first computes, so ``import src`` sets them
 (``src/__init__.py``) before any numeric library is imported, and every child process (the
 joblib, submitit and BVP workers) inherits them. ``QRLAB_UNPINNED=1`` leaves a process's
@@ -78,15 +78,20 @@ def mkl_branch(vendor: str) -> str:
 
 #: The environment variables that pin each numeric library's code path: MKL's conditional
 #: numerical reproducibility branch (:func:`mkl_branch`), ATen's vectorised kernels,
-#: oneDNN's (which torch uses for some float32 matrix products) and OpenBLAS's kernels
+#: oneDNN's (which torch uses for some float32 matrix products), OpenBLAS's kernels
 #: (numpy's and scipy's: the BVP solves and L-BFGS-B's vector updates; ``Haswell`` is its
-#: name for the AVX2 kernels).
+#: name for the AVX2 kernels) and numpy's own SIMD loops (its transcendental ufuncs and
+#: reductions, which round otherwise in their AVX-512 versions: Burgers' data on an
+#: AVX-512 processor were not release 1's bits), kept to their AVX2 level ``X86_V3``.
 PINNED_INSTRUCTION_SETS = {
     "MKL_CBWR": mkl_branch(processor_vendor()),
     "ATEN_CPU_CAPABILITY": "avx2",
     "ONEDNN_MAX_CPU_ISA": "AVX2",
     "OPENBLAS_CORETYPE": "Haswell",
+    "NPY_DISABLE_CPU_FEATURES": "X86_V4 AVX512_ICL AVX512_SPR",
 }
+#: numpy's SIMD levels up to the pinned one (its dispatch targets above ``X86_V3`` are off).
+NUMPY_PINNED_LEVELS = ("X86_V3",)
 #: ``QRLAB_UNPINNED=1``: leave every library to choose its instruction set.
 UNPINNED_ENV = "QRLAB_UNPINNED"
 
@@ -104,22 +109,33 @@ def pin_instruction_sets() -> dict[str, str]:
     """Set :data:`PINNED_INSTRUCTION_SETS` in the process's environment (overriding any
     other value) unless ``QRLAB_UNPINNED=1``; return what was set.
 
-    ATen, MKL and oneDNN read their variables on first use, OpenBLAS when numpy loads: numpy
-    imported before ``src`` (a notebook's first line) keeps the kernels OpenBLAS chose, which
-    is warned about where they are not the pinned ones; the record's ``environment`` shows
-    what is in force either way."""
+    ATen, MKL and oneDNN read their variables on first use, OpenBLAS and numpy's SIMD
+    dispatch when numpy loads: numpy imported before ``src`` (a notebook's first line) keeps
+    the code paths they chose, which is warned about where they are not the pinned ones; the
+    record's ``environment`` shows what is in force either way."""
     if not pinning_requested():
         return {}
     os.environ.update(PINNED_INSTRUCTION_SETS)
     if "numpy" in sys.modules:
-        cores = _openblas_cores()
-        if any(core.lower() != "haswell" for core in cores):
+        chosen = [c for c in _openblas_cores() if c.lower() != "haswell"]
+        chosen += [
+            f"numpy's {level}" for level in _numpy_simd() if level not in NUMPY_PINNED_LEVELS
+        ]
+        if chosen:
             log.warning(
-                "numpy was imported before src: OpenBLAS computes with its %s kernels, not "
-                "the pinned AVX2 ones (import src first; see src/runtime.py)",
-                ", ".join(cores),
+                "numpy was imported before src: it computes with %s, not the pinned AVX2 "
+                "code paths (import src first; see src/runtime.py)",
+                ", ".join(chosen),
             )
     return dict(PINNED_INSTRUCTION_SETS)
+
+
+def _numpy_simd() -> list[str]:
+    """The SIMD levels numpy dispatches to in this process (``X86_V3``: AVX2; ``X86_V4``
+    and later: AVX-512)."""
+    from numpy._core import _multiarray_umath as umath
+
+    return [t for t in umath.__cpu_dispatch__ if umath.__cpu_features__.get(t)]
 
 
 def _openblas_cores() -> list[str]:
@@ -134,23 +150,26 @@ def _openblas_cores() -> list[str]:
 
 def instruction_sets_in_force() -> dict[str, Any]:
     """What each numeric library computes with in this process: the pinning variables as
-    set, ATen's kernel capability, and each OpenBLAS's kernel family (threadpoolctl), with
-    ``pinned`` true when all of them are the pinned AVX2 paths."""
+    set, ATen's kernel capability, each OpenBLAS's kernel family (threadpoolctl) and numpy's
+    SIMD levels, with ``pinned`` true when all of them are the pinned AVX2 paths."""
     import torch
 
     capability = torch.backends.cpu.get_cpu_capability()
     openblas = _openblas_cores()
+    simd = _numpy_simd()
     variables = {k: os.environ.get(k) for k in PINNED_INSTRUCTION_SETS}
     pinned = (
         variables == PINNED_INSTRUCTION_SETS
         and capability.lower() == "avx2"
         and all(a.lower() == "haswell" for a in openblas)
+        and set(simd) <= set(NUMPY_PINNED_LEVELS)
     )
     return {
         "pinned": pinned,
         "variables": variables,
         "aten_cpu_capability": capability,
         "openblas_cores": openblas,
+        "numpy_simd": simd,
         "torch_threads": torch.get_num_threads(),
     }
 

@@ -10,9 +10,15 @@ import sys
 from pathlib import Path
 
 import joblib
+import pytest
 import submitit
 
-from src.runtime import PINNED_INSTRUCTION_SETS, UNPINNED_ENV, instruction_sets_in_force
+from src.runtime import (
+    NUMPY_PINNED_LEVELS,
+    PINNED_INSTRUCTION_SETS,
+    UNPINNED_ENV,
+    instruction_sets_in_force,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -66,8 +72,21 @@ def test_a_library_loaded_before_src_is_reported():
     assert "numpy was imported before src" in late["stderr"]
     assert late["stdout"]["openblas_cores"] == ["Sandybridge"]
     assert not late["stdout"]["pinned"]
-    harmless = _in_a_fresh_python("import numpy; " + PRINT_IN_FORCE, OPENBLAS_CORETYPE="Haswell")
+    harmless = _in_a_fresh_python("import numpy; " + PRINT_IN_FORCE, **PINNED_INSTRUCTION_SETS)
     assert "imported before src" not in harmless["stderr"] and harmless["stdout"]["pinned"]
+
+
+def test_numpy_runs_its_avx2_loops_and_its_avx512_ones_are_reported():
+    """numpy's SIMD dispatch is kept to ``X86_V3`` (AVX2) by ``import src``; numpy imported
+    first on an AVX-512 processor dispatches higher, which is warned about and recorded."""
+    assert set(instruction_sets_in_force()["numpy_simd"]) <= set(NUMPY_PINNED_LEVELS)
+    fresh = _in_a_fresh_python(PRINT_IN_FORCE)["stdout"]
+    assert fresh["numpy_simd"] and set(fresh["numpy_simd"]) <= set(NUMPY_PINNED_LEVELS)
+    env = {k: v for k, v in PINNED_INSTRUCTION_SETS.items() if k != "NPY_DISABLE_CPU_FEATURES"}
+    late = _in_a_fresh_python("import numpy; " + PRINT_IN_FORCE, **env)
+    if set(late["stdout"]["numpy_simd"]) <= set(NUMPY_PINNED_LEVELS):
+        pytest.skip("this processor has no SIMD level above AVX2 for numpy to dispatch to")
+    assert "numpy's X86_V4" in late["stderr"] and not late["stdout"]["pinned"]
 
 
 def test_joblib_and_submitit_workers_compute_pinned(tmp_path):

@@ -263,6 +263,25 @@ def test_the_release_data_are_rebuilt_bit_for_bit_on_this_processor(tmp_path):
     assert digest_arrays(test_set.arrays()) == shipped.record["data"]["test"]
 
 
+def test_burgers_data_are_release_1s_bits_on_this_processor(tmp_path):
+    """The first Monte Carlo initial conditions of the shipped Burgers set (release 1, AMD,
+    AVX2), solved afresh, have the shipped optimal costs to the bit. Burgers' solves go
+    through numpy's transcendental loops: on an AVX-512 processor, with numpy's dispatch not
+    kept to AVX2 (``NPY_DISABLE_CPU_FEATURES``), three of the first four differ in the last
+    bit."""
+    from src.data.cache import fetch
+    from src.data.dataset import MonteCarloSet
+    from src.trial.shipped import EXPERIMENTS
+
+    shipped = load_shipped("burgers", "u_qrnet", ntraj=32, seed=0)
+    ev = shipped.spec.evaluation
+    spec = DatasetSpec.monte_carlo(shipped.problem, ev.mc_seed, shipped.spec.solver, ev.mc_radius)
+    solved = MonteCarloSet.from_dataset(fetch(tmp_path, spec, 4, 1, False)[0])
+    released = shipped_monte_carlo(EXPERIMENTS / "burgers" / "models")
+    assert np.array_equal(solved.x0, released.x0[:4])
+    assert np.array_equal(solved.V0, released.V0[:4])
+
+
 def test_the_shipped_controllers_are_certified_and_a_rerun_keeps_them(release, capsys):
     from src.trial.certify import main as certify
 
