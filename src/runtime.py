@@ -132,10 +132,14 @@ def pin_instruction_sets() -> dict[str, str]:
 
 def _numpy_simd() -> list[str]:
     """The SIMD levels numpy dispatches to in this process (``X86_V3``: AVX2; ``X86_V4``
-    and later: AVX-512)."""
-    from numpy._core import _multiarray_umath as umath
+    and later: AVX-512), as ``numpy.show_runtime`` reports them; empty where numpy does not
+    say (its private module moved: the record then shows no level)."""
+    try:
+        from numpy._core import _multiarray_umath as umath
 
-    return [t for t in umath.__cpu_dispatch__ if umath.__cpu_features__.get(t)]
+        return [t for t in umath.__cpu_dispatch__ if umath.__cpu_features__.get(t)]
+    except (ImportError, AttributeError):
+        return []
 
 
 def _openblas_cores() -> list[str]:
